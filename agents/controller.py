@@ -1,0 +1,916 @@
+"""Control laws for one agent behind one interface: the paper's ergodic controller and SMC.
+
+Both laws see the same inputs each tick: the agent's state, its own time average, the swarm's
+time-weighted combination of all time averages it hears, how many agents that counts, and the
+target's coefficients phi_k. Both return the control to hold for the next `dt` seconds, and a
+short predicted path. Neither keeps a clock, draws random numbers or does I/O, so the same
+inputs always give bit-identical outputs (replay and the in-process simulator rely on it).
+
+`ErgodicController` is the decentralized ergodic controller of Prabhakar et al. (after
+Abraham & Murphey 2018) in receding-horizon form, with the agent's cost taken as the swarm's
+metric integrated over the horizon:
+
+    J = int_0^T Phi(t + s) ds,   Phi = 1/2 sum_k Lambda_k S_k^2,   S_k = W (c_k - phi_k),
+
+where W is the seconds the swarm's statistics represent, so S_k is the swarm's cumulative
+deviation from the target, history included (the horizon alone is useless: the metric is about
+the whole trajectory). Phi is the paper's metric times W^2 / 2, i.e. a time-varying q: it keeps
+the cost's scale stationary while E itself falls by orders of magnitude. The adjoint obeys the
+paper's equation with the horizon-integrated deviation M_k(t) = int_t^T S_k in place of the
+constant (c_k - phi_k):
+
+    rho' = -sum_k Lambda_k M_k(t) dF_k/dx - df/dx^T rho,   rho(T) = 0,
+    u*   = -R^-1 h(x)^T rho,
+
+integrated backward over the plan with the forcing sampled at the start of each step, so that
+rho(t) includes the forcing at the agent's current position. The control is then applied at
+the vehicle's full speed (agents that creep cover badly). See `ErgodicController` for what
+was measured to work, and why the default horizon is short.
+
+`SMCController` is Spectral Multiscale Coverage (Mathew & Mezic 2011), the classic baseline.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from agents.basis import CosineBasis, FloatArray
+from agents.dynamics import DoubleIntegrator, Dynamics, SingleIntegrator, Unicycle
+
+__all__ = [
+    "ControlOutput",
+    "Controller",
+    "ErgodicController",
+    "SMCController",
+]
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """What a controller returns each tick.
+
+    control (m,): hold this for the next dt. plan (H, n): the predicted states after each of
+    the next H steps. plan_controls (H, m): the controls of that prediction (row 0 = control).
+    """
+
+    control: FloatArray
+    plan: FloatArray
+    plan_controls: FloatArray
+
+
+class Controller(Protocol):
+    def reset(self) -> None:
+        """Forget any plan (e.g. after a restart or a long telemetry gap)."""
+        ...
+
+    def step(
+        self,
+        state: FloatArray,
+        own_ck: FloatArray,
+        own_weight: float,
+        swarm_ck: FloatArray,
+        swarm_weight: float,
+        agents: int,
+        phik: FloatArray,
+    ) -> ControlOutput:
+        """One tick. state (n,); own_ck, swarm_ck, phik (K, K); weights in seconds; agents >= 1."""
+        ...
+
+
+# -- input checks ---------------------------------------------------------------------------
+
+
+def _check_positive(name: str, value: object) -> float:
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}") from None
+    if not (math.isfinite(number) and number > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return number
+
+
+def _check_nonnegative(name: str, value: object) -> float:
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}") from None
+    if not (math.isfinite(number) and number >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return number
+
+
+def _check_count(name: str, value: object, minimum: int) -> int:
+    # Config tables hand numbers over as floats; an integral float is an honest integer.
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if isinstance(value, int | np.integer):
+        number = int(value)
+    elif isinstance(value, float | np.floating) and math.isfinite(value) and value == int(value):
+        number = int(value)
+    else:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if number < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return number
+
+
+def _finite_array(name: str, value: object, shape: tuple[int, ...]) -> FloatArray:
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
+    # One reduction instead of an isfinite pass: NaN and inf both survive a sum.
+    if not math.isfinite(float(array.sum())) and not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be finite, got NaN or inf")
+    return array
+
+
+@dataclass(frozen=True)
+class _Inputs:
+    state: FloatArray
+    own: FloatArray
+    own_weight: float
+    swarm: FloatArray
+    weight: float
+    agents: int
+    phik: FloatArray
+    deviation: FloatArray  # S_k = W (c_k - phi_k): the swarm's cumulative deviation, seconds
+
+
+def _check_inputs(
+    basis: CosineBasis,
+    n: int,
+    state: object,
+    own_ck: object,
+    own_weight: object,
+    swarm_ck: object,
+    swarm_weight: object,
+    agents: object,
+    phik: object,
+) -> _Inputs:
+    shape = basis.shape
+    x = _finite_array("state", state, (n,))
+    own = _finite_array("own_ck", own_ck, shape)
+    own_w = _check_nonnegative("own_weight", own_weight)
+    swarm = _finite_array("swarm_ck", swarm_ck, shape)
+    weight = _check_nonnegative("swarm_weight", swarm_weight)
+    count = _check_count("agents", agents, 1)
+    target = _finite_array("phik", phik, shape)
+    return _Inputs(x, own, own_w, swarm, weight, count, target, weight * (swarm - target))
+
+
+# -- walls ----------------------------------------------------------------------------------
+
+
+def _fold(values: FloatArray, length: FloatArray | float) -> tuple[FloatArray, FloatArray]:
+    """Reflect unbounded coordinates into [0, length]: (folded, d folded / d value = +-1).
+
+    The cosine basis is even and 2L-periodic, so F_k at an unfolded point equals F_k at its
+    folded image: a plan may run straight through a wall and its cost is that of the
+    reflected path. `length` broadcasts against `values` (one per column for (H, 2) points).
+    """
+    period = 2.0 * np.asarray(length)
+    wrapped = np.mod(values, period)
+    upper = wrapped > length
+    return np.where(upper, period - wrapped, wrapped), np.where(upper, -1.0, 1.0)
+
+
+def _barrier_gradient(
+    coordinate: float, length: float, band: float, weight: float
+) -> float:
+    """d/dx of weight * (band - distance to the nearest wall)^2 inside the band, 0 outside."""
+    if coordinate < band:
+        return -2.0 * weight * (band - coordinate)
+    if coordinate > length - band:
+        return 2.0 * weight * (coordinate - (length - band))
+    return 0.0
+
+
+def _bounce(x: float, y: float, ux: float, uy: float, dt: float,
+            lengths: tuple[float, float]) -> tuple[float, float, bool, bool]:
+    """A held velocity whose step would leave the workspace is mirrored at that wall.
+
+    Returns (ux, uy, flipped_x, flipped_y). Mirroring keeps full speed; clipping would park
+    the agent on the wall, where every dF_k/dx normal to it vanishes.
+    """
+    flip_x = not (0.0 <= x + dt * ux <= lengths[0])
+    flip_y = not (0.0 <= y + dt * uy <= lengths[1])
+    if flip_x:
+        ux = -ux
+    if flip_y:
+        uy = -uy
+    # A step longer than the workspace itself: shorten it rather than leave.
+    scale = 1.0
+    for p, u, length in ((x, ux, lengths[0]), (y, uy, lengths[1])):
+        end = p + dt * u
+        if end > length and u > 0:
+            scale = min(scale, (length - p) / (dt * u))
+        elif end < 0.0 and u < 0:
+            scale = min(scale, -p / (dt * u))
+    scale = max(scale, 0.0)
+    return ux * scale, uy * scale, flip_x, flip_y
+
+
+def _brake_double_integrator(
+    model: DoubleIntegrator, state: FloatArray, ax: float, ay: float, dt: float,
+    lengths: tuple[float, float],
+) -> tuple[float, float]:
+    """Keep a double integrator able to stop before every wall.
+
+    Per axis, the state after this step must still stop inside under braking at accel/sqrt(2)
+    (both axes may have to brake at once); where it would not, that axis brakes now. The
+    trapezoid integration of `DoubleIntegrator.step` stops from v in v^2 / (2 b) (plus at most
+    b dt^2 in the last, partial step).
+    """
+    brake = model.accel / math.sqrt(2.0)
+    px, py, vx, vy = (float(v) for v in state)
+    out = [ax, ay]
+    override = False
+    for axis, (p, v, a, length) in enumerate(((px, vx, ax, lengths[0]), (py, vy, ay, lengths[1]))):
+        v_next = v + dt * a
+        p_next = p + 0.5 * dt * (v + v_next)
+        stop = v_next * v_next / (2.0 * brake) + brake * dt * dt
+        if (v_next > 0 and p_next + stop > length) or (v_next < 0 and p_next - stop < 0.0):
+            out[axis] = -brake if v > 0 else brake
+            override = True
+    if override:
+        # The braking axis takes its share of the acceleration limit; the other the rest.
+        for axis in range(2):
+            out[axis] = min(max(out[axis], -brake), brake)
+    return out[0], out[1]
+
+
+def _unicycle_circle_fits(
+    x: float, y: float, theta: float, radius: float, lengths: tuple[float, float]
+) -> bool:
+    """Whether a full max-rate turning circle, to either side, lies inside the workspace.
+
+    Such a circle is an escape that is always available: turning at the maximum rate keeps
+    the vehicle on it forever. Requiring one at the next state makes staying inside an
+    invariant.
+    """
+    if radius <= 0.0:
+        return 0.0 <= x <= lengths[0] and 0.0 <= y <= lengths[1]
+    nx, ny = -math.sin(theta) * radius, math.cos(theta) * radius
+    for sign in (1.0, -1.0):
+        cx, cy = x + sign * nx, y + sign * ny
+        if radius <= cx <= lengths[0] - radius and radius <= cy <= lengths[1] - radius:
+            return True
+    return False
+
+
+def _unicycle_arc(
+    x: float, y: float, theta: float, v: float, omega: float, dt: float
+) -> tuple[float, float, float]:
+    """Exact integration under held (v, omega), as `Unicycle.step`, on floats."""
+    if abs(omega) < 1e-9:
+        return x + v * dt * math.cos(theta), y + v * dt * math.sin(theta), theta
+    new_theta = theta + omega * dt
+    x += v / omega * (math.sin(new_theta) - math.sin(theta))
+    y += v / omega * (math.cos(theta) - math.cos(new_theta))
+    return x, y, math.atan2(math.sin(new_theta), math.cos(new_theta))
+
+
+def _safe_unicycle(
+    model: Unicycle, state: FloatArray, v: float, omega: float, dt: float,
+    lengths: tuple[float, float],
+) -> tuple[float, float]:
+    """The fastest (v, omega) near the wanted one after which an escape circle still fits.
+
+    Candidates in order: the wanted turn at speed v, the hardest turn to the wanted side, the
+    hardest turn to the other, then the same at half and a quarter of v, then turning on the
+    spot (always safe while min_speed <= 0; otherwise the slowest allowed speed).
+    """
+    x, y, theta = (float(s) for s in state)
+    rate = model.turn_rate
+    side = 1.0 if omega >= 0 else -1.0
+    floor = max(model.min_speed, 0.0)
+    for speed in (v, 0.5 * v, 0.25 * v):
+        if speed < floor:
+            continue
+        for turn in (omega, side * rate, -side * rate):
+            nx, ny, nt = _unicycle_arc(x, y, theta, speed, turn, dt)
+            if _unicycle_circle_fits(nx, ny, nt, speed / rate, lengths):
+                return speed, turn
+    return floor, side * rate
+
+
+# -- the ergodic forcing --------------------------------------------------------------------
+
+
+class _Forcing:
+    """sum_k Lambda_k M_k(t_i) dF_k/dx at the H points where the plan starts each step.
+
+    M_k(t_i) = sum_{j >= i} S_k(t_j) (times dt): the sensitivity of the horizon-integrated cost
+    to the agent's statistics at t_i. S_k along the horizon is the swarm's deviation now plus
+    this agent's predicted contribution (trapezoid increments, as `TimeAverage` adds them) minus
+    the target's share of its time; the other agents are predicted to leave S_k alone (they
+    add at the target's rate) unless the caller passes a drift.
+
+    S_k(t_j) is linear in this agent's F_k(x_l), so all M_k(t_i) come from one small matrix
+    product, mix (H, H + 2) @ [F(x_0) .. F(x_{H-1}), S_k(now), phi_k] (H + 2, K^2), fixed at
+    construction. Everything works in h_k-scaled units (F_k h_k is a plain product of
+    cosines); all buffers are allocated once.
+    """
+
+    def __init__(self, basis: CosineBasis, dt: float, horizon: int) -> None:
+        h, k = horizon, basis.k
+        self.dt = dt
+        self.horizon = horizon
+        self.k = k
+        self.wave = np.stack([basis.wave[0], basis.wave[1]])  # (2, K)
+        self.norms = np.ascontiguousarray(basis.norms)
+        self.contract = np.ascontiguousarray((basis.weights / basis.norms**2).reshape(k * k))
+        # trapezoid[j, l]: the weight of F(x_l) in this agent's integral over [t_0, t_j].
+        trapezoid = np.zeros((h, h))
+        for j in range(1, h):
+            trapezoid[j, 0] += 0.5
+            trapezoid[j, 1:j] += 1.0
+            trapezoid[j, j] += 0.5
+        tail = np.triu(np.ones((h, h)))  # tail[i, j] = 1 for j >= i: the sum over t_j >= t_i
+        steps = np.arange(h, dtype=np.float64)
+        self.mix = np.empty((h, h + 2))
+        self.mix[:, :h] = dt * (tail @ trapezoid)
+        self.mix[:, h] = h - steps
+        self.mix[:, h + 1] = -dt * (tail @ steps)
+        self.stack = np.empty((h + 2, k * k))
+        self.angles = np.empty((h, 2, k))
+        self.cos = np.empty((h, 2, k))
+        self.sin = np.empty((h, 2, k))
+        self.m = np.empty((h, k * k))
+        self.partial = np.empty((h, 2, k))
+        self.gradient = np.empty((h, 2))
+
+    def __call__(self, points: FloatArray, deviation: FloatArray, share: FloatArray) -> FloatArray:
+        """Forcing (H, 2) at points (H, 2); deviation S_k and the target's share rate: (K, K).
+
+        The result is normalized to a largest component of 1 (or is all zero), see
+        `ErgodicController`.
+        """
+        h, k = self.horizon, self.k
+        np.multiply(points[:, :, None], self.wave, out=self.angles)
+        np.cos(self.angles, out=self.cos)
+        np.sin(self.angles, out=self.sin)
+        self.sin *= self.wave
+        cx = self.cos[:, 0, :]
+        cy = self.cos[:, 1, :]
+        stack = self.stack
+        np.multiply(cx[:, :, None], cy[:, None, :], out=stack[:h].reshape(h, k, k))
+        np.multiply(deviation, self.norms, out=stack[h].reshape(k, k))
+        np.multiply(share, self.norms, out=stack[h + 1].reshape(k, k))
+        m = self.m
+        np.matmul(self.mix, stack, out=m)
+        m *= self.contract
+        m3 = m.reshape(h, k, k)
+        partial = self.partial
+        # sum_ab dcos_x[a] M[a, b] cos_y[b] and sum_ab cos_x[a] M[a, b] dcos_y[b], per point.
+        np.matmul(m3, cy[:, :, None], out=partial[:, 0, :, None])
+        np.matmul(cx[:, None, :], m3, out=partial[:, 1, None, :])
+        partial *= self.sin
+        g = self.gradient
+        np.sum(partial, axis=2, out=g)
+        # d cos(a x)/dx = -a sin(a x); normalization makes dt a pure convention here.
+        scale = float(np.max(np.abs(g)))
+        if scale > 0.0 and math.isfinite(scale):
+            g *= -1.0 / scale
+        else:
+            g.fill(0.0)
+        return g
+
+
+# -- model kernels --------------------------------------------------------------------------
+
+_DEFAULTS: dict[str, dict[str, float]] = {
+    # horizon: steps; barrier: weight in units of the normalized ergodic forcing.
+    SingleIntegrator.name: {"horizon": 2, "barrier_weight": 0.0, "R": 1.0},
+    DoubleIntegrator.name: {"horizon": 8, "barrier_weight": 30.0, "R": 1.0},
+    Unicycle.name: {"horizon": 8, "barrier_weight": 30.0, "R": 0.05},
+}
+_GENERIC_DEFAULTS = {"horizon": 8, "barrier_weight": 30.0, "R": 1.0}
+
+
+class ErgodicController:
+    """The paper's decentralized ergodic controller, receding horizon, warm-started.
+
+    Each tick: shift the previous plan one step; roll the model forward over `horizon` steps
+    from the current state; compute the ergodic forcing along the rollout (the swarm's
+    deviation S_k, history included, plus this agent's predicted contribution); integrate
+    the adjoint rho backward (with -df/dx^T rho and the wall barrier); set the plan to
+    u = -R^-1 h(x)^T rho, saturated (`blend` < 1 would mix it with the old plan instead);
+    apply the first control at the vehicle's full speed.
+
+    Measured (tools/bench.py coverage, and a 30-seed dev set; single integrators, dt = 0.1,
+    |u| <= 1): with the forcing sampled at the start of each step, horizon 1 is exactly SMC's
+    direction; horizons 2-3 tie SMC (geometric-mean ratio ~0.92-1.05); 5 and longer lose
+    (~1.8 at H = 5), and a terminal cost loses more, as does evaluating the forcing only at
+    the predicted points (which is what makes the literal law chatter). Any damping of the
+    plan update (blend < 1, or a unit-norm trust region) loses clearly (x2 and worse):
+    reversing within a tick is what covers 0.1-wide bumps at 0.1 per tick. The default
+    horizon for the single integrator is therefore 2; models that must plan ahead to turn or
+    brake use longer ones.
+
+    Scaling: the forcing is normalized each tick to a largest value of 1 (q chosen per tick),
+    so R and the barrier weight keep their meaning while the metric falls by orders of
+    magnitude. For the single integrator the direction alone matters and walls are handled by
+    reflecting the plan (the cosine basis is mirror-symmetric at the walls), which beat a
+    barrier; the other models use the quadratic barrier in the plan plus a safety filter
+    on the applied control (braking for the double integrator, slowing before a turn that no
+    longer fits for the unicycle) so that they stay inside.
+
+    Parameters
+    ----------
+    horizon: steps of dt in the plan, >= 1 (default per model, see `_DEFAULTS`).
+    R: control weight: a positive number (R I), m positive numbers (diagonal) or an (m, m)
+        symmetric positive definite matrix.
+    barrier_weight, barrier_band: the quadratic wall barrier, weight * (band - d)^2 for a
+        distance d < band from a wall.
+    blend: fraction of the new -R^-1 h^T rho taken into the plan each tick (1 = the law).
+    peer_prediction: 0 predicts that the other agents leave the swarm's deviation alone
+        (they add at the target's rate); 1 that they keep adding at their own average rate.
+    """
+
+    def __init__(
+        self,
+        basis: CosineBasis,
+        dynamics: Dynamics,
+        dt: float,
+        horizon: int | float | None = None,
+        R: float | Sequence[float] | FloatArray | None = None,
+        barrier_weight: float | None = None,
+        barrier_band: float = 0.02,
+        blend: float = 1.0,
+        peer_prediction: float = 0.0,
+        peer_recent: float = 0.0,
+    ) -> None:
+        self.basis = basis
+        self.dynamics = dynamics
+        self.dt = _check_positive("dt", dt)
+        defaults = _DEFAULTS.get(dynamics.name, _GENERIC_DEFAULTS)
+        self.horizon = _check_count("horizon", defaults["horizon"] if horizon is None else horizon,
+                                    1)
+        weight = defaults["barrier_weight"] if barrier_weight is None else barrier_weight
+        self.barrier_weight = _check_nonnegative("barrier_weight", weight)
+        self.barrier_band = _check_nonnegative("barrier_band", barrier_band)
+        self.blend = float(blend)
+        if not (math.isfinite(self.blend) and 0.0 < self.blend <= 1.0):
+            raise ValueError(f"blend must lie in (0, 1], got {blend!r}")
+        self.peer_prediction = _check_nonnegative("peer_prediction", peer_prediction)
+        self.peer_recent = _check_nonnegative("peer_recent", peer_recent)
+        self._others_prev: tuple[FloatArray, float, int] | None = None
+        self._others_rate: FloatArray | None = None
+        self.n = dynamics.state_dim
+        self.m = dynamics.control_dim
+        self.R_inv = _inverse_weight(defaults["R"] if R is None else R, self.m)
+        self.lengths = basis.lengths
+        self._forcing = _Forcing(basis, self.dt, self.horizon)
+        if type(dynamics) is SingleIntegrator:
+            self._kernel: _Kernel = _SingleIntegratorKernel(self, dynamics)
+        elif type(dynamics) is DoubleIntegrator:
+            self._kernel = _DoubleIntegratorKernel(self, dynamics)
+        elif type(dynamics) is Unicycle:
+            self._kernel = _UnicycleKernel(self, dynamics)
+        else:
+            self._kernel = _GenericKernel(self)
+
+    def reset(self) -> None:
+        self._kernel.reset()
+        self._others_prev = None
+        self._others_rate = None
+
+    def step(
+        self,
+        state: FloatArray,
+        own_ck: FloatArray,
+        own_weight: float,
+        swarm_ck: FloatArray,
+        swarm_weight: float,
+        agents: int,
+        phik: FloatArray,
+    ) -> ControlOutput:
+        inputs = _check_inputs(self.basis, self.n, state, own_ck, own_weight, swarm_ck,
+                               swarm_weight, agents, phik)
+        # The rate at which this agent's own seconds are "owed" to the target, net of what the
+        # others are predicted to add beyond it.
+        share = inputs.phik
+        others = inputs.weight - inputs.own_weight
+        if self.peer_prediction > 0.0 and inputs.agents > 1 and others > 1e-9:
+            rate = (inputs.weight * inputs.swarm - inputs.own_weight * inputs.own) / others
+            share = share - (self.peer_prediction * (inputs.agents - 1)) * (rate - inputs.phik)
+        if self.peer_recent > 0.0:
+            integral = inputs.weight * inputs.swarm - inputs.own_weight * inputs.own
+            prev = self._others_prev
+            if prev is not None and prev[2] == inputs.agents and others - prev[1] > 1e-9:
+                self._others_rate = (integral - prev[0]) / (others - prev[1])
+            elif prev is None or prev[2] != inputs.agents:
+                self._others_rate = None
+            self._others_prev = (integral, others, inputs.agents)
+            if self._others_rate is not None and inputs.agents > 1:
+                share = share - (self.peer_recent * (inputs.agents - 1)) * (
+                    self._others_rate - inputs.phik)
+        return self._kernel.step(inputs, share)
+
+
+def _inverse_weight(R: object, m: int) -> FloatArray:
+    array = np.asarray(R, dtype=np.float64)
+    if array.ndim == 0:
+        array = np.eye(m) * _check_positive("R", float(array))
+    elif array.shape == (m,):
+        if not np.all(np.isfinite(array)) or np.any(array <= 0):
+            raise ValueError(f"R must have positive finite entries, got {array.tolist()}")
+        array = np.diag(array)
+    elif array.shape == (m, m):
+        if not np.all(np.isfinite(array)) or not np.allclose(array, array.T):
+            raise ValueError("R must be a finite symmetric matrix")
+        if np.any(np.linalg.eigvalsh(array) <= 0):
+            raise ValueError("R must be positive definite")
+    else:
+        raise ValueError(
+            f"R must be a number, {m} numbers or an ({m}, {m}) matrix, got shape {array.shape}"
+        )
+    return np.asarray(np.linalg.inv(array))
+
+
+class _Kernel(Protocol):
+    def reset(self) -> None: ...
+
+    def step(self, inputs: _Inputs, share: FloatArray) -> ControlOutput: ...
+
+
+def _fallback_direction(x: float, y: float, lengths: tuple[float, float]) -> tuple[float, float]:
+    """Where to go with no ergodic information at all (no time, no deviation): the centre."""
+    dx, dy = 0.5 * lengths[0] - x, 0.5 * lengths[1] - y
+    norm = math.hypot(dx, dy)
+    return (dx / norm, dy / norm) if norm > 1e-9 else (1.0, 0.0)
+
+
+class _SingleIntegratorKernel:
+    """x = (px, py), u = velocity. The plan lives in the unfolded (mirrored) plane."""
+
+    def __init__(self, owner: ErgodicController, model: SingleIntegrator) -> None:
+        self.o = owner
+        h = owner.horizon
+        self.speed = model.speed
+        self.u = np.zeros((h, 2))
+        self.points = np.empty((h + 1, 2))
+        self.rho = np.empty((h, 2))
+        self.target = np.empty((h, 2))
+        self.norms = np.empty(h)
+        # u = -R^-1 rho, rho = dt * (reverse cumsum of the forcing): one (2, 2) product.
+        self.gain = np.ascontiguousarray(-owner.dt * owner.R_inv.T)
+        self.length = np.array(owner.lengths)
+        self.fresh = True
+
+    def reset(self) -> None:
+        self.u.fill(0.0)
+        self.fresh = True
+
+    def _rollout(self, state: FloatArray) -> FloatArray:
+        pts = self.points
+        pts[0] = state
+        ahead = pts[1:]
+        np.cumsum(self.u, axis=0, out=ahead)
+        ahead *= self.o.dt
+        ahead += state
+        return pts
+
+    def step(self, inputs: _Inputs, share: FloatArray) -> ControlOutput:
+        o = self.o
+        h = o.horizon
+        state = inputs.state
+        u = self.u
+        if not self.fresh:
+            u[:-1] = u[1:]
+        pts = self._rollout(state)
+        g = o._forcing(pts[:h], inputs.deviation, share)
+        if o.barrier_weight > 0.0:
+            g = g + self._barrier(pts[:h])
+        rho = self.rho
+        # Adjoint of x' = u (df/dx = 0): a reverse cumulative sum of the forcing.
+        np.cumsum(g[::-1], axis=0, out=rho[::-1])
+        target = self.target
+        np.matmul(rho, self.gain, out=target)
+        if o.blend < 1.0 and not self.fresh:
+            target *= o.blend
+            target += (1.0 - o.blend) * u
+        norms = self.norms
+        np.hypot(target[:, 0], target[:, 1], out=norms)
+        if bool(np.all(norms > 1e-12)):
+            # Full speed along each planned direction (agents that creep cover badly).
+            np.divide(self.speed, norms, out=norms)
+            np.multiply(target, norms[:, None], out=u)
+        else:
+            # Steps with no information keep the old plan (all of it at t = 0: no deviation).
+            for i in range(h):
+                if norms[i] > 1e-12:
+                    u[i] = target[i] * (self.speed / norms[i])
+        x, y = float(state[0]), float(state[1])
+        ux, uy = float(u[0, 0]), float(u[0, 1])
+        if ux == 0.0 and uy == 0.0:
+            fx, fy = _fallback_direction(x, y, o.lengths)
+            u[:] = (self.speed * fx, self.speed * fy)
+            ux, uy = float(u[0, 0]), float(u[0, 1])
+        ux, uy, flip_x, flip_y = _bounce(x, y, ux, uy, o.dt, o.lengths)
+        # Mirror the rest of the plan with the agent, so it continues the reflected path.
+        if flip_x:
+            u[:, 0] *= -1.0
+        if flip_y:
+            u[:, 1] *= -1.0
+        u[0, 0] = ux
+        u[0, 1] = uy
+        self.fresh = False
+        plan = _fold(self._rollout(state)[1:], self.length)[0]
+        return ControlOutput(np.array((ux, uy)), plan, u.copy())
+
+    def _barrier(self, pts: FloatArray) -> FloatArray:
+        o = self.o
+        folded, sign = _fold(pts, self.length)
+        out = np.zeros_like(pts)
+        for i in range(pts.shape[0]):
+            for axis in range(2):
+                out[i, axis] = sign[i, axis] * _barrier_gradient(
+                    float(folded[i, axis]), o.lengths[axis], o.barrier_band, o.barrier_weight
+                )
+        return out
+
+
+class _DoubleIntegratorKernel:
+    """x = (px, py, vx, vy), u = acceleration; rollout and adjoint on plain floats."""
+
+    def __init__(self, owner: ErgodicController, model: DoubleIntegrator) -> None:
+        self.o = owner
+        self.model = model
+        self.u: list[list[float]] = []
+        self.fresh = True
+        r = owner.R_inv
+        self.r = (float(r[0, 0]), float(r[0, 1]), float(r[1, 0]), float(r[1, 1]))
+        self.reset()
+
+    def reset(self) -> None:
+        self.u = [[0.0, 0.0] for _ in range(self.o.horizon)]
+        self.fresh = True
+
+    def _rollout(self, state: FloatArray) -> list[tuple[float, float, float, float]]:
+        # As DoubleIntegrator.step: velocity clipped to the top speed, trapezoid position.
+        dt = self.o.dt
+        vmax = self.model.speed
+        px, py, vx, vy = (float(s) for s in state)
+        out = [(px, py, vx, vy)]
+        for ax, ay in self.u:
+            nvx, nvy = vx + dt * ax, vy + dt * ay
+            speed = math.hypot(nvx, nvy)
+            if speed > vmax:
+                nvx, nvy = nvx * (vmax / speed), nvy * (vmax / speed)
+            px += 0.5 * dt * (vx + nvx)
+            py += 0.5 * dt * (vy + nvy)
+            vx, vy = nvx, nvy
+            out.append((px, py, vx, vy))
+        return out
+
+    def step(self, inputs: _Inputs, share: FloatArray) -> ControlOutput:
+        o = self.o
+        dt, h = o.dt, o.horizon
+        accel = self.model.accel
+        u = self.u
+        if not self.fresh:
+            u.append(list(u[-1]))
+            del u[0]
+        states = self._rollout(inputs.state)
+        g = o._forcing(np.array(states[:h])[:, :2], inputs.deviation, share).tolist()
+        w, band = o.barrier_weight, o.barrier_band
+        l1, l2 = o.lengths
+        blend = o.blend if not self.fresh else 1.0
+        r00, r01, r10, r11 = self.r
+        # Backward: rho_p' = -forcing, rho_v' = -rho_p (dp/dt = v); u = -R^-1 rho_v.
+        rpx = rpy = rvx = rvy = 0.0
+        for i in range(h - 1, -1, -1):
+            fx, fy = g[i]
+            if w > 0.0:
+                fx += _barrier_gradient(states[i][0], l1, band, w)
+                fy += _barrier_gradient(states[i][1], l2, band, w)
+            rvx += dt * rpx
+            rvy += dt * rpy
+            rpx += dt * fx
+            rpy += dt * fy
+            tx = -(r00 * rvx + r01 * rvy)
+            ty = -(r10 * rvx + r11 * rvy)
+            row = u[i]
+            if blend < 1.0:
+                tx = (1.0 - blend) * row[0] + blend * tx
+                ty = (1.0 - blend) * row[1] + blend * ty
+            norm = math.hypot(tx, ty)
+            if norm > 1e-12:
+                row[0] = accel * tx / norm
+                row[1] = accel * ty / norm
+        if u[0][0] == 0.0 and u[0][1] == 0.0:
+            fx0, fy0 = _fallback_direction(states[0][0], states[0][1], o.lengths)
+            for row in u:
+                row[0], row[1] = accel * fx0, accel * fy0
+        safe = _brake_double_integrator(self.model, inputs.state, u[0][0], u[0][1], dt,
+                                        o.lengths)
+        u[0][0], u[0][1] = safe
+        self.fresh = False
+        plan = np.array(self._rollout(inputs.state)[1:])
+        return ControlOutput(np.array(safe), plan, np.array(u))
+
+
+class _UnicycleKernel:
+    """x = (px, py, theta), u = (v, omega); rollout (exact arcs) and adjoint on plain floats."""
+
+    def __init__(self, owner: ErgodicController, model: Unicycle) -> None:
+        self.o = owner
+        self.model = model
+        self.u: list[list[float]] = []
+        self.fresh = True
+        # h(x)^T rho = (cos rho_x + sin rho_y, rho_theta); the v row is overruled by full speed.
+        r = owner.R_inv
+        self.r10, self.r11 = float(r[1, 0]), float(r[1, 1])
+        self.reset()
+
+    def reset(self) -> None:
+        self.u = [[self.model.speed, 0.0] for _ in range(self.o.horizon)]
+        self.fresh = True
+
+    def _rollout(self, state: FloatArray) -> list[tuple[float, float, float]]:
+        dt = self.o.dt
+        x, y, theta = (float(s) for s in state)
+        out = [(x, y, theta)]
+        for v, omega in self.u:
+            x, y, theta = _unicycle_arc(x, y, theta, v, omega, dt)
+            out.append((x, y, theta))
+        return out
+
+    def step(self, inputs: _Inputs, share: FloatArray) -> ControlOutput:
+        o = self.o
+        dt, h = o.dt, o.horizon
+        model = self.model
+        u = self.u
+        if not self.fresh:
+            u.append(list(u[-1]))
+            del u[0]
+        states = self._rollout(inputs.state)
+        g = o._forcing(np.array(states[:h])[:, :2], inputs.deviation, share).tolist()
+        w, band = o.barrier_weight, o.barrier_band
+        l1, l2 = o.lengths
+        rate = model.turn_rate
+        blend = o.blend if not self.fresh else 1.0
+        rx = ry = rt = 0.0
+        for i in range(h - 1, -1, -1):
+            x, y, theta = states[i]
+            row = u[i]
+            c, s = math.cos(theta), math.sin(theta)
+            # df/dtheta = v (-sin, cos): the heading feels the positional adjoint ahead of it.
+            rt += dt * row[0] * (-s * rx + c * ry)
+            fx, fy = g[i]
+            if w > 0.0:
+                fx += _barrier_gradient(x, l1, band, w)
+                fy += _barrier_gradient(y, l2, band, w)
+            rx += dt * fx
+            ry += dt * fy
+            omega = -(self.r10 * (c * rx + s * ry) + self.r11 * rt)
+            if blend < 1.0:
+                omega = (1.0 - blend) * row[1] + blend * omega
+            row[0] = model.speed
+            row[1] = min(max(omega, -rate), rate)
+        v0, w0 = _safe_unicycle(model, inputs.state, u[0][0], u[0][1], dt, o.lengths)
+        u[0][0], u[0][1] = v0, w0
+        self.fresh = False
+        plan = np.array(self._rollout(inputs.state)[1:])
+        return ControlOutput(np.array((v0, w0)), plan, np.array(u))
+
+
+class _GenericKernel:
+    """Any control-affine model through the `Dynamics` batch methods (slower, but general).
+
+    The exploration coordinates must be the first two state components (as in every model
+    here); walls are kept by the barrier alone.
+    """
+
+    def __init__(self, owner: ErgodicController) -> None:
+        self.o = owner
+        model = owner.dynamics
+        probe = np.arange(1.0, model.state_dim + 1.0)[None, :]
+        if not np.array_equal(np.asarray(model.position(probe)), probe[:, :2]):
+            raise ValueError(f"{model.name}: the first two state components must be the position")
+        self.u = np.zeros((owner.horizon, owner.m))
+        self.fresh = True
+
+    def reset(self) -> None:
+        self.u = np.zeros((self.o.horizon, self.o.m))
+        self.fresh = True
+
+    def _rollout(self, state: FloatArray) -> FloatArray:
+        model, dt = self.o.dynamics, self.o.dt
+        states = np.empty((self.o.horizon + 1, self.o.n))
+        states[0] = state
+        for i in range(self.o.horizon):
+            states[i + 1] = model.step(states[i], self.u[i], dt)
+        return states
+
+    def step(self, inputs: _Inputs, share: FloatArray) -> ControlOutput:
+        o = self.o
+        model, dt, h = o.dynamics, o.dt, o.horizon
+        if not self.fresh:
+            self.u = np.concatenate([self.u[1:], self.u[-1:]])
+        states = self._rollout(inputs.state)
+        forcing = np.zeros((h, o.n))
+        forcing[:, :2] = o._forcing(states[:h, :2], inputs.deviation, share)
+        if o.barrier_weight > 0.0:
+            for i in range(h):
+                for axis in range(2):
+                    forcing[i, axis] += _barrier_gradient(
+                        float(states[i, axis]), o.lengths[axis], o.barrier_band, o.barrier_weight
+                    )
+        jac = model.jacobian(states[:h], self.u)
+        hmat = model.control_matrix(states[:h])
+        rho = np.zeros(o.n)
+        target = np.empty((h, o.m))
+        for i in range(h - 1, -1, -1):
+            rho = rho + dt * (forcing[i] + jac[i].T @ rho)
+            target[i] = -o.R_inv @ (hmat[i].T @ rho)
+        if o.blend < 1.0 and not self.fresh:
+            target = (1.0 - o.blend) * self.u + o.blend * target
+        live = np.linalg.norm(target, axis=1) > 1e-12
+        new = model.full_speed(model.saturate(target), states[:h])
+        self.u = np.where(live[:, None], new, self.u)
+        self.fresh = False
+        control = np.asarray(model.full_speed(self.u[:1], states[:1])[0], dtype=np.float64)
+        self.u[0] = control
+        plan = self._rollout(inputs.state)[1:]
+        return ControlOutput(control.copy(), plan, self.u.copy())
+
+
+# -- SMC ------------------------------------------------------------------------------------
+
+
+class SMCController:
+    """Spectral Multiscale Coverage, swarm form: u = -u_max B / |B|.
+
+    B = sum_k Lambda_k S_k grad F_k(x) with S_k = W (c_k - phi_k) from the swarm's statistics.
+    Other models turn the wanted direction into their controls: the unicycle turns toward it
+    at full forward speed, the double integrator accelerates toward it at full acceleration.
+    Walls: the same mirroring (single integrator), braking (double integrator) and escape
+    circle (unicycle) as the ergodic controller, so the comparison is about the law only.
+    """
+
+    def __init__(self, basis: CosineBasis, dynamics: Dynamics, dt: float) -> None:
+        self.basis = basis
+        self.dynamics = dynamics
+        self.dt = _check_positive("dt", dt)
+        self.lengths = basis.lengths
+        self._lam = basis.weights / basis.norms
+
+    def reset(self) -> None:
+        """SMC keeps no plan."""
+
+    def direction(self, x: float, y: float, deviation: FloatArray) -> tuple[float, float]:
+        wx, wy = self.basis.wave
+        cx, cy = np.cos(x * wx), np.cos(y * wy)
+        a = self._lam * deviation
+        bx = float(-(wx * np.sin(x * wx)) @ a @ cy)
+        by = float(cx @ a @ -(wy * np.sin(y * wy)))
+        norm = math.hypot(bx, by)
+        if norm <= 1e-300:
+            return _fallback_direction(x, y, self.lengths)
+        return -bx / norm, -by / norm
+
+    def step(
+        self,
+        state: FloatArray,
+        own_ck: FloatArray,
+        own_weight: float,
+        swarm_ck: FloatArray,
+        swarm_weight: float,
+        agents: int,
+        phik: FloatArray,
+    ) -> ControlOutput:
+        model = self.dynamics
+        inputs = _check_inputs(self.basis, model.state_dim, state, own_ck, own_weight, swarm_ck,
+                               swarm_weight, agents, phik)
+        s = inputs.state
+        dx, dy = self.direction(float(s[0]), float(s[1]), inputs.deviation)
+        dt = self.dt
+        if type(model) is SingleIntegrator:
+            ux, uy, _, _ = _bounce(float(s[0]), float(s[1]), model.speed * dx, model.speed * dy,
+                                   dt, self.lengths)
+            control = np.array([ux, uy])
+        elif type(model) is DoubleIntegrator:
+            control = np.array(_brake_double_integrator(model, s, model.accel * dx,
+                                                        model.accel * dy, dt, self.lengths))
+        elif type(model) is Unicycle:
+            error = math.atan2(dy, dx) - float(s[2])
+            error = math.atan2(math.sin(error), math.cos(error))
+            omega = min(max(error / dt, -model.turn_rate), model.turn_rate)
+            v, omega = _safe_unicycle(model, s, model.speed, omega, dt, self.lengths)
+            control = np.array([v, omega])
+        else:
+            # A generic model: the wanted planar direction pushed through h(x) at full speed.
+            hmat = model.control_matrix(s[None, :])[0]
+            raw = hmat[:2].T @ np.array([dx, dy])
+            control = model.full_speed(model.saturate(raw[None, :]), s[None, :])[0]
+        plan = model.step(s, control, dt)[None, :]
+        return ControlOutput(control, np.asarray(plan, dtype=np.float64), control[None, :].copy())

@@ -1,0 +1,59 @@
+"""`swarmd`: the daemon's command line (`swarmd run --config FILE`)."""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+EXIT_CONFIG = 78
+
+app = typer.Typer(name="swarmd", help="The swarm daemon: one per robot.", no_args_is_help=True,
+                  add_completion=False, pretty_exceptions_enable=False)
+
+
+@app.callback()
+def _root() -> None:
+    """The swarm daemon: one per robot."""
+
+
+@app.command()
+def run(
+    config: Annotated[Path, typer.Option("--config", "-c", help="The robot's TOML config.")],
+    log_level: Annotated[str, typer.Option(help="debug, info, warning or error.")] = "info",
+) -> None:
+    """Run the daemon until SIGTERM or SIGINT."""
+    from swarmd.config import ConfigError, load_config
+    from swarmd.security import CertificateError
+    from swarmd.store import StoreError
+
+    logging.basicConfig(
+        level=getattr(logging, log_level.upper(), logging.INFO),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+        if os.environ.get("INVOCATION_ID") is None else "%(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    try:
+        daemon_config = load_config(config)
+        from swarmd.daemon import Daemon
+
+        daemon = Daemon(daemon_config)
+    except (ConfigError, StoreError, CertificateError) as err:
+        # 78 (EX_CONFIG): the unit's RestartPreventExitStatus, so systemd does not restart a
+        # daemon in a loop on a config that cannot work.
+        print(f"swarmd: {err}", file=sys.stderr)
+        raise SystemExit(EXIT_CONFIG) from None
+    daemon.install_signal_handlers()
+    raise SystemExit(daemon.run())
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,266 @@
+"""`swarmd` configuration: one TOML file per robot, validated, with environment overrides.
+
+Environment variables override fields: `SWARMD_<FIELD>` for a top-level field and
+`SWARMD_<SECTION>__<FIELD>` for a nested one (e.g. `SWARMD_AGENT=rover2`,
+`SWARMD_LOOP__RATE_HZ=5`, `SWARMD_DATA_DIR=$STATE_DIRECTORY`). Values are read as TOML values
+where they parse (numbers, booleans, arrays, quoted strings), else as plain strings.
+A bad config raises `ConfigError` with one line naming the field and the problem.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from agents.dynamics import Dynamics, make_dynamics
+from agents.roles import DEFAULT_ROLES, Role, roles_from_table
+from swarmd.vehicle.mavlink_config import MavlinkConfig
+from swarmd.workspace import Workspace
+
+Identifier = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
+ENV_PREFIX = "SWARMD_"
+
+
+class ConfigError(ValueError):
+    pass
+
+
+class Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class LoopConfig(Section):
+    rate_hz: float = Field(10.0, gt=0, le=200)
+    ck_publish_hz: float = Field(2.0, gt=0, le=200)
+    state_publish_hz: float = Field(10.0, gt=0, le=200)
+    peer_timeout_s: float = Field(3.0, gt=0)
+    sync_period_s: float = Field(10.0, gt=0)
+
+
+class DynamicsConfig(Section):
+    model: Literal["single_integrator", "double_integrator", "unicycle"] = "unicycle"
+    max_speed_mps: float = Field(1.0, gt=0)
+    max_turn_rate: float = Field(1.5, gt=0, description="rad/s, unicycle")
+    min_speed_mps: float = Field(0.0, description="< 0 lets a unicycle reverse")
+    max_accel_mps2: float = Field(1.0, gt=0, description="double integrator")
+
+    def build(self, workspace: Workspace) -> Dynamics:
+        speed = workspace.speed_to_units(self.max_speed_mps)
+        if self.model == "unicycle":
+            return make_dynamics("unicycle", speed=speed, turn_rate=self.max_turn_rate,
+                                 min_speed=workspace.speed_to_units(self.min_speed_mps))
+        if self.model == "double_integrator":
+            return make_dynamics("double_integrator", speed=speed,
+                                 accel=workspace.speed_to_units(self.max_accel_mps2))
+        return make_dynamics("single_integrator", speed=speed)
+
+
+class WorkspaceConfig(Section):
+    """Either a local rectangle in metres, or a WGS84 box (south-west and north-east corners)."""
+
+    width_m: float | None = Field(None, gt=0)
+    height_m: float | None = Field(None, gt=0)
+    sw_lat: float | None = Field(None, ge=-90, le=90)
+    sw_lon: float | None = Field(None, ge=-180, le=180)
+    ne_lat: float | None = Field(None, ge=-90, le=90)
+    ne_lon: float | None = Field(None, ge=-180, le=180)
+
+    @model_validator(mode="after")
+    def _one_form(self) -> WorkspaceConfig:
+        local = self.width_m is not None or self.height_m is not None
+        corners = [self.sw_lat, self.sw_lon, self.ne_lat, self.ne_lon]
+        geo = any(v is not None for v in corners)
+        if local and geo:
+            raise ValueError("give either width_m/height_m or the sw_/ne_ corners, not both")
+        if geo and any(v is None for v in corners):
+            raise ValueError("a WGS84 workspace needs sw_lat, sw_lon, ne_lat and ne_lon")
+        if local and (self.width_m is None or self.height_m is None):
+            raise ValueError("a local workspace needs both width_m and height_m")
+        if geo:
+            assert self.sw_lat is not None and self.ne_lat is not None
+            assert self.sw_lon is not None and self.ne_lon is not None
+            if not (self.sw_lat < self.ne_lat and self.sw_lon < self.ne_lon):
+                raise ValueError("the south-west corner must lie south and west of the north-east")
+        return self
+
+    @property
+    def is_geographic(self) -> bool:
+        return self.sw_lat is not None
+
+    def build(self) -> tuple[Workspace, Any]:
+        """(Workspace, GeoFrame or None)."""
+        if self.is_geographic:
+            from swarmd.geodesy import workspace_from_corners
+
+            assert self.sw_lat is not None and self.sw_lon is not None
+            assert self.ne_lat is not None and self.ne_lon is not None
+            frame, workspace = workspace_from_corners(self.sw_lat, self.sw_lon, self.ne_lat,
+                                                      self.ne_lon)
+            return workspace, frame
+        return Workspace(self.width_m or 20.0, self.height_m or 20.0), None
+
+
+class TlsConfig(Section):
+    ca: Path
+    cert: Path
+    key: Path
+
+
+class AclConfig(Section):
+    """Who may do what: Zenoh access control generated from the swarm's identities (CNs)."""
+
+    robots: tuple[Identifier, ...] = ()
+    operators: tuple[Identifier, ...] = ()
+    routers: tuple[Identifier, ...] = ()
+
+
+class ZenohConfig(Section):
+    mode: Literal["peer", "client"] = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    multicast: bool = False
+    multicast_interface: str = "auto"
+    gossip: bool = True
+    lease_ms: int = Field(1000, ge=100, le=60000)
+    keep_alive: int = Field(4, ge=1, le=16)
+    config_file: Path | None = None
+    tls: TlsConfig | None = None
+    acl: AclConfig | None = None
+
+    @model_validator(mode="after")
+    def _acl_needs_tls(self) -> ZenohConfig:
+        if self.acl is not None and self.tls is None:
+            raise ValueError("[zenoh.acl] needs [zenoh.tls]: identities come from certificates")
+        return self
+
+
+class SimVehicleConfig(Section):
+    start_m: tuple[float, float] | None = None
+    heading: float = 0.0
+
+
+class VehicleConfig(Section):
+    backend: Literal["sim", "mavlink"] = "sim"
+    sim: SimVehicleConfig = SimVehicleConfig()
+    mavlink: MavlinkConfig | None = None
+
+    @model_validator(mode="after")
+    def _mavlink_needs_section(self) -> VehicleConfig:
+        if self.backend == "mavlink" and self.mavlink is None:
+            raise ValueError("backend 'mavlink' needs a [vehicle.mavlink] section")
+        return self
+
+
+class RecordConfig(Section):
+    enabled: bool = True
+    max_bytes: int = Field(64 * 1024 * 1024, ge=1024 * 1024)
+    keep: int = Field(8, ge=1)
+
+
+class DaemonConfig(Section):
+    swarm: Identifier
+    agent: Identifier
+    role: Identifier = "explorer"
+    data_dir: Path = Path("./swarmd-data")
+    controller: Literal["ergodic", "smc"] = "ergodic"
+    k: int = Field(10, ge=1, le=32)
+    memory_s: float | None = Field(60.0, gt=0)
+    roles: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    loop: LoopConfig = LoopConfig()
+    dynamics: DynamicsConfig = DynamicsConfig()
+    workspace: WorkspaceConfig = WorkspaceConfig(width_m=20.0, height_m=20.0)
+    zenoh: ZenohConfig = ZenohConfig()
+    vehicle: VehicleConfig = VehicleConfig()
+    record: RecordConfig = RecordConfig()
+
+    @model_validator(mode="after")
+    def _role_known(self) -> DaemonConfig:
+        table = self.role_table()
+        if self.role not in table:
+            raise ValueError(f"role {self.role!r} is not in the role table {sorted(table)}")
+        return self
+
+    def role_table(self) -> dict[str, Role]:
+        table = dict(DEFAULT_ROLES)
+        table.update(roles_from_table(self.roles))
+        return table
+
+
+def _env_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_env(data: dict[str, Any], environ: Mapping[str, str]) -> dict[str, Any]:
+    """Overlay `SWARMD_A__B=value` variables onto the parsed TOML tree (returns a copy)."""
+    out: dict[str, Any] = _deep_copy(data)
+    for name in sorted(environ):
+        if not name.startswith(ENV_PREFIX) or name in ("SWARMD_CONFIG",):
+            continue
+        path = [p.lower() for p in name[len(ENV_PREFIX):].split("__") if p]
+        if not path:
+            continue
+        node = out
+        for part in path[:-1]:
+            child = node.get(part)
+            if not isinstance(child, dict):
+                child = node[part] = {}
+            node = child
+        node[path[-1]] = _env_value(environ[name])
+    return out
+
+
+def _deep_copy(data: dict[str, Any]) -> dict[str, Any]:
+    return {k: _deep_copy(v) if isinstance(v, dict) else v for k, v in data.items()}
+
+
+def _first_error(err: ValidationError) -> str:
+    first = err.errors()[0]
+    where = ".".join(str(p) for p in first["loc"]) or "config"
+    message = first["msg"].removeprefix("Value error, ")
+    if first["type"] == "extra_forbidden":
+        message = "unknown field"
+    return f"{where}: {message}"
+
+
+def parse_config(data: dict[str, Any], environ: Mapping[str, str] | None = None,
+                 source: str = "config") -> DaemonConfig:
+    merged = apply_env(data, os.environ if environ is None else environ)
+    try:
+        config = DaemonConfig.model_validate(merged)
+    except ValidationError as err:
+        raise ConfigError(f"{source}: {_first_error(err)}") from None
+    try:
+        workspace, _ = config.workspace.build()
+        config.dynamics.build(workspace)
+        if config.loop.ck_publish_hz > config.loop.rate_hz:
+            raise ValueError("loop.ck_publish_hz cannot exceed loop.rate_hz")
+        if config.vehicle.sim.start_m is not None:
+            start = config.vehicle.sim.start_m
+            if not all(math.isfinite(v) for v in start) or not workspace.contains(
+                workspace.to_units(start)
+            ):
+                raise ValueError(f"vehicle.sim.start_m {start} lies outside the workspace")
+    except ValueError as err:
+        raise ConfigError(f"{source}: {err}") from None
+    return config
+
+
+def load_config(path: Path, environ: Mapping[str, str] | None = None) -> DaemonConfig:
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ConfigError(f"cannot read config {path}: {err.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}") from None
+    return parse_config(data, environ, source=str(path))

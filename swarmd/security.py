@@ -1,0 +1,555 @@
+"""Swarm PKI and the Zenoh security configuration built on it.
+
+One swarm CA (ECDSA P-256) signs a certificate per robot and per operator. The certificate's
+CN is the identity Zenoh's access control sees (`cert_common_names`); the kind (robot,
+operator, router) is recorded twice — as the subject OU and as a `urn:swarmd:<kind>:<name>`
+URI SAN — so a tool can tell them apart even though the ACL only matches on CN. Because the
+ACL matches on CN alone, a name must never be issued as two kinds: `tools.keys` refuses that,
+and `access_control_config` refuses overlapping lists.
+
+Zenoh's ACL applies only on the node that carries it, on messages crossing its links; every
+robot (and any router) must therefore load the same `access_control` section. Traffic from a
+node's own session never crosses a link and is not filtered there.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import re
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, cast
+
+from cryptography import x509
+from cryptography.exceptions import InvalidSignature
+from cryptography.hazmat.primitives import hashes, serialization
+from cryptography.hazmat.primitives.asymmetric import ec
+from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+__all__ = [
+    "ACL_MESSAGES",
+    "IDENTITY_KINDS",
+    "NAME_PATTERN",
+    "CertInfo",
+    "CertificateError",
+    "IdentityKind",
+    "IssuedKey",
+    "access_control_config",
+    "check_certificate",
+    "deep_merge",
+    "generate_ca",
+    "identity_kind",
+    "issue_certificate",
+    "tls_config",
+    "validate_name",
+]
+
+IdentityKind = Literal["robot", "operator", "router"]
+IDENTITY_KINDS: tuple[IdentityKind, ...] = ("robot", "operator", "router")
+
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+# Every message kind Zenoh 1.10's ACL accepts (anything else fails config parsing).
+ACL_MESSAGES: tuple[str, ...] = (
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+)
+
+_SAN_PREFIX = "urn:swarmd:"
+_ORG = "swarmd"
+# A robot's clock may lag after a cold boot (no RTC battery, fake-hwclock): a certificate
+# that starts "now" would be refused as not yet valid until NTP catches up.
+_BACKDATE = dt.timedelta(days=1)
+
+
+class CertificateError(ValueError):
+    """A certificate that must not be used; the message is one line, fit for a log."""
+
+
+@dataclass(frozen=True)
+class IssuedKey:
+    key_pem: bytes
+    cert_pem: bytes
+
+
+@dataclass(frozen=True)
+class CertInfo:
+    common_name: str
+    kind: IdentityKind
+    not_before: dt.datetime
+    not_after: dt.datetime
+    fingerprint_sha256: str
+
+
+def validate_name(name: str, what: str = "name") -> str:
+    if not NAME_PATTERN.fullmatch(name):
+        raise ValueError(
+            f"bad {what} {name!r}: use 1-64 letters, digits, '_', '.', '-', "
+            "starting with a letter or digit"
+        )
+    return name
+
+
+# --- issuing ---------------------------------------------------------------------------
+
+
+def _new_key() -> ec.EllipticCurvePrivateKey:
+    return ec.generate_private_key(ec.SECP256R1())
+
+
+def _key_pem(key: ec.EllipticCurvePrivateKey) -> bytes:
+    # PKCS#8: what rustls (Zenoh's TLS) reads without surprises.
+    return key.private_bytes(
+        serialization.Encoding.PEM,
+        serialization.PrivateFormat.PKCS8,
+        serialization.NoEncryption(),
+    )
+
+
+def _utcnow() -> dt.datetime:
+    return dt.datetime.now(dt.UTC)
+
+
+def _validity(
+    days: int,
+    now: dt.datetime | None,
+    not_before: dt.datetime | None,
+    not_after: dt.datetime | None,
+) -> tuple[dt.datetime, dt.datetime]:
+    if days < 1:
+        raise ValueError(f"validity must be at least 1 day, got {days}")
+    now = now or _utcnow()
+    start = not_before or now - _BACKDATE
+    end = not_after or now + dt.timedelta(days=days)
+    if end <= start:
+        raise ValueError("certificate would end before it starts")
+    return start, end
+
+
+def generate_ca(
+    common_name: str = "swarmd CA", *, days: int = 3650, now: dt.datetime | None = None
+) -> IssuedKey:
+    key = _new_key()
+    start, end = _validity(days, now, None, None)
+    name = x509.Name(
+        [
+            x509.NameAttribute(NameOID.ORGANIZATION_NAME, _ORG),
+            x509.NameAttribute(NameOID.COMMON_NAME, common_name),
+        ]
+    )
+    ski = x509.SubjectKeyIdentifier.from_public_key(key.public_key())
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(name)
+        .issuer_name(name)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(start)
+        .not_valid_after(end)
+        # path_length=0: the swarm CA signs leaves only, never a sub-CA.
+        .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=True,
+                content_commitment=False,
+                key_encipherment=False,
+                data_encipherment=False,
+                key_agreement=False,
+                key_cert_sign=True,
+                crl_sign=True,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
+        .add_extension(ski, critical=False)
+        .sign(key, hashes.SHA256())
+    )
+    return IssuedKey(_key_pem(key), cert.public_bytes(serialization.Encoding.PEM))
+
+
+def issue_certificate(
+    ca: IssuedKey,
+    name: str,
+    kind: IdentityKind,
+    *,
+    days: int = 365,
+    now: dt.datetime | None = None,
+    not_before: dt.datetime | None = None,
+    not_after: dt.datetime | None = None,
+) -> IssuedKey:
+    """A leaf certificate for `name`, usable both to listen and to connect (peer mode)."""
+    validate_name(name)
+    if kind not in IDENTITY_KINDS:
+        raise ValueError(f"unknown identity kind {kind!r}")
+    ca_cert = x509.load_pem_x509_certificate(ca.cert_pem)
+    ca_key = serialization.load_pem_private_key(ca.key_pem, password=None)
+    if not isinstance(ca_key, ec.EllipticCurvePrivateKey):
+        raise ValueError("the CA key is not an EC key")
+    start, end = _validity(days, now, not_before, not_after)
+    key = _new_key()
+    subject = x509.Name(
+        [
+            x509.NameAttribute(NameOID.ORGANIZATION_NAME, _ORG),
+            x509.NameAttribute(NameOID.ORGANIZATIONAL_UNIT_NAME, kind),
+            x509.NameAttribute(NameOID.COMMON_NAME, name),
+        ]
+    )
+    ca_ski = ca_cert.extensions.get_extension_for_class(x509.SubjectKeyIdentifier).value
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(subject)
+        .issuer_name(ca_cert.subject)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(start)
+        .not_valid_after(end)
+        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=True,
+                content_commitment=False,
+                key_encipherment=False,
+                data_encipherment=False,
+                key_agreement=False,
+                key_cert_sign=False,
+                crl_sign=False,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
+        # Every peer both accepts (server) and dials (client) TLS links.
+        .add_extension(
+            x509.ExtendedKeyUsage(
+                [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
+            ),
+            critical=False,
+        )
+        .add_extension(
+            x509.SubjectAlternativeName(
+                [x509.UniformResourceIdentifier(f"{_SAN_PREFIX}{kind}:{name}")]
+            ),
+            critical=False,
+        )
+        .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
+        .add_extension(
+            x509.AuthorityKeyIdentifier.from_issuer_subject_key_identifier(ca_ski), critical=False
+        )
+        .sign(ca_key, hashes.SHA256())
+    )
+    return IssuedKey(_key_pem(key), cert.public_bytes(serialization.Encoding.PEM))
+
+
+# --- checking --------------------------------------------------------------------------
+
+PemSource = bytes | str | Path
+
+
+def _read_pem(source: PemSource) -> tuple[bytes, str]:
+    """(PEM bytes, a label for messages). A str holding PEM text is taken as PEM."""
+    if isinstance(source, bytes):
+        return source, "certificate"
+    if isinstance(source, str) and "-----BEGIN" in source:
+        return source.encode(), "certificate"
+    path = Path(source)
+    try:
+        return path.read_bytes(), str(path)
+    except OSError as exc:
+        raise CertificateError(f"cannot read {path}: {exc.strerror or exc}") from exc
+
+
+def _load_cert(source: PemSource) -> tuple[x509.Certificate, str]:
+    data, label = _read_pem(source)
+    try:
+        return x509.load_pem_x509_certificate(data), label
+    except ValueError as exc:
+        raise CertificateError(f"{label} is not a PEM certificate") from exc
+
+
+def _cn(cert: x509.Certificate) -> str:
+    attrs = cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)
+    return str(attrs[0].value) if attrs else ""
+
+
+def identity_kind(cert_pem: PemSource) -> IdentityKind:
+    """The kind ("robot", "operator", "router") from the OU and the URI SAN, which must agree."""
+    cert, label = _load_cert(cert_pem)
+    kinds: set[str] = {
+        str(a.value) for a in cert.subject.get_attributes_for_oid(NameOID.ORGANIZATIONAL_UNIT_NAME)
+    }
+    try:
+        san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    except x509.ExtensionNotFound:
+        san = None
+    if san is not None:
+        for uri in san.get_values_for_type(x509.UniformResourceIdentifier):
+            if uri.startswith(_SAN_PREFIX):
+                kinds.add(uri[len(_SAN_PREFIX) :].split(":", 1)[0])
+    known = kinds & set(IDENTITY_KINDS)
+    if len(known) != 1 or kinds - known:
+        found = ", ".join(sorted(kinds)) or "none"
+        raise CertificateError(f"{label} has no single swarmd identity kind (found: {found})")
+    return cast(IdentityKind, known.pop())
+
+
+def _fmt(t: dt.datetime) -> str:
+    return t.astimezone(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def check_certificate(
+    cert: PemSource,
+    ca: PemSource,
+    now: dt.datetime | None = None,
+    *,
+    key: PemSource | None = None,
+    expect_name: str | None = None,
+    expect_kind: IdentityKind | None = None,
+) -> CertInfo:
+    """Validate a member certificate before opening Zenoh; raise CertificateError (one line).
+
+    Zenoh reports none of these problems: with a bad certificate `open()` still succeeds and
+    the node just never sees a peer. Checking at start turns that silence into a clear exit.
+    """
+    now = now or _utcnow()
+    if now.tzinfo is None:
+        now = now.replace(tzinfo=dt.UTC)
+    leaf, label = _load_cert(cert)
+    ca_cert, ca_label = _load_cert(ca)
+
+    try:
+        bc = ca_cert.extensions.get_extension_for_class(x509.BasicConstraints).value
+        is_ca = bc.ca
+    except x509.ExtensionNotFound:
+        is_ca = False
+    if not is_ca:
+        raise CertificateError(f"{ca_label} is not a CA certificate")
+    if now > ca_cert.not_valid_after_utc:
+        raise CertificateError(
+            f"CA certificate {ca_label} expired {_fmt(ca_cert.not_valid_after_utc)}"
+            f" (now {_fmt(now)})"
+        )
+    try:
+        leaf.verify_directly_issued_by(ca_cert)
+    except (ValueError, TypeError, InvalidSignature) as exc:
+        raise CertificateError(f"{label} is not signed by the swarm CA {ca_label}") from exc
+
+    if now > leaf.not_valid_after_utc:
+        raise CertificateError(
+            f"certificate {label} (CN={_cn(leaf)}) expired {_fmt(leaf.not_valid_after_utc)}"
+            f" (now {_fmt(now)})"
+        )
+    if now < leaf.not_valid_before_utc:
+        raise CertificateError(
+            f"certificate {label} (CN={_cn(leaf)}) is not valid before"
+            f" {_fmt(leaf.not_valid_before_utc)} (now {_fmt(now)}; is the clock set?)"
+        )
+    kind = identity_kind(leaf.public_bytes(serialization.Encoding.PEM))
+    cn = _cn(leaf)
+    if expect_name is not None and cn != expect_name:
+        raise CertificateError(f"certificate {label} is for {cn!r}, expected {expect_name!r}")
+    if expect_kind is not None and kind != expect_kind:
+        raise CertificateError(
+            f"certificate {label} is a {kind} certificate, expected {expect_kind}"
+        )
+    if key is not None:
+        key_data, key_label = _read_pem(key)
+        try:
+            private = serialization.load_pem_private_key(key_data, password=None)
+        except (ValueError, TypeError) as exc:
+            raise CertificateError(f"{key_label} is not an unencrypted PEM private key") from exc
+        spki = serialization.PublicFormat.SubjectPublicKeyInfo
+        if private.public_key().public_bytes(
+            serialization.Encoding.DER, spki
+        ) != leaf.public_key().public_bytes(serialization.Encoding.DER, spki):
+            raise CertificateError(f"{key_label} does not belong to certificate {label}")
+    return CertInfo(
+        common_name=cn,
+        kind=kind,
+        not_before=leaf.not_valid_before_utc,
+        not_after=leaf.not_valid_after_utc,
+        fingerprint_sha256=leaf.fingerprint(hashes.SHA256()).hex(),
+    )
+
+
+# --- Zenoh configuration ---------------------------------------------------------------
+
+
+def tls_config(ca: str | Path, cert: str | Path, key: str | Path) -> dict[str, Any]:
+    """Config fragment (rooted at the config's top) for mutual TLS in peer or router mode.
+
+    Paths are made absolute because Zenoh resolves them against the working directory, which
+    under systemd is `/`. Listen/connect endpoints must then be `tls/...`.
+    """
+    paths = {}
+    for what, p in (("CA certificate", ca), ("certificate", cert), ("private key", key)):
+        path = Path(p).expanduser().absolute()
+        if not path.is_file():
+            raise FileNotFoundError(f"{what} {path} does not exist")
+        paths[what] = str(path)
+    return {
+        "transport": {
+            "link": {
+                # Only TLS links: a plain tcp/ endpoint would bypass the certificates.
+                "protocols": ["tls"],
+                "tls": {
+                    "root_ca_certificate": paths["CA certificate"],
+                    "listen_certificate": paths["certificate"],
+                    "listen_private_key": paths["private key"],
+                    "connect_certificate": paths["certificate"],
+                    "connect_private_key": paths["private key"],
+                    "enable_mtls": True,
+                    # Peers are dialled by IP and robots change addresses; identity comes
+                    # from the CA signature and the CN, not from the host name.
+                    "verify_name_on_connect": False,
+                    # Drop a live link when the peer's certificate expires, not only at the
+                    # next handshake.
+                    "close_link_on_expiration": True,
+                },
+            }
+        }
+    }
+
+
+def _swarm_key(swarm: str, *chunks: str) -> str:
+    return "/".join(("swarm", swarm, *chunks))
+
+
+def access_control_config(
+    swarm: str,
+    robots: Iterable[str],
+    operators: Iterable[str],
+    routers: Iterable[str] = (),
+) -> dict[str, Any]:
+    """Zenoh `access_control` section (default deny) for one swarm; place it at the root.
+
+    Key space (`S` = swarm, `R` = a robot, `O` = an operator):
+      swarm/S/agent/R/**   robot R's own state, queryables and replies
+      swarm/S/alive/R      robot R's liveliness token (and last-will puts)
+      swarm/S/event/**     events: any member may put, robots may serve queries on them
+      swarm/S/cmd/O[/**]   commands from operator O; robots must never be able to put these
+      swarm/S/ctl/**       operator control
+    Everyone may subscribe to and query the whole swarm. Routers are trusted relays: they
+    forward other members' traffic under their own CN, so the per-member checks happen on
+    the router (which must carry this same section) and a member allows a router everything
+    in the swarm. Egress is open to members: what leaves a node was put by its own session
+    or, on a router, already passed ingress.
+    """
+    validate_name(swarm, "swarm name")
+    robot_names = [validate_name(n, "robot name") for n in robots]
+    operator_names = [validate_name(n, "operator name") for n in operators]
+    router_names = [validate_name(n, "router name") for n in routers]
+    everyone = [*robot_names, *operator_names, *router_names]
+    duplicates = sorted({n for n in everyone if everyone.count(n) > 1})
+    if duplicates:
+        # The ACL can only match the CN, so one name in two roles would get both.
+        raise ValueError(f"names used more than once across roles: {', '.join(duplicates)}")
+
+    everything = [_swarm_key(swarm, "**")]
+    events = [_swarm_key(swarm, "event", "**")]
+    read = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
+
+    rules: list[dict[str, Any]] = []
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+
+    def rule(rule_id: str, flows: list[str], messages: list[str], keys: list[str]) -> str:
+        rules.append(
+            {
+                "id": rule_id,
+                "permission": "allow",
+                "flows": flows,
+                "messages": messages,
+                "key_exprs": keys,
+            }
+        )
+        return rule_id
+
+    def subject(kind: str, name: str) -> str:
+        subject_id = f"{kind}:{name}"
+        subjects.append({"id": subject_id, "cert_common_names": [name]})
+        return subject_id
+
+    if not everyone:
+        return {"enabled": True, "default_permission": "deny"}
+
+    shared = [
+        rule("egress-all", ["egress"], list(ACL_MESSAGES), everything),
+        rule("read-swarm", ["ingress"], read, everything),
+        rule("put-events", ["ingress"], ["put"], events),
+    ]
+    # Late joiners catch up by querying the event and command spaces, and every robot answers
+    # from its store: replies carry keys under event/** and cmd/**. A robot may serve a
+    # command it stored, never put one (operators alone put on cmd/<operator>).
+    robot_events = rule(
+        "robot-serve-store",
+        ["ingress"],
+        ["declare_queryable", "reply"],
+        [*events, _swarm_key(swarm, "cmd", "**")],
+    )
+
+    for name in robot_names:
+        own = [_swarm_key(swarm, "agent", name, "**")]
+        alive = [_swarm_key(swarm, "alive", name)]
+        own_rule = rule(
+            f"robot-own:{name}",
+            ["ingress"],
+            ["put", "delete", "declare_queryable", "reply", "liveliness_token"],
+            [*own, *alive, _swarm_key(swarm, "ctl", name)],
+        )
+        policies.append(
+            {
+                "id": f"robot:{name}",
+                "subjects": [subject("robot", name)],
+                "rules": [*shared, robot_events, own_rule],
+            }
+        )
+
+    for name in operator_names:
+        cmd = [_swarm_key(swarm, "cmd", name), _swarm_key(swarm, "cmd", name, "**")]
+        ctl = [_swarm_key(swarm, "ctl", "**")]
+        op_rule = rule(f"operator-cmd:{name}", ["ingress"], ["put"], cmd + ctl)
+        policies.append(
+            {
+                "id": f"operator:{name}",
+                "subjects": [subject("operator", name)],
+                "rules": [*shared, op_rule],
+            }
+        )
+
+    if router_names:
+        relay = rule("router-relay", ["ingress"], list(ACL_MESSAGES), everything)
+        policies.append(
+            {
+                "id": "routers",
+                "subjects": [subject("router", n) for n in router_names],
+                "rules": [shared[0], relay],
+            }
+        )
+
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
+def deep_merge(base: Mapping[str, Any], fragment: Mapping[str, Any]) -> dict[str, Any]:
+    """`base` updated with `fragment`, nested dicts merged, everything else replaced."""
+    out: dict[str, Any] = dict(base)
+    for k, v in fragment.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out

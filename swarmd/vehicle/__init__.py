@@ -1,0 +1,1 @@
+"""Vehicle drivers behind one interface: `sim` (in-process kinematics) and `mavlink` (ArduRover)."""

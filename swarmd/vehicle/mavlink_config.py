@@ -1,0 +1,86 @@
+"""Configuration of the MAVLink (ArduRover) driver."""
+
+from __future__ import annotations
+
+import re
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+_NET = re.compile(r"^(udpin|udpout|tcp):(?P<host>[^:\s]+):(?P<port>\d{1,5})$")
+
+
+def parse_connection(connection: str) -> tuple[str, str, int] | None:
+    """(kind, host, port) of a network connection string, or None for a serial device."""
+    m = _NET.match(connection)
+    if m is None:
+        return None
+    return connection.split(":", 1)[0], m.group("host"), int(m.group("port"))
+
+
+class MavlinkConfig(BaseModel):
+    """How one daemon talks to its rover's autopilot.
+
+    `connection` takes pymavlink's spellings: `udpin:HOST:PORT` (listen, answer whoever sent
+    last), `udpout:HOST:PORT` (send there, hear the replies), `tcp:HOST:PORT` (connect), or a
+    serial device path (`/dev/ttyACM0`) at `baud`.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    connection: str = "udpin:127.0.0.1:14550"
+    baud: int = Field(default=115200, gt=0)
+    # 245 is clear of GCSs (255, 254 conventionally) and of autopilots (1..).
+    source_system: int = Field(default=245, ge=1, le=255)
+    # MAV_COMP_ID_ONBOARD_COMPUTER.
+    source_component: int = Field(default=191, ge=1, le=255)
+    # None: the first autopilot heard (an autopilot HEARTBEAT, not a GCS, gimbal or companion).
+    target_system: int | None = Field(default=None, ge=1, le=255)
+    allow_arm: bool = False
+    allow_mode_change: bool = True
+    resume_policy: Literal["operator", "auto"] = "operator"
+    command_mode: Literal["velocity", "position"] = "velocity"
+    telemetry_hz: float = Field(default=5.0, gt=0.0, le=50.0)
+    link_timeout_s: float = Field(default=2.0, gt=0.0)
+    heartbeat_hz: float = Field(default=1.0, gt=0.0, le=10.0)
+    # What our HEARTBEAT says we are. A GCS type matters only where the autopilot's GCS
+    # failsafe watches this sysid (SYSID_MYGCS / MAV_GCS_SYSID): it keys on the sysid.
+    heartbeat_type: Literal["onboard_controller", "gcs"] = "onboard_controller"
+    stop_action: Literal["hold", "zero_velocity"] = "hold"
+
+    # start(): how long to wait for the autopilot's HEARTBEAT (then TimeoutError), and then for
+    # GUIDED + armed + a usable position (then start returns and the driver keeps trying).
+    connect_timeout_s: float = Field(default=10.0, gt=0.0)
+    ready_timeout_s: float = Field(default=40.0, ge=0.0)
+    # COMMAND_LONG: wait this long for COMMAND_ACK, send at most this many times.
+    command_timeout_s: float = Field(default=1.0, gt=0.0)
+    command_attempts: int = Field(default=3, ge=1, le=10)
+    # Velocity targets: a target that would leave the workspace within this horizon is cut
+    # (the control loop's step: it sends a fresh one every tick).
+    boundary_horizon_s: float = Field(default=0.1, gt=0.0)
+    # Position mode: aim at the point of path_en this far ahead; path_en holds one point per
+    # path_step_s. A new target goes out only when it moved more than position_resend_m, or
+    # after position_refresh_s (a lost UDP datagram would otherwise leave a stale target).
+    position_lookahead_s: float = Field(default=1.0, gt=0.0)
+    path_step_s: float = Field(default=0.1, gt=0.0)
+    position_resend_m: float = Field(default=0.5, ge=0.0)
+    position_refresh_s: float = Field(default=2.0, gt=0.0)
+
+    @field_validator("connection")
+    @classmethod
+    def _check_connection(cls, value: str) -> str:
+        value = value.strip()
+        parsed = parse_connection(value)
+        if parsed is not None:
+            if not 0 < parsed[2] < 65536:
+                raise ValueError(f"connection port must be 1..65535, got {value!r}")
+            return value
+        if value.startswith(("udpin:", "udpout:", "udp:", "tcp:", "tcpin:")):
+            raise ValueError(
+                f"connection {value!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, "
+                "tcp:HOST:PORT or a serial device path"
+            )
+        # by-path serial names contain colons, so only paths outside /dev-like trees are refused.
+        if not value or (":" in value and not value.startswith("/")):
+            raise ValueError(f"connection {value!r} is neither HOST:PORT form nor a device path")
+        return value

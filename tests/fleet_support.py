@@ -1,0 +1,149 @@
+"""Shared test support: a fleet of real daemons on loopback and an observer session."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from protocol import codec, keys
+from protocol.models import AgentState
+from tools.fleet import DaemonProcess, dump_toml, free_ports, mesh_zenoh
+
+
+def base_config(
+    swarm: str, agent: str, data_dir: Path, port: int, peers: list[int], **overrides: Any
+) -> dict[str, Any]:
+    config: dict[str, Any] = {
+        "swarm": swarm,
+        "agent": agent,
+        "data_dir": str(data_dir),
+        "loop": {"rate_hz": 10.0, "ck_publish_hz": 2.0, "peer_timeout_s": 3.0},
+        "dynamics": {"model": "single_integrator", "max_speed_mps": 2.0},
+        "workspace": {"width_m": 20.0, "height_m": 20.0},
+        "zenoh": mesh_zenoh(port, peers),
+    }
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(config.get(key), dict):
+            config[key] = {**config[key], **value}
+        else:
+            config[key] = value
+    return config
+
+
+class Fleet:
+    """N daemons in one swarm, each listening on its own loopback port, dialling all others."""
+
+    def __init__(
+        self,
+        root: Path,
+        swarm: str,
+        agents: list[str],
+        overrides: dict[str, dict[str, Any]] | None = None,
+    ) -> None:
+        self.root = root
+        self.swarm = swarm
+        self.ports = dict(zip(agents, free_ports(len(agents)), strict=True))
+        self.daemons: dict[str, DaemonProcess] = {}
+        for agent in agents:
+            self.add(agent, **(overrides or {}).get(agent, {}))
+
+    def add(self, agent: str, port: int | None = None, **overrides: Any) -> DaemonProcess:
+        if port is None:
+            port = self.ports.get(agent) or free_ports(1)[0]
+        self.ports[agent] = port
+        others = [p for a, p in self.ports.items() if a != agent]
+        config = base_config(
+            self.swarm, agent, self.root / f"{agent}-data", port, others, **overrides
+        )
+        path = self.root / f"{agent}.toml"
+        path.write_text(dump_toml(config))
+        daemon = DaemonProcess(agent, path, self.root / f"{agent}.log")
+        self.daemons[agent] = daemon
+        return daemon
+
+    @property
+    def endpoints(self) -> list[str]:
+        return [f"tcp/127.0.0.1:{p}" for p in self.ports.values()]
+
+    def start(self, *agents: str) -> None:
+        for agent in agents or tuple(self.daemons):
+            self.daemons[agent].start()
+
+    def stop_all(self) -> dict[str, int | None]:
+        return {a: d.terminate() for a, d in self.daemons.items()}
+
+    def logs(self) -> str:
+        return "\n".join(f"--- {a}\n{d.log_text()[-3000:]}" for a, d in self.daemons.items())
+
+
+class Observer:
+    """A Zenoh session in the test process that hears every agent's state."""
+
+    def __init__(self, swarm: str, endpoints: list[str]) -> None:
+        config = {
+            "mode": "peer",
+            "listen": {"endpoints": ["tcp/127.0.0.1:0"]},
+            "connect": {"endpoints": endpoints},
+            "scouting": {"multicast": {"enabled": False}},
+            "transport": {"link": {"tx": {"lease": 1000, "keep_alive": 4}}},
+        }
+        self.swarm = swarm
+        self.session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+        self.subscriber = self.session.declare_subscriber(
+            keys.all_state(swarm), zenoh.handlers.RingChannel(8192)
+        )
+        self.states: dict[str, AgentState] = {}
+        self.received: dict[str, float] = {}
+        self.bad_states = 0
+
+    def pump(self) -> None:
+        while True:
+            sample = self.subscriber.try_recv()
+            if sample is None:
+                return
+            try:
+                state = codec.decode(sample.payload.to_bytes(), AgentState)
+            except codec.DecodeError:
+                self.bad_states += 1  # the hostile-input tests put garbage on state keys too
+                continue
+            self.states[state.agent] = state
+            self.received[state.agent] = time.monotonic()
+
+    def fresh(self, max_age: float = 1.0) -> dict[str, AgentState]:
+        self.pump()
+        now = time.monotonic()
+        return {a: s for a, s in self.states.items() if now - self.received[a] <= max_age}
+
+    def wait_for(
+        self,
+        condition: Callable[[dict[str, AgentState]], bool],
+        timeout: float,
+        what: str,
+        fleet: Fleet | None = None,
+    ) -> float:
+        """Wait until `condition(fresh states)` holds; return the seconds it took."""
+        start = time.monotonic()
+        while time.monotonic() - start < timeout:
+            if condition(self.fresh()):
+                return time.monotonic() - start
+            time.sleep(0.05)
+        detail = {
+            a: (len(s.peers), s.events_known, s.phi_revision) for a, s in self.fresh().items()
+        }
+        logs = fleet.logs() if fleet is not None else ""
+        raise AssertionError(
+            f"timed out after {timeout} s waiting for {what}; "
+            f"(peers, events, phi_rev) = {detail}\n{logs}"
+        )
+
+    def put(self, key: str, payload: bytes) -> None:
+        self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def close(self) -> None:
+        self.subscriber.undeclare()
+        self.session.close()

@@ -1,0 +1,150 @@
+"""Hypothesis strategies for valid protocol messages, shared by the protocol tests."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from hypothesis import strategies as st
+
+from protocol import (
+    MAX_K,
+    AgentState,
+    CkUpdate,
+    ControlRequest,
+    Event,
+    LoopStats,
+    OperatorCommand,
+    Region,
+    VehicleInfo,
+)
+
+ids = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", fullmatch=True)
+short_ids = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,11}", fullmatch=True)
+finite = st.floats(allow_nan=False, allow_infinity=False)
+non_neg = st.floats(min_value=0, allow_nan=False, allow_infinity=False)
+positive = st.floats(min_value=0, exclude_min=True, allow_nan=False, allow_infinity=False)
+counts = st.integers(min_value=0, max_value=2**63 - 1)
+unit = st.floats(min_value=0, max_value=1)
+points = st.tuples(finite, finite)
+unit_points = st.tuples(unit, unit)
+
+
+def ck_updates(min_k: int = 1, max_k: int = MAX_K) -> st.SearchStrategy[CkUpdate]:
+    def build(k: int) -> st.SearchStrategy[CkUpdate]:
+        return st.builds(
+            CkUpdate,
+            agent=ids,
+            seq=counts,
+            time=finite,
+            weight=non_neg,
+            k=st.just(k),
+            coefficients=st.lists(
+                st.floats(width=32, allow_nan=False, allow_infinity=False),
+                min_size=k * k,
+                max_size=k * k,
+            ).map(tuple),
+        )
+
+    return st.integers(min_value=min_k, max_value=max_k).flatmap(build)
+
+
+vehicles = st.builds(
+    VehicleInfo,
+    mode=st.sampled_from(["GUIDED", "HOLD", "MANUAL", "RTL", "SIM", "UNKNOWN"])
+    | st.text(max_size=32),
+    armed=st.booleans(),
+    healthy=st.booleans(),
+    link=st.booleans(),
+    commanding=st.booleans(),
+    human_override=st.booleans(),
+    detail=st.text(max_size=200),
+)
+
+loops = st.builds(
+    LoopStats,
+    rate_hz=positive,
+    ticks=counts,
+    overruns=counts,
+    jitter_ms_p99=non_neg,
+    last_tick_ms=non_neg,
+    rejected=counts,
+)
+
+
+def agent_states(position: st.SearchStrategy[Any] = points) -> st.SearchStrategy[AgentState]:
+    return st.builds(
+        AgentState,
+        agent=ids,
+        seq=counts,
+        time=finite,
+        role=short_ids,
+        position=position,
+        lat=st.none() | st.floats(min_value=-90, max_value=90),
+        lon=st.none() | st.floats(min_value=-180, max_value=180),
+        heading=finite,
+        speed=non_neg,
+        vehicle=vehicles,
+        loop=loops,
+        peers=st.lists(short_ids, max_size=8).map(tuple),
+        metric=non_neg,
+        phi_revision=counts,
+        events_known=counts,
+        command_id=st.none() | ids,
+    )
+
+
+def events(
+    position: st.SearchStrategy[Any] = points, event_id: st.SearchStrategy[str] = ids
+) -> st.SearchStrategy[Event]:
+    variance = st.floats(min_value=0, max_value=1, exclude_min=True)
+    return st.builds(
+        Event,
+        id=event_id,
+        kind=st.sampled_from(["ee", "dd"]),
+        status=st.sampled_from(["active", "cleared"]),
+        position=position,
+        sigma=st.tuples(variance, variance),
+        weight=positive,
+        origin=ids,
+        time=finite,
+        revision=counts,
+    )
+
+
+def regions(point: st.SearchStrategy[Any] = points) -> st.SearchStrategy[Region]:
+    return st.builds(
+        Region, points=st.lists(point, min_size=1, max_size=12).map(tuple)
+    ) | st.builds(Region, polygon=st.lists(point, min_size=3, max_size=12).map(tuple))
+
+
+def commands(
+    point: st.SearchStrategy[Any] = points, operator: st.SearchStrategy[str] = ids
+) -> st.SearchStrategy[OperatorCommand]:
+    common: dict[str, st.SearchStrategy[Any]] = {
+        "id": ids,
+        "operator": operator,
+        "time": finite,
+        "weight": positive,
+        "revision": counts,
+    }
+    set_cmd = st.builds(
+        OperatorCommand,
+        action=st.just("set"),
+        regions=st.lists(regions(point), min_size=1, max_size=3).map(tuple),
+        **common,
+    )
+    clear_cmd = st.builds(OperatorCommand, action=st.just("clear"), regions=st.just(()), **common)
+    return set_cmd | clear_cmd
+
+
+controls = st.builds(
+    ControlRequest,
+    agent=ids,
+    operator=ids,
+    time=finite,
+    action=st.sampled_from(["resume", "hold"]),
+)
+
+
+def messages() -> st.SearchStrategy[Any]:
+    return st.one_of(ck_updates(max_k=12), agent_states(), events(), commands(), controls)

@@ -1,0 +1,254 @@
+"""Real daemons, real Zenoh on loopback: the swarm behaviours of issue #3.
+
+Four `swarmd` processes form a static mesh on 127.0.0.1. The test process joins as an
+observer (its own Zenoh session) and as an operator (`swarmctl` in-process).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from fleet_support import Fleet, Observer
+
+from protocol import codec, keys
+from protocol.models import CkUpdate, Event
+from tools.cli import main as swarmctl
+
+pytestmark = pytest.mark.slow
+SWARM = "t3"
+AGENTS = ["a1", "a2", "a3", "a4"]
+
+
+def run_swarmctl(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    code = 0
+    try:
+        swarmctl(args)
+    except SystemExit as exit_:
+        code = int(exit_.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def swarm(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Fleet, Observer]]:
+    root = tmp_path_factory.mktemp("fleet")
+    fleet = Fleet(root, SWARM, AGENTS)
+    fleet.start()
+    observer = Observer(SWARM, fleet.endpoints)
+    try:
+        observer.wait_for(
+            lambda s: len(s) == 4 and all(len(x.peers) == 3 for x in s.values()),
+            30.0,
+            "4 daemons counting each other",
+            fleet,
+        )
+        yield fleet, observer
+    finally:
+        observer.close()
+        fleet.stop_all()
+
+
+def connect_args(fleet: Fleet) -> list[str]:
+    out = ["--swarm", SWARM]
+    for endpoint in fleet.endpoints:
+        out += ["--connect", endpoint]
+    return out
+
+
+def test_ck_exchange_among_four(swarm: tuple[Fleet, Observer]) -> None:
+    fleet, observer = swarm
+    states = observer.fresh()
+    for agent, state in states.items():
+        assert sorted(state.peers) == sorted(a for a in AGENTS if a != agent)
+        assert state.loop.ticks > 0
+        assert state.metric > 0
+
+
+def test_event_from_cli_reaches_every_daemon(
+    swarm: tuple[Fleet, Observer], capsys: pytest.CaptureFixture[str]
+) -> None:
+    fleet, observer = swarm
+    before = {a: s.phi_revision for a, s in observer.fresh().items()}
+    code, out, err = run_swarmctl(
+        ["event", "dd", "--at", "0.4,0.6", "--id", "dd-cli", *connect_args(fleet)], capsys
+    )
+    assert code == 0, err
+    assert "dd-cli" in out
+    took = observer.wait_for(
+        lambda s: all(s[a].events_known >= 1 and s[a].phi_revision > before[a] for a in AGENTS),
+        5.0,
+        "every daemon to know the event and recompose phi",
+        fleet,
+    )
+    assert took < 5.0
+    for agent in AGENTS:
+        stored = fleet.root / f"{agent}-data" / "events" / "dd-cli.msg"
+        assert codec.decode(stored.read_bytes(), Event).kind == "dd"
+
+
+def test_cli_mistakes_are_one_line(
+    swarm: tuple[Fleet, Observer], capsys: pytest.CaptureFixture[str]
+) -> None:
+    fleet, _ = swarm
+    code, _, err = run_swarmctl(["event", "ee", "--at", "1.5,0.2", *connect_args(fleet)], capsys)
+    assert code == 2 and "outside the workspace" in err and len(err.strip().splitlines()) == 1
+    code, _, err = run_swarmctl(["event", "clear", "no-such-event", *connect_args(fleet)], capsys)
+    assert code == 2 and "unknown event id 'no-such-event'" in err
+    assert "Traceback" not in err
+    code, _, err = run_swarmctl(
+        ["event", "ee", "--at", "0.2,0.2", "--swarm", "nobody", "--connect", "tcp/127.0.0.1:9"],
+        capsys,
+    )
+    assert code == 2 and "no swarm 'nobody' reachable" in err
+
+
+def test_operator_region_and_late_joiner(
+    swarm: tuple[Fleet, Observer], capsys: pytest.CaptureFixture[str]
+) -> None:
+    fleet, observer = swarm
+    code, _, err = run_swarmctl(
+        [
+            "command",
+            "region",
+            "--polygon",
+            "0.1,0.1 0.4,0.1 0.4,0.4",
+            "--operator",
+            "tablet",
+            *connect_args(fleet),
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    observer.wait_for(
+        lambda s: all(s[a].command_id == "tablet-0" for a in AGENTS),
+        5.0,
+        "every daemon to take the command",
+        fleet,
+    )
+    late = fleet.add("a5")
+    late.start()
+    observer.wait_for(
+        lambda s: "a5" in s and s["a5"].events_known >= 1 and s["a5"].command_id == "tablet-0",
+        20.0,
+        "the late joiner to learn the events and the command",
+        fleet,
+    )
+    observer.wait_for(
+        lambda s: all(len(s[a].peers) == 4 for a in AGENTS),
+        10.0,
+        "the others to count the late joiner",
+        fleet,
+    )
+    assert late.terminate() == 0
+    observer.wait_for(
+        lambda s: all("a5" not in s[a].peers for a in AGENTS),
+        6.0,
+        "the others to drop a5 after its clean exit",
+        fleet,
+    )
+
+
+def test_kill_and_restart(swarm: tuple[Fleet, Observer]) -> None:
+    fleet, observer = swarm
+    victim = fleet.daemons["a4"]
+    victim.kill()
+    killed = time.monotonic()
+    took = observer.wait_for(
+        lambda s: all("a4" not in s[a].peers for a in ("a1", "a2", "a3")),
+        6.0,
+        "the others to drop the killed daemon",
+        fleet,
+    )
+    assert took <= 4.0, f"dropped after {took:.2f} s"
+    # The others keep covering: their loops tick and their metric stays finite.
+    ticks = {a: observer.fresh()[a].loop.ticks for a in ("a1", "a2", "a3")}
+    time.sleep(1.0)
+    assert all(observer.fresh()[a].loop.ticks >= ticks[a] + 8 for a in ticks)
+    victim.start()
+    observer.wait_for(
+        lambda s: (
+            "a4" in s
+            and s["a4"].events_known >= 1
+            and all("a4" in s[a].peers for a in ("a1", "a2", "a3"))
+        ),
+        20.0,
+        "the restarted daemon to rejoin",
+        fleet,
+    )
+    assert "restored 1 events" in victim.log_text() or "restored 1 event" in victim.log_text()
+    assert time.monotonic() - killed < 30
+
+
+def test_hostile_bytes_on_every_key(swarm: tuple[Fleet, Observer]) -> None:
+    fleet, observer = swarm
+    base = {a: s for a, s in observer.fresh().items() if a in AGENTS}
+    hostile = [
+        b"",
+        b"\x00",
+        b"\xff" * 300,
+        b"\x93\x01\x02",
+        os.urandom(2000),
+        codec.encode(
+            CkUpdate.from_array("a2", 10**9, 0.0, 1.0, __import__("numpy").ones((10, 10)))
+        ),
+    ]
+    keys_to_hit = [
+        keys.ck_key(SWARM, "a1"),
+        keys.state_key(SWARM, "a1"),
+        keys.event_key(SWARM, "bad"),
+        keys.command_key(SWARM, "evil"),
+        keys.ck_key(SWARM, "ghost"),
+        f"swarm/{SWARM}/agent/x/y/ck",
+    ]
+    start = time.monotonic()
+    sent = 0
+    while time.monotonic() - start < 2.0:
+        for key in keys_to_hit:
+            for payload in hostile:
+                observer.put(key, payload)
+                sent += 1
+    time.sleep(1.0)
+    after = observer.fresh()
+    for agent in AGENTS:
+        assert after[agent].loop.rejected > base[agent].loop.rejected
+        assert after[agent].events_known == base[agent].events_known
+        # The loop kept its rate: no more than a few overruns during the flood.
+        assert after[agent].loop.overruns - base[agent].loop.overruns <= 5
+    assert sent > 100
+
+
+def test_sigterm_exits_cleanly_and_fast(tmp_path: Path) -> None:
+    fleet = Fleet(tmp_path, "t3-exit", ["solo"])
+    fleet.start()
+    observer = Observer("t3-exit", fleet.endpoints)
+    try:
+        observer.wait_for(lambda s: "solo" in s, 20.0, "the daemon to run", fleet)
+        daemon = fleet.daemons["solo"]
+        assert daemon.process is not None
+        start = time.monotonic()
+        code = daemon.terminate(timeout=5.0)
+        assert code == 0, daemon.log_text()
+        assert time.monotonic() - start < 2.5
+    finally:
+        observer.close()
+        fleet.stop_all()
+
+
+def test_bad_config_is_one_line(tmp_path: Path) -> None:
+    config = tmp_path / "bad.toml"
+    config.write_text('swarm = "s"\nagent = "a"\n[loop]\nrate_hz = -1\n')
+    result = subprocess.run(
+        [sys.executable, "-m", "swarmd.cli", "run", "--config", str(config)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 78
+    assert result.stderr.strip().count("\n") == 0
+    assert "loop.rate_hz" in result.stderr

@@ -1,0 +1,418 @@
+"""MavlinkVehicle against the rover simulator: real MAVLink bytes over loopback, no mocks."""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import ExitStack, contextmanager
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from swarmd.geodesy import GeoFrame, workspace_from_corners
+from swarmd.vehicle.base import STOP, VehicleCommand, VehicleState
+from swarmd.vehicle.mavlink import MavlinkVehicle
+from swarmd.vehicle.mavlink_config import MavlinkConfig
+from swarmd.workspace import Workspace
+from tools.mavsim import GUIDED, RoverSimulator, SimConfig
+
+# The workspace's SW corner is ~80 m S and ~110 m W of the simulator's EKF origin, so LOCAL_NED
+# and workspace EN differ by an offset and by ArduPilot's projection (0.2 % here).
+SW = (-35.3640, 149.1640)
+NE = (-35.3600, 149.1690)
+START = (250.0, 200.0)  # true metres E/N of the EKF origin
+QUICK = 0.02
+
+
+def make_sim(**overrides: object) -> RoverSimulator:
+    fields: dict[str, object] = {
+        "boot_scale": QUICK,
+        "start_east_m": START[0],
+        "start_north_m": START[1],
+        "start_heading_deg": 90.0,
+    }
+    fields.update(overrides)
+    return RoverSimulator(SimConfig(**fields))  # type: ignore[arg-type]
+
+
+def frame_ws() -> tuple[GeoFrame, Workspace]:
+    return workspace_from_corners(*SW, *NE)
+
+
+def make_driver(sim: RoverSimulator, **overrides: object) -> MavlinkVehicle:
+    fields: dict[str, object] = {
+        "allow_arm": True,
+        "connect_timeout_s": 3.0,
+        "ready_timeout_s": 5.0,
+    }
+    fields.update(overrides)
+    if "connection" not in fields:
+        fields["connection"] = sim.connection
+    frame, ws = frame_ws()
+    return MavlinkVehicle(MavlinkConfig(**fields), frame, ws)  # type: ignore[arg-type]
+
+
+@contextmanager
+def running(*pairs: tuple[RoverSimulator, MavlinkVehicle]) -> Iterator[None]:
+    with ExitStack() as stack:
+        for sim, drv in pairs:
+            sim.start()
+            stack.callback(sim.stop)
+            stack.callback(drv.close)
+        # Start the drivers side by side, as separate daemons would.
+        errors: list[BaseException] = []
+
+        def start(drv: MavlinkVehicle) -> None:
+            try:
+                drv.start(time.monotonic())
+            except BaseException as exc:
+                errors.append(exc)
+
+        threads = [threading.Thread(target=start, args=(d,)) for _, d in pairs]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        if errors:
+            raise errors[0]
+        yield
+
+
+def pump(
+    drivers: Sequence[MavlinkVehicle],
+    seconds: float,
+    command: VehicleCommand | Callable[[VehicleState], VehicleCommand],
+    until: Callable[[list[VehicleState]], bool] | None = None,
+) -> list[list[VehicleState]]:
+    """The control loop at 10 Hz: read, then send, for each driver."""
+    history: list[list[VehicleState]] = [[] for _ in drivers]
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        now = time.monotonic()
+        states = [d.read(now) for d in drivers]
+        for d, st, h in zip(drivers, states, history, strict=True):
+            h.append(st)
+            d.send(command(st) if callable(command) else command, now)
+        if until is not None and until(states):
+            break
+        time.sleep(0.1)
+    return history
+
+
+def truth_en(sim: RoverSimulator) -> tuple[float, float]:
+    frame, _ = frame_ws()
+    snap = sim.snapshot()
+    return frame.to_en(snap.lat, snap.lon)
+
+
+EAST = VehicleCommand(velocity_en=(1.5, 0.0))
+
+
+def test_reaches_guided_arms_and_follows_velocity_targets() -> None:
+    sim = make_sim()
+    drv = make_driver(sim)
+    with running((sim, drv)):
+        state = drv.read(time.monotonic())
+        assert state.commanding and state.link and state.fresh and state.healthy
+        assert state.mode == "GUIDED" and state.armed and not state.human_override
+        snap = sim.snapshot()
+        assert snap.mode == "GUIDED" and snap.armed
+        # Telemetry asked for at 5 Hz (SET_MESSAGE_INTERVAL), origin at 1 Hz.
+        assert snap.intervals_us[33] == 200000 and snap.intervals_us[32] == 200000
+        assert snap.intervals_us[49] == 1000000
+        # Standing still: the driver's EN position is the truth's, through the EKF origin.
+        time.sleep(0.3)
+        assert math.dist(drv.read(time.monotonic()).position_en, truth_en(sim)) < 0.03
+        before = truth_en(sim)
+        pump([drv], 2.0, EAST)
+        moving = drv.read(time.monotonic())
+        after = truth_en(sim)
+        assert after[0] - before[0] > 1.2 and abs(after[1] - before[1]) < 0.3
+        assert moving.velocity_en[0] > 1.2 and abs(moving.heading) < 0.2
+        assert sim.snapshot().counters.get("target_velocity", 0) >= 15
+        assert sim.snapshot().counters.get("target_ignored_acc", 0) == 0
+        # A stop command holds the heading instead of turning to North.
+        pump([drv], 2.5, STOP, until=lambda _: abs(sim.snapshot().speed) < 0.03)
+        snap = sim.snapshot()
+        assert abs(snap.speed) < 0.05 and abs(snap.heading_deg - 90.0) < 5.0
+        time.sleep(0.3)
+        assert math.dist(drv.read(time.monotonic()).position_en, truth_en(sim)) < 0.03
+        t0 = time.monotonic()
+    assert time.monotonic() - t0 < 1.5  # close() joined the I/O thread promptly
+
+
+def test_never_arms_unless_allowed_and_waits_for_a_human() -> None:
+    # The driver listens (udpin) and the simulator streams to it (udpout), as with
+    # mavlink-router.
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    sim = RoverSimulator(
+        SimConfig(boot_scale=QUICK, start_east_m=START[0], start_north_m=START[1]),
+        udp_out=[("127.0.0.1", port)],
+    )
+    drv = make_driver(
+        sim, connection=f"udpin:127.0.0.1:{port}", allow_arm=False, ready_timeout_s=1.0
+    )
+    with running((sim, drv)):
+        state = drv.read(time.monotonic())
+        assert state.mode == "GUIDED" and not state.armed and not state.commanding
+        assert "arm" in state.detail
+        assert not any(k.startswith("ack_400") for k in sim.snapshot().counters)
+        pump([drv], 0.5, EAST)
+        assert sim.snapshot().counters.get("target_local", 0) == 0
+        sim.set_armed_from_rc(True)  # a human arms it
+        hist = pump([drv], 2.5, EAST, until=lambda s: s[0].commanding)
+        assert hist[0][-1].commanding
+        pump([drv], 0.5, EAST)
+        assert sim.snapshot().counters.get("target_velocity", 0) >= 3
+        assert not any(k.startswith("ack_400") for k in sim.snapshot().counters)
+
+
+def test_position_mode_follows_the_path_and_stays_in_the_workspace() -> None:
+    sim = make_sim(accel_max=2.0, decel_max=2.0, initial_mode=GUIDED, armed=True)
+    drv = make_driver(sim, command_mode="position")
+    frame, ws = frame_ws()
+    with running((sim, drv)):
+        start = drv.read(time.monotonic()).position_en
+        goal = (start[0] + 9.0, start[1] + 3.0)
+
+        def towards_goal(st: VehicleState) -> VehicleCommand:
+            # A planner's path: points every 0.1 s from here towards the goal.
+            d = math.dist(st.position_en, goal)
+            ux, uy = (
+                ((goal[0] - st.position_en[0]) / d, (goal[1] - st.position_en[1]) / d)
+                if d
+                else (0, 0)
+            )
+            path = tuple(
+                (st.position_en[0] + ux * min(d, 0.3 * k), st.position_en[1] + uy * min(d, 0.3 * k))
+                for k in range(1, 30)
+            )
+            return VehicleCommand(path_en=path)
+
+        hist = pump(
+            [drv], 12.0, towards_goal, until=lambda s: math.dist(s[0].position_en, goal) < 2.5
+        )
+        assert math.dist(truth_en(sim), goal) < 2.5
+        sent = sim.snapshot().counters.get("target_position", 0)
+        # Sent only when the point moved meaningfully: far fewer than one per tick.
+        assert 3 <= sent <= len(hist[0]) / 2
+        # A path point beyond the workspace is clipped into it: the rover ends at the edge.
+        far = VehicleCommand(path_en=((ws.width + 500.0, goal[1]),) * 20)
+        hist = pump([drv], 0.3, far)
+        assert hist[0][-1].commanding
+        snap = sim.snapshot()
+        assert snap.submode == "wp" and snap.wp_target is not None
+        e_target = frame.to_en(*sim.frame().to_wgs84(*snap.wp_target))[0]
+        assert e_target == pytest.approx(ws.width, abs=0.05)
+
+
+def test_rc_override_stops_commanding_until_the_operator_resumes() -> None:
+    sim_op, sim_auto = make_sim(), make_sim()
+    drv_op = make_driver(sim_op, resume_policy="operator")
+    drv_auto = make_driver(sim_auto, resume_policy="auto")
+    drivers = [drv_op, drv_auto]
+    with running((sim_op, drv_op), (sim_auto, drv_auto)):
+        pump(drivers, 0.5, EAST)
+        sim_op.set_mode_from_rc("MANUAL")
+        sim_auto.set_mode_from_rc("MANUAL")
+        hist = pump(drivers, 2.0, EAST, until=lambda s: all(x.human_override for x in s))
+        for h in hist:
+            assert h[-1].human_override and not h[-1].commanding and h[-1].mode == "MANUAL"
+        sent_op = sim_op.snapshot().counters.get("rx_SET_POSITION_TARGET_LOCAL_NED", 0)
+        # The driver neither sends targets nor switches back while a human has it.
+        pump(drivers, 1.0, EAST)
+        assert sim_op.snapshot().counters.get("rx_SET_POSITION_TARGET_LOCAL_NED", 0) == sent_op
+        assert sim_op.snapshot().mode == sim_auto.snapshot().mode == "MANUAL"
+        # The human hands back GUIDED: "auto" resumes, "operator" waits for the operator.
+        sim_op.set_mode_from_rc("GUIDED")
+        sim_auto.set_mode_from_rc("GUIDED")
+        hist = pump(drivers, 2.0, EAST, until=lambda s: s[1].commanding)
+        assert hist[1][-1].commanding and not hist[1][-1].human_override
+        pump(drivers, 0.5, EAST)
+        assert drv_op.read(time.monotonic()).human_override
+        assert sim_op.snapshot().counters.get("rx_SET_POSITION_TARGET_LOCAL_NED", 0) == sent_op
+        # The operator's resume; and from MANUAL the driver may then select GUIDED itself.
+        sim_op.set_mode_from_rc("MANUAL")
+        pump([drv_op], 1.5, EAST, until=lambda s: s[0].mode == "MANUAL")
+        drv_op.request_resume(time.monotonic())
+        hist = pump([drv_op], 3.0, EAST, until=lambda s: s[0].commanding)
+        assert hist[0][-1].commanding and not hist[0][-1].human_override
+        assert sim_op.snapshot().mode == "GUIDED"
+        pump([drv_op], 0.3, EAST)
+        assert sim_op.snapshot().counters["rx_SET_POSITION_TARGET_LOCAL_NED"] > sent_op
+
+
+def test_link_drop_of_10_s_then_recovery() -> None:
+    # Two rovers drop their radio link for 10 s at once. A: GCS failsafe off (the default):
+    # it stops on the 3 s velocity timeout and the driver resumes when the link is back.
+    # B: FS_GCS_ENABLE watching our sysid: it goes to HOLD, and the driver treats that as
+    # someone else's decision and does not switch back.
+    sim_a = make_sim()
+    sim_b = make_sim(fs_gcs_enable=True, gcs_sysid=245)
+    drv_a, drv_b = make_driver(sim_a), make_driver(sim_b)
+    drivers = [drv_a, drv_b]
+    with running((sim_a, drv_a), (sim_b, drv_b)):
+        pump(drivers, 1.0, EAST)
+        sim_a.drop_link(10.0)
+        sim_b.drop_link(10.0)
+        dropped_at = time.monotonic()
+        hist = pump(drivers, 3.5, EAST, until=lambda s: not any(x.link for x in s))
+        lost_after = time.monotonic() - dropped_at
+        assert 1.5 < lost_after < 3.0
+        for h in hist:
+            st = h[-1]
+            assert not st.link and not st.fresh and not st.healthy and not st.commanding
+            assert "link lost" in st.detail
+        hist = pump(drivers, 12.0, EAST, until=lambda s: all(x.link for x in s))
+        back_after = time.monotonic() - dropped_at
+        assert 10.0 <= back_after < 12.0
+        assert "target not received last 3secs, stopping" in sim_a.statustexts()
+        assert abs(sim_a.snapshot().speed) < 0.05  # it had stopped by itself
+        assert "GCS Failsafe" in sim_b.statustexts()
+        # A: commanding again, and moving.
+        hist = pump(drivers, 3.0, EAST, until=lambda s: s[0].commanding and s[1].human_override)
+        assert hist[0][-1].commanding and not hist[0][-1].human_override
+        pump(drivers, 2.0, EAST, until=lambda s: s[0].velocity_en[0] > 0.6)
+        assert sim_a.snapshot().speed > 0.5
+        # B: HOLD, human override, never set back to GUIDED by the driver.
+        st_b = drv_b.read(time.monotonic())
+        assert st_b.human_override and st_b.mode == "HOLD" and not st_b.commanding
+        assert sim_b.snapshot().mode == "HOLD"
+        assert drv_a.counters.rejected.get("link_lost") == 1
+
+
+def test_garbage_and_other_systems_are_counted_and_ignored() -> None:
+    sim = make_sim(initial_mode=GUIDED, armed=True)
+    drv = make_driver(sim)
+    with running((sim, drv)):
+        time.sleep(0.3)
+        where = drv.read(time.monotonic()).position_en
+        other = mav.MAVLink(None, srcSystem=2, srcComponent=1)
+        sim.inject_raw(b"\x00\x01 no mavlink here \xff" * 4)
+        frame = bytearray(other.heartbeat_encode(10, 3, 0, 0, 4).pack(other))
+        frame[-1] ^= 0x5A  # bad CRC
+        sim.inject_raw(bytes(frame))
+        # Another rover (sysid 2) far away, a gimbal and a GCS on the link.
+        sim.inject_message(mav.MAVLink_heartbeat_message(10, 3, 129, 0, 4, 3), 2, 1)
+        sim.inject_message(
+            mav.MAVLink_global_position_int_message(0, -353000000, 1491000000, 0, 0, 0, 0, 0, 0),
+            2,
+            1,
+        )
+        sim.inject_message(mav.MAVLink_heartbeat_message(26, 8, 0, 0, 4, 3), 1, 154)
+        sim.inject_message(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), 255, 190)
+        # Our autopilot's own sysid/compid, but a NaN position.
+        sim.inject_message(
+            mav.MAVLink_local_position_ned_message(0, math.nan, 1.0, 0.0, 0.0, 0.0, 0.0), 1, 1
+        )
+        hist = pump([drv], 1.0, EAST)
+        counts = drv.counters.rejected
+        assert counts.get("bad_data", 0) >= 1
+        assert counts.get("bad_crc", 0) == 1
+        assert counts.get("other_system", 0) >= 3
+        assert counts.get("other_component", 0) >= 1
+        assert counts.get("nan_field", 0) == 1
+        for st in hist[0]:
+            assert st.commanding and st.link
+            assert math.dist(st.position_en, where) < 3.0
+
+
+def test_velocity_is_cut_at_the_workspace_edge() -> None:
+    frame, ws = frame_ws()
+    origin_e, _ = frame.to_en(-35.363261, 149.165230)
+    # Start 2.5 m inside the east edge; a horizon long enough for the rover's braking.
+    sim = make_sim(start_east_m=ws.width - 2.5 - origin_e, initial_mode=GUIDED, armed=True)
+    drv = make_driver(sim, boundary_horizon_s=1.5)
+    with running((sim, drv)):
+        assert ws.width - drv.read(time.monotonic()).position_en[0] == pytest.approx(2.5, abs=0.1)
+        pump([drv], 3.0, EAST)
+        edge = truth_en(sim)
+        # The cut target is (edge distance) / horizon: it eases in without crossing.
+        assert ws.width - 1.0 < edge[0] <= ws.width + 0.05
+        assert abs(sim.snapshot().speed) < 0.5
+        # Along the edge is still allowed: it slides north. The targets stay inside, but a
+        # skid-steer rover turning from East to North swings out a little while it turns.
+        pump([drv], 2.0, VehicleCommand(velocity_en=(1.5, 1.0)))
+        slid = truth_en(sim)
+        assert slid[1] - edge[1] > 0.5 and slid[0] <= ws.width + 0.5
+
+
+def test_stop_hold_and_zero_velocity_and_driving_again() -> None:
+    sim_hold = RoverSimulator(
+        SimConfig(boot_scale=QUICK, start_east_m=START[0], start_north_m=START[1]),
+        tcp_listen=[("127.0.0.1", 0)],
+    )
+    host, port = sim_hold.addresses[0]
+    drv_hold = make_driver(sim_hold, connection=f"tcp:{host}:{port}")
+    sim_zero = make_sim()
+    drv_zero = make_driver(sim_zero, stop_action="zero_velocity")
+    with running((sim_hold, drv_hold), (sim_zero, drv_zero)):
+        pump([drv_hold, drv_zero], 1.0, EAST)
+        drv_hold.stop(time.monotonic())
+        drv_zero.stop(time.monotonic())
+        time.sleep(0.5)
+        assert sim_hold.snapshot().mode == "HOLD"
+        assert sim_zero.snapshot().mode == "GUIDED"
+        for drv in (drv_hold, drv_zero):
+            st = drv.read(time.monotonic())
+            assert not st.commanding and not st.human_override and "stopped" in st.detail
+        time.sleep(1.0)
+        assert abs(sim_hold.snapshot().speed) < 0.1 and abs(sim_zero.snapshot().speed) < 0.1
+        # Driving again undoes our own HOLD.
+        hist = pump([drv_hold], 4.0, EAST, until=lambda s: s[0].commanding)
+        assert hist[0][-1].commanding and sim_hold.snapshot().mode == "GUIDED"
+
+
+def test_start_times_out_without_an_autopilot() -> None:
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    frame, ws = frame_ws()
+    drv = MavlinkVehicle(
+        MavlinkConfig(connection=f"udpout:127.0.0.1:{port}", connect_timeout_s=0.5), frame, ws
+    )
+    t0 = time.monotonic()
+    with pytest.raises(TimeoutError, match="no autopilot HEARTBEAT"):
+        drv.start(t0)
+    assert time.monotonic() - t0 < 1.6
+    state = drv.read(time.monotonic())
+    assert not state.link and not state.commanding
+    drv.send(EAST, time.monotonic())  # never raises, nothing to send to
+    drv.close()
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("connection", "udp:nowhere"),
+        ("connection", "tcp:host:99999"),
+        ("source_system", 0),
+        ("resume_policy", "sometimes"),
+        ("telemetry_hz", 0),
+        ("unknown_field", 1),
+    ],
+)
+def test_config_rejects_bad_values(field: str, value: object) -> None:
+    with pytest.raises(ValueError, match=field):
+        MavlinkConfig(**{field: value})  # type: ignore[arg-type]
+
+
+def test_config_accepts_the_documented_connections() -> None:
+    for c in (
+        "udpin:0.0.0.0:14550",
+        "udpout:10.0.0.2:14550",
+        "tcp:127.0.0.1:5760",
+        "/dev/ttyACM0",
+        "/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0",
+    ):
+        assert MavlinkConfig(connection=c).connection == c
+    cfg = MavlinkConfig()
+    assert (cfg.source_system, cfg.source_component, cfg.target_system) == (245, 191, None)
+    assert (cfg.allow_arm, cfg.allow_mode_change, cfg.stop_action) == (False, True, "hold")

@@ -1,0 +1,120 @@
+"""`swarmctl`: the operator's and tester's command line.
+
+A user mistake (bad coordinates, no swarm reachable, an unknown event id, a missing file)
+ends with one line on stderr and a non-zero exit, never a traceback: commands raise
+`UserError`, which `main` turns into that line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from tools.errors import UserError
+
+app = typer.Typer(
+    name="swarmctl",
+    help="Drive, simulate and inspect a swarmd swarm.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+@app.command()
+def sim(
+    scenario: Annotated[str, typer.Argument(help="A built-in scenario name or a TOML file.")],
+    agents: Annotated[int | None, typer.Option(help="Swarm size (benchmark targets).")] = None,
+    duration: Annotated[float | None, typer.Option(help="Seconds to simulate.")] = None,
+    dt: Annotated[float | None, typer.Option(help="Control period, s (default 0.1).")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed for starts and network loss.")] = None,
+    out: Annotated[Path | None, typer.Option(help="Output folder.")] = None,
+    controller: Annotated[str | None, typer.Option(help="ergodic or smc.")] = None,
+    daemons: Annotated[bool, typer.Option(
+        "--daemons", help="One real swarmd process per agent, over Zenoh on loopback.")] = False,
+    vehicle: Annotated[str, typer.Option(help="With --daemons: sim or mavlink.")] = "sim",
+    figures: Annotated[bool, typer.Option(help="Write the PNG figures.")] = True,
+) -> None:
+    """Run a scenario and write trajectories.csv, summary.json and the figures."""
+    from tools.scenario import ScenarioError, load_scenario
+
+    try:
+        spec = load_scenario(scenario)
+    except ScenarioError as err:
+        raise UserError(str(err)) from None
+    update: dict[str, object] = {}
+    if duration is not None:
+        if duration <= 0:
+            raise UserError(f"--duration must be > 0, got {duration}")
+        update["duration"] = duration
+    if dt is not None:
+        if not 0 < dt <= 1:
+            raise UserError(f"--dt must be in (0, 1] s, got {dt}")
+        update["dt"] = dt
+    if seed is not None:
+        update["seed"] = seed
+    if controller is not None:
+        if controller not in ("ergodic", "smc"):
+            raise UserError(f"--controller must be ergodic or smc, got {controller!r}")
+        update["controller"] = controller
+    if update:
+        spec = spec.model_copy(update=update)
+    if agents is not None:
+        try:
+            spec = spec.with_agents(agents)
+        except ValueError as err:
+            raise UserError(str(err)) from None
+    out_dir = out or Path("runs") / spec.name
+    from tools.record import write_outputs
+
+    if daemons:
+        from tools.launcher import run_with_daemons
+
+        if vehicle not in ("sim", "mavlink"):
+            raise UserError(f"--vehicle must be sim or mavlink, got {vehicle!r}")
+        record, extra = run_with_daemons(spec, out_dir, vehicle=vehicle)
+    else:
+        if vehicle != "sim":
+            raise UserError("--vehicle mavlink needs --daemons")
+        from tools.sim import InProcessSwarm
+
+        record = InProcessSwarm(spec).run()
+        extra = {"mode": "in-process"}
+    summary = write_outputs(record, out_dir, figures=figures, extra=extra)
+    typer.echo(
+        f"{spec.name}: {len(summary['agents'])} agents, {spec.duration:g} s, "  # type: ignore[arg-type]
+        f"final swarm metric {summary['final_metric']:.3g}; wrote {out_dir}/"
+    )
+
+
+def _mount() -> None:
+    from tools import bench, keys, mavsim, operate
+
+    app.add_typer(bench.app, name="bench", help="Benchmarks that print numbers.")
+    app.add_typer(keys.app, name="keys", help="Make the swarm's CA and certificates.")
+    app.add_typer(mavsim.app, name="mavsim", help="A MAVLink ArduRover simulator.")
+    operate.register(app)
+
+
+_mounted = False
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run `swarmctl`; always ends with SystemExit (0 on success)."""
+    global _mounted
+    if not _mounted:
+        _mount()
+        _mounted = True
+    try:
+        # Standalone mode: typer reports usage errors on stderr with exit code 2 itself.
+        app(args=argv, prog_name="swarmctl")
+    except UserError as err:
+        print(f"swarmctl: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":
+    main()

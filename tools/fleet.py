@@ -1,0 +1,123 @@
+"""Real `swarmd` processes on one machine: configs, ports, start, kill -9, restart.
+
+Used by `swarmctl sim --daemons`, the partition harness and the tests. Each daemon runs as
+its own process (never forked from a process holding a Zenoh session: `subprocess` execs a
+fresh interpreter), with its own config file, data directory and log file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+def free_ports(count: int, host: str = "127.0.0.1") -> list[int]:
+    """`count` distinct TCP ports that were free a moment ago on `host`."""
+    sockets, ports = [], []
+    try:
+        for _ in range(count):
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            s.bind((host, 0))
+            sockets.append(s)
+            ports.append(s.getsockname()[1])
+    finally:
+        for s in sockets:
+            s.close()
+    return ports
+
+
+def _toml_scalar(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(float(value)) if isinstance(value, float) else str(value)
+    if isinstance(value, str | Path):
+        return json.dumps(str(value))
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_scalar(v) for v in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+
+
+def dump_toml(data: dict[str, Any], prefix: str = "") -> str:
+    """A TOML document for nested dicts of scalars and lists (what our configs hold)."""
+    lines = [f"{k} = {_toml_scalar(v)}" for k, v in data.items()
+             if not isinstance(v, dict) and v is not None]
+    for key, value in data.items():
+        if isinstance(value, dict):
+            name = f"{prefix}{key}"
+            body = dump_toml(value, prefix=f"{name}.")
+            lines.append(f"\n[{name}]\n{body}" if body.strip() else f"\n[{name}]")
+    return "\n".join(lines) + "\n"
+
+
+def mesh_zenoh(port: int, peers: Sequence[int], host: str = "127.0.0.1",
+               lease_ms: int = 1000) -> dict[str, Any]:
+    """The [zenoh] table of a static loopback mesh: listen on one port, dial all the others."""
+    return {
+        "listen": [f"tcp/{host}:{port}"],
+        "connect": [f"tcp/{host}:{p}" for p in peers],
+        "lease_ms": lease_ms,
+    }
+
+
+@dataclass
+class DaemonProcess:
+    agent: str
+    config: Path
+    log_path: Path
+    command_prefix: Sequence[str] = ()
+    process: subprocess.Popen[bytes] | None = None
+    exits: list[int] = field(default_factory=list)
+
+    @property
+    def running(self) -> bool:
+        return self.process is not None and self.process.poll() is None
+
+    def start(self, extra_env: dict[str, str] | None = None) -> None:
+        if self.running:
+            raise RuntimeError(f"{self.agent} is already running")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **(extra_env or {}))
+        with self.log_path.open("ab") as log_file:
+            self.process = subprocess.Popen(
+                [*self.command_prefix, sys.executable, "-m", "swarmd.cli", "run", "--config",
+                 str(self.config)],
+                stdout=log_file, stderr=subprocess.STDOUT, env=env,
+            )
+
+    def kill(self) -> None:
+        """SIGKILL: the power-cut case; nothing is flushed or undeclared."""
+        if self.process is not None:
+            if self.process.poll() is None:
+                self.process.kill()
+            self.exits.append(self.process.wait())
+        self.process = None
+
+    def terminate(self, timeout: float = 5.0) -> int | None:
+        """SIGTERM and wait; SIGKILL after `timeout`. Returns the exit code."""
+        if self.process is None:
+            return None
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        code = self.process.returncode
+        self.exits.append(code)
+        self.process = None
+        return code
+
+    def log_text(self) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")
+        except OSError:
+            return ""

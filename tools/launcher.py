@@ -1,0 +1,235 @@
+"""`swarmctl sim SCENARIO --daemons`: the scenario with one real `swarmd` process per agent.
+
+Each daemon gets its own TOML config (loopback ports, a full connect list, its own data
+directory, a sim or MAVLink vehicle). The launcher joins the swarm with its own Zenoh
+session, waits until every daemon publishes its state, then plays the timeline exactly as an
+operator would: events and commands are published over Zenoh; `drop` kills the daemon
+(SIGKILL, like a power cut) and `join` starts it again from its store. Positions come from
+the daemons' own state messages. Outputs are those of the in-process run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from protocol import codec, keys
+from protocol.models import AgentState
+from swarmd.workspace import Workspace
+from tools.errors import UserError
+from tools.fleet import DaemonProcess, dump_toml, free_ports, mesh_zenoh
+from tools.record import RunRecord
+from tools.scenario import Scenario
+from tools.sim import ResolvedAgent, resolve_agents
+from tools.timeline import OperatorLog
+
+log = logging.getLogger("swarmctl.launcher")
+SWARM_ID = "sim"
+READY_TIMEOUT_S = 60.0
+
+
+def daemon_config(scenario: Scenario, agent: ResolvedAgent, port: int, peers: list[int],
+                  data_dir: Path, swarm: str, vehicle: str,
+                  mavlink_port: int | None) -> dict[str, Any]:
+    """The daemon config (as a TOML tree) that runs `agent` of `scenario` on loopback."""
+    workspace = Workspace(scenario.workspace.width, scenario.workspace.height)
+    to_m = 1.0 / workspace.scale
+    dyn = agent.dynamics
+    dynamics: dict[str, Any] = {"model": dyn.model, "max_speed_mps": dyn.speed * to_m}
+    if dyn.turn_rate is not None:
+        dynamics["max_turn_rate"] = dyn.turn_rate
+    if dyn.accel is not None:
+        dynamics["max_accel_mps2"] = dyn.accel * to_m
+    if dyn.min_speed is not None:
+        dynamics["min_speed_mps"] = dyn.min_speed * to_m
+    config: dict[str, Any] = {
+        "swarm": swarm, "agent": agent.id, "role": agent.role, "data_dir": str(data_dir),
+        "controller": scenario.controller, "k": scenario.k,
+        "loop": {
+            "rate_hz": 1.0 / scenario.dt,
+            "ck_publish_hz": min(scenario.network.ck_rate, 1.0 / scenario.dt),
+            "state_publish_hz": 1.0 / scenario.dt,
+            "peer_timeout_s": max(scenario.network.timeout, 1.5),
+        },
+        "dynamics": dynamics,
+        "workspace": {"width_m": scenario.workspace.width, "height_m": scenario.workspace.height},
+        "zenoh": mesh_zenoh(port, peers),
+        "vehicle": {"backend": vehicle,
+                    "sim": {"start_m": list(workspace.to_metres(agent.start)),
+                            "heading": agent.heading}},
+    }
+    if scenario.memory is not None:
+        config["memory_s"] = scenario.memory
+    if vehicle == "mavlink":
+        assert mavlink_port is not None
+        config["vehicle"]["mavlink"] = {"connection": f"udpout:127.0.0.1:{mavlink_port}",
+                                        "allow_arm": True}
+    return config
+
+
+def start_mavsims(agents: list[ResolvedAgent], scenario: Scenario,
+                  run_dir: Path) -> tuple[list[subprocess.Popen[bytes]], dict[str, int]]:
+    from tools.mavsim import process_command
+
+    workspace = Workspace(scenario.workspace.width, scenario.workspace.height)
+    ports = free_ports(len(agents))
+    sims = []
+    for agent, port in zip(agents, ports, strict=True):
+        start_m = workspace.to_metres(agent.start)
+        speed_mps = agent.dynamics.speed / workspace.scale
+        out = (run_dir / f"{agent.id}-mavsim.log").open("ab")
+        sims.append(subprocess.Popen(process_command(port, start_m, speed_mps), stdout=out,
+                                     stderr=subprocess.STDOUT))
+        out.close()
+    return sims, {a.id: p for a, p in zip(agents, ports, strict=True)}
+
+
+def run_with_daemons(scenario: Scenario, out_dir: Path,
+                     vehicle: str = "sim") -> tuple[RunRecord, dict[str, object]]:
+    agents = resolve_agents(scenario)
+    run_dir = out_dir / "daemons"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    ports = dict(zip((a.id for a in agents), free_ports(len(agents)), strict=True))
+    sims: list[subprocess.Popen[bytes]] = []
+    mav_ports: dict[str, int] = {}
+    if vehicle == "mavlink":
+        sims, mav_ports = start_mavsims(agents, scenario, run_dir)
+    daemons: dict[str, DaemonProcess] = {}
+    for agent in agents:
+        config = run_dir / f"{agent.id}.toml"
+        data_dir = run_dir / f"{agent.id}-data"
+        if data_dir.exists():
+            import shutil
+
+            shutil.rmtree(data_dir)
+        others = [p for a, p in ports.items() if a != agent.id]
+        config.write_text(dump_toml(daemon_config(scenario, agent, ports[agent.id], others,
+                                                  data_dir, SWARM_ID, vehicle,
+                                                  mav_ports.get(agent.id))))
+        daemons[agent.id] = DaemonProcess(agent.id, config, run_dir / f"{agent.id}.log")
+    record = RunRecord.for_scenario(scenario, {a.id: a.role for a in agents})
+    zconfig = {
+        "mode": "peer", "listen": {"endpoints": ["tcp/127.0.0.1:0"]},
+        "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in ports.values()]},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
+        "transport": {"link": {"tx": {"lease": 1000, "keep_alive": 4}}},
+    }
+    try:
+        for agent in agents:
+            if agent.join_at <= 0:
+                daemons[agent.id].start()
+        session = zenoh.open(zenoh.Config.from_json5(json.dumps(zconfig)))
+        try:
+            extra = _play(scenario, session, daemons, record, agents)
+        finally:
+            session.close()
+    finally:
+        for daemon in daemons.values():
+            daemon.terminate()
+        for sim in sims:
+            sim.terminate()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                sim.wait(5)
+            if sim.poll() is None:
+                sim.kill()
+    extra["exit_codes"] = {a: d.exits for a, d in daemons.items()}
+    extra["clean_exit"] = all(d.exits and d.exits[-1] == 0 for d in daemons.values())
+    return record, extra
+
+
+def _play(scenario: Scenario, session: zenoh.Session, daemons: dict[str, DaemonProcess],
+          record: RunRecord, agents: list[ResolvedAgent]) -> dict[str, object]:
+    states = session.declare_subscriber(keys.all_state(SWARM_ID),
+                                        zenoh.handlers.RingChannel(16384))
+    initial = {a.id for a in agents if a.join_at <= 0}
+    latest: dict[str, AgentState] = {}
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while set(latest) < initial:
+        if time.monotonic() > deadline:
+            missing = sorted(initial - set(latest))
+            raise UserError(f"daemons {', '.join(missing)} did not come up within "
+                            f"{READY_TIMEOUT_S:.0f} s; see {daemons[missing[0]].log_path}")
+        for daemon in daemons.values():
+            if daemon.process is not None and daemon.process.poll() is not None:
+                raise UserError(f"daemon {daemon.agent} exited with "
+                                f"{daemon.process.returncode}; see {daemon.log_path}")
+        _drain_states(states, latest, None, record, scenario)
+        time.sleep(0.05)
+    # Everyone counts everyone before the clock starts, as in-process agents do at t = 0.
+    settle = time.monotonic() + 10.0
+    while time.monotonic() < settle and any(
+        len(s.peers) < len(initial) - 1 for a, s in latest.items() if a in initial
+    ):
+        _drain_states(states, latest, None, record, scenario)
+        time.sleep(0.05)
+    operator = OperatorLog()
+    pending = sorted(scenario.timeline, key=lambda s: s.at)
+    joins = sorted((a.join_at, a.id) for a in agents if a.join_at > 0)
+    t0 = time.monotonic()
+    while True:
+        now = time.monotonic() - t0
+        if now > scenario.duration + 1e-9:
+            break
+        while joins and joins[0][0] <= now:
+            _, agent_id = joins.pop(0)
+            daemons[agent_id].start()
+            record.note(now, f"{agent_id} joins")
+        while pending and pending[0].at <= now:
+            step = pending.pop(0)
+            if step.do == "drop":
+                assert step.agent is not None
+                daemons[step.agent].kill()
+                record.note(now, f"{step.agent} drops (SIGKILL)")
+            elif step.do == "join":
+                assert step.agent is not None
+                daemons[step.agent].start()
+                record.note(now, f"{step.agent} joins (restart)")
+            else:
+                message = operator.message_for(step, time.time())
+                assert message is not None
+                record.apply(now, message)
+                key = (keys.event_key(SWARM_ID, message.id) if step.do in
+                       ("event", "convert", "clear")
+                       else keys.command_key(SWARM_ID, step.operator))
+                session.put(key, codec.encode(message),
+                            congestion_control=zenoh.CongestionControl.BLOCK)
+        _drain_states(states, latest, t0, record, scenario)
+        time.sleep(min(0.02, scenario.dt / 4))
+    states.undeclare()
+    return {
+        "mode": "daemons",
+        "final_states": {a: {"overruns": s.loop.overruns, "ticks": s.loop.ticks,
+                             "jitter_ms_p99": s.loop.jitter_ms_p99, "rejected": s.loop.rejected,
+                             "peers": list(s.peers), "phi_revision": s.phi_revision,
+                             "events_known": s.events_known}
+                         for a, s in sorted(latest.items())},
+    }
+
+
+def _drain_states(subscriber: zenoh.Subscriber, latest: dict[str, AgentState], t0: float | None,
+                  record: RunRecord, scenario: Scenario) -> None:
+    while True:
+        sample = subscriber.try_recv()
+        if sample is None:
+            return
+        try:
+            state = codec.decode(sample.payload.to_bytes(), AgentState)
+        except codec.DecodeError as err:
+            log.warning("bad state on %s: %s", sample.key_expr, err)
+            continue
+        latest[state.agent] = state
+        if t0 is None:
+            continue
+        t = round((time.monotonic() - t0) / scenario.dt) * scenario.dt
+        rows = record.own_metric[state.agent]
+        if rows and abs(rows[-1][0] - t) < 1e-9:
+            continue  # one row per agent per tick
+        record.sample(t, state.agent, state.position, state.peers, state.metric,
+                      state.phi_revision)

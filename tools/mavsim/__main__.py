@@ -1,0 +1,5 @@
+"""`python -m tools.mavsim run ...`."""
+
+from tools.mavsim.cli import app
+
+app()

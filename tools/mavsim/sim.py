@@ -1,0 +1,964 @@
+"""A MAVLink rover that behaves like ArduRover in the GUIDED subset the swarm uses.
+
+The rules it copies come from /work/shared/notes/ardurover.md (ArduPilot's docs plus a real
+ArduRover SITL) and from ArduPilot's Rover sources (GCS_Mavlink.cpp, mode_guided.cpp,
+failsafe.cpp, AP_Common/Location.cpp); each is cited where it is used. The dynamics are a
+kinematic skid-steer model with ArduRover's default limits, not ArduRover's controllers.
+
+Truth is kept in true metres on the tangent plane at the configured EKF origin; the autopilot's
+LOCAL_POSITION_NED is derived from the truth's lat/lon with ArduPilot's own projection (see
+`swarmd.geodesy.EkfOrigin`), as the real EKF does, so a driver that treats it as true metres is
+caught out the same way it would be in the field.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import select
+import socket
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from swarmd.geodesy import EkfOrigin, GeoFrame, wrap_pi
+from tools.mavsim.links import Endpoint, open_endpoints, parse_hostport
+
+log = logging.getLogger("mavsim")
+
+# Rover custom modes (Rover/mode.h Mode::Number).
+MANUAL, ACRO, STEERING, HOLD, LOITER, FOLLOW, SIMPLE = 0, 1, 3, 4, 5, 6, 7
+AUTO, RTL, SMART_RTL, GUIDED, INITIALISING = 10, 11, 12, 15, 16
+MODE_NAMES = {
+    MANUAL: "MANUAL",
+    ACRO: "ACRO",
+    STEERING: "STEERING",
+    HOLD: "HOLD",
+    LOITER: "LOITER",
+    FOLLOW: "FOLLOW",
+    SIMPLE: "SIMPLE",
+    AUTO: "AUTO",
+    RTL: "RTL",
+    SMART_RTL: "SMART_RTL",
+    GUIDED: "GUIDED",
+    INITIALISING: "INITIALISING",
+}
+SIMULATED_MODES = frozenset({MANUAL, HOLD, RTL, GUIDED})
+# Modes whose enter() needs a position estimate (Mode::requires_position()).
+_NEEDS_POSITION = frozenset({AUTO, RTL, SMART_RTL, GUIDED, LOITER, FOLLOW})
+
+# POSITION_TARGET_TYPEMASK bits (set = ignore).
+_POS_IGNORE = 0x007
+_VEL_IGNORE = 0x038
+_ACC_IGNORE = 0x1C0
+_YAW_IGNORE = 0x400
+_YAW_RATE_IGNORE = 0x800
+
+_LOCAL_FRAMES = frozenset({1, 7, 8, 9})  # LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED
+_GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+
+# Messages the autopilot streams at 1 Hz before anyone asks (SITL, per the note).
+DEFAULT_STREAMS = (
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT,
+    mav.MAVLINK_MSG_ID_SYS_STATUS,
+    mav.MAVLINK_MSG_ID_ATTITUDE,
+    mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+)
+STREAMABLE = frozenset({*DEFAULT_STREAMS, mav.MAVLINK_MSG_ID_HEARTBEAT})
+
+_SENSORS = (
+    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mav.MAV_SYS_STATUS_SENSOR_GPS
+    | mav.MAV_SYS_STATUS_AHRS
+    | mav.MAV_SYS_STATUS_PREARM_CHECK
+)
+_GRAVITY = 9.80665
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything about the simulated rover; defaults follow ArduRover's where it has one."""
+
+    # EKF origin (GPS_GLOBAL_ORIGIN); the default is ArduPilot SITL's CMAC field.
+    origin_lat: float = -35.363261
+    origin_lon: float = 149.165230
+    origin_alt_m: float = 584.0
+    # Start pose: true metres east/north of the origin, compass heading.
+    start_east_m: float = 0.0
+    start_north_m: float = 0.0
+    start_heading_deg: float = 0.0
+    sysid: int = 1
+    compid: int = 1
+    initial_mode: int = MANUAL
+    armed: bool = False
+    # WP_SPEED; velocity targets are capped at it too (get_speed_default()).
+    wp_speed: float = 3.0
+    # Measured on SITL: 2 m/s reached in ~2 s; 3 m/s -> 0 in ~2.5 s.
+    accel_max: float = 1.0
+    decel_max: float = 1.2
+    # ATC_STR_RAT_MAX, ATC_STR_ANG_P, TURN_MAX_G.
+    turn_rate_max_dps: float = 120.0
+    heading_p: float = 2.0
+    turn_max_g: float = 0.6
+    # WP_PIVOT_ANGLE / WP_PIVOT_RATE (skid steering pivots when far off the bearing), WP_RADIUS.
+    pivot_angle_deg: float = 60.0
+    pivot_rate_dps: float = 90.0
+    wp_radius_m: float = 2.0
+    # GUID_TIMEOUT (3 s, fixed on older firmware).
+    guided_timeout_s: float = 3.0
+    physics_hz: float = 50.0
+    stream_hz: float = 1.0
+    # Boot timeline of a fresh SITL start, multiplied by boot_scale (0.1 for quick tests).
+    boot_scale: float = 0.1
+    heartbeat_after_s: float = 1.0
+    gps_fix_after_s: float = 10.0
+    origin_after_s: float = 20.0
+    prearm_after_s: float = 24.0
+    # FS_GCS_ENABLE, FS_GCS_TIMEOUT, FS_TIMEOUT, FS_ACTION = HOLD; SYSID_MYGCS.
+    fs_gcs_enable: bool = False
+    fs_gcs_timeout_s: float = 5.0
+    fs_timeout_s: float = 1.5
+    gcs_sysid: int = 255
+
+    def __post_init__(self) -> None:
+        GeoFrame(self.origin_lat, self.origin_lon, self.origin_alt_m)
+        for name in ("wp_speed", "accel_max", "decel_max", "turn_rate_max_dps", "physics_hz"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if self.initial_mode not in SIMULATED_MODES:
+            raise ValueError(f"initial_mode must be one of {sorted(SIMULATED_MODES)}")
+        if not 1 <= self.sysid <= 255 or not 0 <= self.compid <= 255:
+            raise ValueError("sysid must be 1..255 and compid 0..255")
+        if not self.boot_scale >= 0:
+            raise ValueError(f"boot_scale must be >= 0, got {self.boot_scale!r}")
+
+
+@dataclass(frozen=True)
+class SimSnapshot:
+    """What the simulator knows, for tests and the control port."""
+
+    time_s: float
+    mode: str
+    armed: bool
+    submode: str
+    east_m: float
+    north_m: float
+    lat: float
+    lon: float
+    speed: float
+    heading_deg: float
+    yaw_rate: float
+    has_fix: bool
+    has_origin: bool
+    prearm_ok: bool
+    link_dropped: bool
+    gcs_failsafe: bool
+    # The position target being driven to (GUIDED WP or RTL), true metres E/N of the origin.
+    wp_target: tuple[float, float] | None = None
+    counters: dict[str, int] = field(default_factory=dict)
+    intervals_us: dict[int, int] = field(default_factory=dict)
+
+
+def _i32(value: float) -> int:
+    return max(-(2**31), min(2**31 - 1, round(value)))
+
+
+class RoverSimulator:
+    """The simulated autopilot, in its own thread. Use as a context manager or start()/stop().
+
+    Endpoints are `(host, port)` pairs; with none given it listens on UDP 127.0.0.1 on a free
+    port (see `udp_port` / `connection`). The side channel for tests: `set_mode_from_rc`,
+    `set_armed_from_rc`, `drop_link`, `inject_raw`, `inject_message`, `snapshot`,
+    `statustexts`.
+    """
+
+    def __init__(
+        self,
+        config: SimConfig | None = None,
+        *,
+        udp_listen: Sequence[tuple[str, int] | str] = (),
+        udp_out: Sequence[tuple[str, int] | str] = (),
+        tcp_listen: Sequence[tuple[str, int] | str] = (),
+    ) -> None:
+        self.config = config or SimConfig()
+        c = self.config
+
+        def addrs(items: Sequence[tuple[str, int] | str]) -> list[tuple[str, int]]:
+            return [parse_hostport(a) if isinstance(a, str) else a for a in items]
+
+        listen = addrs(udp_listen)
+        if not (listen or udp_out or tcp_listen):
+            listen = [("127.0.0.1", 0)]
+        self._endpoints: list[Endpoint] = open_endpoints(listen, addrs(udp_out), addrs(tcp_listen))
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._control: socket.socket | None = None
+
+        self._mav = mav.MAVLink(None, srcSystem=c.sysid, srcComponent=c.compid)
+        self._parsers: dict[object, Any] = {}
+        self._frame = GeoFrame(c.origin_lat, c.origin_lon, c.origin_alt_m)
+        self._origin = EkfOrigin(c.origin_lat, c.origin_lon, c.origin_alt_m)
+        self._home = (c.start_east_m, c.start_north_m)
+
+        # Truth: true metres on the origin's tangent plane, compass heading, forward speed.
+        self._e, self._n = c.start_east_m, c.start_north_m
+        self._psi = math.radians(c.start_heading_deg)
+        self._v = 0.0
+        self._r = 0.0
+
+        self._mode = c.initial_mode
+        self._armed = c.armed
+        self._boot = time.monotonic()
+        # GUIDED state (ModeGuided): submode and its targets.
+        self._submode = "stop"
+        self._wp: tuple[float, float] | None = None  # (e, n) true metres
+        self._send_reached = False
+        self._have_att_target = False
+        self._att_time = 0.0
+        self._des_yaw = 0.0  # compass rad
+        self._des_speed = 0.0
+        self._des_rate = 0.0  # rad/s, positive clockwise (NED)
+        self._pivoting = False
+        # Streams: msgid -> interval (s) or None (off); next due time.
+        self._intervals: dict[int, float | None] = {m: 1.0 / c.stream_hz for m in DEFAULT_STREAMS}
+        self._intervals[mav.MAVLINK_MSG_ID_HEARTBEAT] = 1.0
+        self._due: dict[int, float] = {}
+        self._drop_until = 0.0
+        self._last_gcs_hb: float | None = None
+        self._fs_bits = False
+        self._fs_start = 0.0
+        self._fs_triggered = False
+        self.counters: dict[str, int] = {}
+        self._texts: list[tuple[float, int, str]] = []
+        self._text_id = 0
+        self._step = 1.0 / c.physics_hz
+        self._next_step = 0.0
+
+    # --- lifecycle ----------------------------------------------------------------------------
+
+    def start(self) -> RoverSimulator:
+        if self._thread is not None:
+            return self
+        with self._lock:
+            self._boot = time.monotonic()
+            self._next_step = self._boot
+        self._thread = threading.Thread(target=self._run, name="mavsim", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        for ep in self._endpoints:
+            ep.close()
+        if self._control is not None:
+            self._control.close()
+            self._control = None
+
+    close = stop
+
+    def __enter__(self) -> RoverSimulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def serve_control(self, host: str, port: int) -> tuple[str, int]:
+        """Open the text control port (see the package docstring); returns its address."""
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind((host, port))
+        sock.setblocking(False)
+        self._control = sock
+        h, p = sock.getsockname()[:2]
+        return str(h), int(p)
+
+    @property
+    def addresses(self) -> list[tuple[str, int]]:
+        return [ep.address for ep in self._endpoints]
+
+    @property
+    def udp_port(self) -> int:
+        """The first UDP listen port (the driver connects with `udpout:127.0.0.1:PORT`)."""
+        from tools.mavsim.links import UdpListen
+
+        for ep in self._endpoints:
+            if isinstance(ep, UdpListen):
+                return ep.address[1]
+        raise RuntimeError("the simulator has no UDP listen endpoint")
+
+    @property
+    def connection(self) -> str:
+        """A driver connection string for the first UDP listen endpoint."""
+        return f"udpout:127.0.0.1:{self.udp_port}"
+
+    # --- side channel -------------------------------------------------------------------------
+
+    def set_mode_from_rc(self, mode: int | str) -> None:
+        """Flip the RC mode switch: the mode changes whatever the GCS or companion wants."""
+        number = _mode_number(mode)
+        with self._lock:
+            if not self._set_mode(number, reason="RC"):
+                raise ValueError(f"mode {mode!r} could not be entered now")
+
+    def set_armed_from_rc(self, armed: bool) -> None:
+        with self._lock:
+            if armed and not self._prearm_ok(time.monotonic()):
+                raise ValueError("pre-arm checks have not passed yet")
+            self._armed = armed
+
+    def drop_link(self, seconds: float) -> None:
+        """Radio out of range: nothing goes out and everything that comes in is lost."""
+        with self._lock:
+            self._drop_until = time.monotonic() + max(0.0, seconds)
+
+    def inject_raw(self, data: bytes) -> None:
+        """Put raw bytes on the link towards every peer (garbage, corrupted frames)."""
+        with self._lock:
+            for ep in self._endpoints:
+                ep.send(data)
+
+    def inject_message(self, msg: Any, src_system: int, src_component: int) -> None:
+        """Send a message as if another system/component on the link had sent it."""
+        other = mav.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+        self.inject_raw(bytes(msg.pack(other)))
+
+    def statustexts(self) -> list[str]:
+        with self._lock:
+            return [t for _, _, t in self._texts]
+
+    def snapshot(self) -> SimSnapshot:
+        with self._lock:
+            now = time.monotonic()
+            lat, lon = self._frame.to_wgs84(self._e, self._n)
+            return SimSnapshot(
+                time_s=now - self._boot,
+                mode=MODE_NAMES.get(self._mode, str(self._mode)),
+                armed=self._armed,
+                submode=self._submode if self._mode == GUIDED else "",
+                east_m=self._e,
+                north_m=self._n,
+                lat=lat,
+                lon=lon,
+                speed=self._v,
+                heading_deg=math.degrees(self._psi) % 360.0,
+                yaw_rate=self._r,
+                has_fix=self._has_fix(now),
+                has_origin=self._has_origin(now),
+                prearm_ok=self._prearm_ok(now),
+                link_dropped=now < self._drop_until,
+                gcs_failsafe=self._fs_triggered,
+                wp_target=self._wp,
+                counters=dict(self.counters),
+                intervals_us={
+                    k: -1 if v is None else int(v * 1e6) for k, v in self._intervals.items()
+                },
+            )
+
+    def frame(self) -> GeoFrame:
+        """The tangent plane at the EKF origin in which the truth is kept."""
+        return self._frame
+
+    # --- boot timeline ------------------------------------------------------------------------
+
+    def _after(self, now: float, seconds: float) -> bool:
+        return now - self._boot >= seconds * self.config.boot_scale
+
+    def _has_fix(self, now: float) -> bool:
+        return self._after(now, self.config.gps_fix_after_s)
+
+    def _has_origin(self, now: float) -> bool:
+        return self._after(now, self.config.origin_after_s)
+
+    def _prearm_ok(self, now: float) -> bool:
+        return self._after(now, self.config.prearm_after_s)
+
+    # --- main loop ----------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._iterate()
+            except Exception:  # the simulated autopilot must not die of one bad packet
+                log.exception("mavsim iteration failed")
+                self._count("internal_error")
+                time.sleep(0.01)
+
+    def _iterate(self) -> None:
+        socks = [s for ep in self._endpoints for s in ep.sockets()]
+        if self._control is not None:
+            socks.append(self._control)
+        timeout = max(0.0, min(self._next_step - time.monotonic(), 0.02))
+        try:
+            ready, _, _ = select.select(socks, [], [], timeout)
+        except (OSError, ValueError):
+            if self._stop.is_set():
+                return
+            ready = []
+        with self._lock:
+            now = time.monotonic()
+            for sock in ready:
+                if sock is self._control:
+                    self._handle_control()
+                    continue
+                for ep in self._endpoints:
+                    if sock in ep.sockets():
+                        for key, data in ep.readable(sock):
+                            self._receive(key, data, now)
+                        break
+            while self._next_step <= now:
+                self._physics(self._step, self._next_step)
+                self._next_step += self._step
+            if now - self._next_step > 1.0:
+                # Overrun after a stall: do not replay seconds of physics in a burst.
+                self._next_step = now + self._step
+            self._streams(now)
+
+    # --- output -------------------------------------------------------------------------------
+
+    def _send(self, msg: Any) -> None:
+        now = time.monotonic()
+        if now < self._drop_until or not self._after(now, self.config.heartbeat_after_s):
+            return
+        buf = bytes(msg.pack(self._mav))
+        self._mav.seq = (self._mav.seq + 1) % 256
+        for ep in self._endpoints:
+            ep.send(buf)
+
+    def _statustext(self, severity: int, text: str) -> None:
+        self._texts.append((time.monotonic(), severity, text))
+        log.info("STATUSTEXT %s", text)
+        raw = text.encode()
+        if len(raw) <= 50:
+            self._send(self._mav.statustext_encode(severity, raw))
+            return
+        # Longer texts go out in 50-byte chunks sharing a non-zero id, as ArduPilot's
+        # GCS::send_textv does on MAVLink2; a text filling the last chunk exactly gets an
+        # empty terminating chunk.
+        self._text_id = self._text_id % 65535 + 1
+        chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)]
+        if len(chunks[-1]) == 50:
+            chunks.append(b"")
+        for seq, chunk in enumerate(chunks):
+            self._send(self._mav.statustext_encode(severity, chunk, self._text_id, seq))
+
+    def _ack(self, command: int, result: int, src: tuple[int, int]) -> None:
+        self._count(f"ack_{command}_{result}")
+        self._send(self._mav.command_ack_encode(command, result, 0, 0, src[0], src[1]))
+
+    def _count(self, key: str) -> None:
+        self.counters[key] = self.counters.get(key, 0) + 1
+
+    def _streams(self, now: float) -> None:
+        for msgid, interval in self._intervals.items():
+            if interval is None:
+                continue
+            due = self._due.get(msgid, now)
+            if now >= due:
+                self._emit(msgid, now)
+                # No catch-up burst after a stall or a drop; keep the phase otherwise.
+                self._due[msgid] = due + interval if now - due < interval else now + interval
+
+    def _emit(self, msgid: int, now: float) -> None:
+        c = self.config
+        t_ms = int((now - self._boot) * 1000) & 0xFFFFFFFF
+        fix, origin = self._has_fix(now), self._has_origin(now)
+        lat, lon = self._frame.to_wgs84(self._e, self._n)
+        vn, ve = self._v * math.cos(self._psi), self._v * math.sin(self._psi)
+        if msgid == mav.MAVLINK_MSG_ID_HEARTBEAT:
+            base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            if self._armed:
+                base |= mav.MAV_MODE_FLAG_SAFETY_ARMED
+            if self._mode in (GUIDED, AUTO, RTL, SMART_RTL):
+                base |= mav.MAV_MODE_FLAG_GUIDED_ENABLED | mav.MAV_MODE_FLAG_AUTO_ENABLED
+            if self._mode == MANUAL:
+                base |= mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            state = mav.MAV_STATE_ACTIVE if self._armed else mav.MAV_STATE_STANDBY
+            if not origin:
+                state = mav.MAV_STATE_BOOT if not fix else mav.MAV_STATE_STANDBY
+            self._send(
+                self._mav.heartbeat_encode(
+                    mav.MAV_TYPE_GROUND_ROVER,
+                    mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                    base,
+                    self._mode,
+                    state,
+                )
+            )
+        elif msgid == mav.MAVLINK_MSG_ID_SYS_STATUS:
+            health = _SENSORS & ~(
+                mav.MAV_SYS_STATUS_SENSOR_GPS
+                | mav.MAV_SYS_STATUS_AHRS
+                | mav.MAV_SYS_STATUS_PREARM_CHECK
+            )
+            if fix:
+                health |= mav.MAV_SYS_STATUS_SENSOR_GPS
+            if origin:
+                health |= mav.MAV_SYS_STATUS_AHRS
+            if self._prearm_ok(now):
+                health |= mav.MAV_SYS_STATUS_PREARM_CHECK
+            self._send(
+                self._mav.sys_status_encode(
+                    _SENSORS, _SENSORS, health, 150, 12600, 150, 90, 0, 0, 0, 0, 0, 0
+                )
+            )
+        elif msgid == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
+            self._send(
+                self._mav.gps_raw_int_encode(
+                    int((now - self._boot) * 1e6),
+                    3 if fix else 1,
+                    _i32(lat * 1e7) if fix else 0,
+                    _i32(lon * 1e7) if fix else 0,
+                    int(c.origin_alt_m * 1000),
+                    121,
+                    200,
+                    int(abs(self._v) * 100),
+                    int(math.degrees(self._psi) % 360.0 * 100) % 36000,
+                    10 if fix else 0,
+                )
+            )
+        elif msgid == mav.MAVLINK_MSG_ID_ATTITUDE:
+            self._send(
+                self._mav.attitude_encode(t_ms, 0.0, 0.0, wrap_pi(self._psi), 0.0, 0.0, self._r)
+            )
+        elif msgid == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            # Before the EKF has a position ArduPilot reports 0, 0 (the "no position" idiom).
+            ok = fix and origin
+            self._send(
+                self._mav.global_position_int_encode(
+                    t_ms,
+                    _i32(lat * 1e7) if ok else 0,
+                    _i32(lon * 1e7) if ok else 0,
+                    int(c.origin_alt_m * 1000),
+                    0,
+                    round(vn * 100),
+                    round(ve * 100),
+                    0,
+                    round(math.degrees(self._psi) % 360.0 * 100) % 36000,
+                )
+            )
+        elif msgid == mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            if origin:
+                north, east = self._origin.ned_from_wgs84(lat, lon)
+                self._send(self._mav.local_position_ned_encode(t_ms, north, east, 0.0, vn, ve, 0.0))
+        elif msgid == mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN and origin:
+            self._send(
+                self._mav.gps_global_origin_encode(
+                    _i32(c.origin_lat * 1e7),
+                    _i32(c.origin_lon * 1e7),
+                    int(c.origin_alt_m * 1000),
+                    int((now - self._boot) * 1e6),
+                )
+            )
+
+    # --- input --------------------------------------------------------------------------------
+
+    def _receive(self, key: object, data: bytes, now: float) -> None:
+        if now < self._drop_until:
+            self._count("dropped_in")
+            return
+        parser = self._parsers.get(key)
+        if parser is None:
+            parser = mav.MAVLink(None, srcSystem=self.config.sysid, srcComponent=self.config.compid)
+            parser.robust_parsing = True
+            self._parsers[key] = parser
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:
+            self._count("parse_error")
+            return
+        for msg in msgs:
+            self._handle(msg, now)
+
+    def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
+        if target_system not in (0, self.config.sysid):
+            return False
+        return target_component is None or target_component in (0, self.config.compid)
+
+    def _handle(self, msg: Any, now: float) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self._count("bad_data")
+            return
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        self._count(f"rx_{kind}")
+        if kind == "HEARTBEAT":
+            # Only SYSID_MYGCS's heartbeat keeps the GCS failsafe at bay (GCS_MAVLINK).
+            if src[0] == self.config.gcs_sysid:
+                self._last_gcs_hb = now
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if self._for_us(msg.target_system, msg.target_component):
+                self._command(msg, src, now)
+        elif kind == "SET_MODE":
+            if self._for_us(msg.target_system):
+                ok = bool(msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and self._set_mode(
+                    int(msg.custom_mode), reason="GCS"
+                )
+                # ArduPilot answers SET_MODE with a COMMAND_ACK whose command is the message id.
+                self._ack(
+                    mav.MAVLINK_MSG_ID_SET_MODE,
+                    mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_FAILED,
+                    src,
+                )
+        elif kind.startswith("SET_POSITION_TARGET_") and self._for_us(
+            msg.target_system, msg.target_component
+        ):
+            if kind == "SET_POSITION_TARGET_LOCAL_NED":
+                self._target_local(msg, now)
+            elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
+                self._target_global(msg, now)
+
+    def _command(self, msg: Any, src: tuple[int, int], now: float) -> None:
+        cmd = int(msg.command)
+        p1, p2 = float(msg.param1), float(msg.param2)
+        if cmd == mav.MAV_CMD_DO_SET_MODE:
+            ok = bool(int(p1) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and self._set_mode(
+                int(p2), reason="GCS"
+            )
+            self._ack(cmd, mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_FAILED, src)
+        elif cmd == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p1 == 1.0:
+                if self._armed:
+                    self._ack(cmd, mav.MAV_RESULT_ACCEPTED, src)
+                elif not self._prearm_ok(now) and int(p2) != 21196:
+                    # The wording is ours; ArduPilot sends a "PreArm: ..." reason as text.
+                    self._statustext(mav.MAV_SEVERITY_CRITICAL, "PreArm: EKF not ready")
+                    self._ack(cmd, mav.MAV_RESULT_FAILED, src)
+                else:
+                    self._armed = True
+                    self._statustext(mav.MAV_SEVERITY_INFO, "Arming motors")
+                    self._ack(cmd, mav.MAV_RESULT_ACCEPTED, src)
+            elif p1 == 0.0:
+                if self._armed:
+                    self._statustext(mav.MAV_SEVERITY_INFO, "Disarming motors")
+                self._armed = False
+                self._ack(cmd, mav.MAV_RESULT_ACCEPTED, src)
+            else:
+                self._ack(cmd, mav.MAV_RESULT_DENIED, src)
+        elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            msgid, interval_us = int(p1), p2
+            if msgid not in STREAMABLE:
+                self._ack(cmd, mav.MAV_RESULT_FAILED, src)
+                return
+            if interval_us < 0:
+                self._intervals[msgid] = None
+            elif interval_us == 0:
+                default = 1.0 / self.config.stream_hz if msgid in DEFAULT_STREAMS else None
+                self._intervals[msgid] = 1.0 if msgid == mav.MAVLINK_MSG_ID_HEARTBEAT else default
+            else:
+                self._intervals[msgid] = interval_us / 1e6
+            self._due.pop(msgid, None)
+            # The rate holds until the autopilot restarts, not per connection (the note).
+            self._ack(cmd, mav.MAV_RESULT_ACCEPTED, src)
+        elif cmd == mav.MAV_CMD_REQUEST_MESSAGE:
+            if int(p1) in STREAMABLE:
+                self._ack(cmd, mav.MAV_RESULT_ACCEPTED, src)
+                self._emit(int(p1), now)
+            else:
+                self._ack(cmd, mav.MAV_RESULT_FAILED, src)
+        else:
+            self._ack(cmd, mav.MAV_RESULT_UNSUPPORTED, src)
+
+    def _set_mode(self, number: int, reason: str) -> bool:
+        now = time.monotonic()
+        if number not in SIMULATED_MODES:
+            self._statustext(mav.MAV_SEVERITY_WARNING, f"mavsim: mode {number} not simulated")
+            return False
+        if number in _NEEDS_POSITION and not (self._has_fix(now) and self._has_origin(now)):
+            # Rover::set_mode refuses modes that need a position without a good EKF.
+            self._statustext(mav.MAV_SEVERITY_WARNING, "Flight mode change failed")
+            return False
+        if number == self._mode:
+            # Rover::set_mode: asking for the current mode succeeds and re-enters nothing.
+            return True
+        log.info("mode %s -> %s (%s)", MODE_NAMES[self._mode], MODE_NAMES[number], reason)
+        self._mode = number
+        self._have_att_target = False
+        self._pivoting = False
+        if number == GUIDED:
+            # ModeGuided::_enter starts in the Stop submode.
+            self._submode = "stop"
+            self._wp = None
+        elif number == RTL:
+            self._wp = self._home
+            self._send_reached = True
+        return True
+
+    # --- GUIDED targets (GCS_MAVLINK_Rover::handle_set_position_target_*) ----------------------
+
+    def _target_local(self, msg: Any, now: float) -> None:
+        self._count("target_local")
+        # Ignored unless GUIDED and the EKF has an origin.
+        if self._mode != GUIDED:
+            self._count("target_ignored_not_guided")
+            return
+        if not self._has_origin(now):
+            self._count("target_ignored_no_origin")
+            return
+        frame = int(msg.coordinate_frame)
+        if frame not in _LOCAL_FRAMES:
+            self._count("target_ignored_frame")
+            return
+        mask = int(msg.type_mask)
+        fields = (msg.x, msg.y, msg.vx, msg.vy, msg.yaw, msg.yaw_rate)
+        if not all(math.isfinite(float(f)) for f in fields):
+            # A guard of the simulator's own, so that a NaN cannot corrupt its truth.
+            self._count("target_ignored_nan")
+            return
+        body = frame in (8, 9)
+        target = None
+        if not mask & _POS_IGNORE:
+            x, y = float(msg.x), float(msg.y)
+            if body:
+                c, s = math.cos(self._psi), math.sin(self._psi)
+                x, y = x * c - y * s, x * s + y * c
+            if frame == 1:
+                lat, lon = self._origin.wgs84_from_ned(x, y)
+            else:
+                here = self._frame.to_wgs84(self._e, self._n)
+                lat, lon = EkfOrigin(*here).wgs84_from_ned(x, y)
+            target = self._frame.to_en(lat, lon)
+        yaw_offset = self._psi if body else 0.0
+        self._apply_target(mask, target, msg, yaw_offset, "SET_POSITION_TARGET_LOCAL_NED", now)
+
+    def _target_global(self, msg: Any, now: float) -> None:
+        self._count("target_global")
+        if self._mode != GUIDED:
+            self._count("target_ignored_not_guided")
+            return
+        if not self._has_origin(now):
+            self._count("target_ignored_no_origin")
+            return
+        if int(msg.coordinate_frame) not in _GLOBAL_FRAMES:
+            self._count("target_ignored_frame")
+            return
+        mask = int(msg.type_mask)
+        target = None
+        if not mask & _POS_IGNORE:
+            lat, lon = msg.lat_int / 1e7, msg.lon_int / 1e7
+            if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+                self._count("target_ignored_bad_latlon")
+                return
+            target = self._frame.to_en(lat, lon)
+        self._apply_target(mask, target, msg, 0.0, "SET_POSITION_TARGET_GLOBAL_INT", now)
+
+    def _apply_target(
+        self,
+        mask: int,
+        target: tuple[float, float] | None,
+        msg: Any,
+        yaw_offset: float,
+        name: str,
+        now: float,
+    ) -> None:
+        # Each group counts as ignored when any of its bits is set (`type_mask & *_IGNORE` in
+        # the handler), so X and Y always go together.
+        vel_ignore = bool(mask & _VEL_IGNORE)
+        yaw_ignore = bool(mask & _YAW_IGNORE)
+        rate_ignore = bool(mask & _YAW_RATE_IGNORE)
+        speed = yaw = 0.0
+        if not vel_ignore:
+            vx, vy = float(msg.vx), float(msg.vy)
+            speed = min(math.hypot(vx, vy), self.config.wp_speed)
+            yaw = math.atan2(vy, vx) + yaw_offset
+        if not yaw_ignore:
+            yaw = float(msg.yaw) + yaw_offset
+        rate = 0.0 if rate_ignore else float(msg.yaw_rate)
+        direction = 1.0
+        if not vel_ignore and (not yaw_ignore or not rate_ignore) and float(msg.vx) < 0:
+            direction = -1.0
+        # Acceleration is not supported: the whole message is dropped with a curt text.
+        if not mask & _ACC_IGNORE:
+            self._count("target_ignored_acc")
+            self._statustext(mav.MAV_SEVERITY_INFO, f"Ignoring {name}; set ACC_IGNORE in mask")
+            return
+        if target is not None:
+            # A position wins; velocity and yaw in the same message are ignored. Position
+            # targets never time out; arrival sends MISSION_ITEM_REACHED.
+            self._count("target_position")
+            self._submode = "wp"
+            self._wp = target
+            self._send_reached = True
+            self._have_att_target = False
+            self._pivoting = False
+            return
+        if not vel_ignore or not yaw_ignore:
+            if not rate_ignore and not vel_ignore:
+                self._count("target_velocity_rate")
+                self._submode = "turn_rate_speed"
+                self._des_rate = rate
+            else:
+                self._count("target_velocity" if not vel_ignore else "target_heading")
+                self._submode = "heading_speed"
+                self._des_yaw = yaw
+            self._des_speed = direction * speed if not vel_ignore else 0.0
+        elif not rate_ignore:
+            self._count("target_rate")
+            self._submode = "turn_rate_speed"
+            self._des_rate = rate
+            self._des_speed = 0.0
+        else:
+            self._count("target_ignored_empty")
+            return
+        self._have_att_target = True
+        self._att_time = now
+
+    # --- physics ------------------------------------------------------------------------------
+
+    def _physics(self, dt: float, now: float) -> None:
+        c = self.config
+        self._gcs_failsafe(now)
+        v_des, r_des = 0.0, 0.0
+        if self._armed:
+            if self._mode == GUIDED:
+                v_des, r_des = self._guided(now)
+            elif self._mode == RTL:
+                v_des, r_des = self._navigate(now)
+        # Speed: acceleration-limited towards the target (AR_AttitudeControl accel limits).
+        dv = v_des - self._v
+        limit = (c.accel_max if abs(v_des) > abs(self._v) else c.decel_max) * dt
+        self._v += max(-limit, min(limit, dv))
+        rate_max = math.radians(c.turn_rate_max_dps)
+        if abs(self._v) > 0.1 and c.turn_max_g > 0:
+            rate_max = min(rate_max, c.turn_max_g * _GRAVITY / abs(self._v))
+        self._r = max(-rate_max, min(rate_max, r_des)) if self._armed else 0.0
+        self._psi = (self._psi + self._r * dt) % (2.0 * math.pi)
+        self._e += self._v * math.sin(self._psi) * dt
+        self._n += self._v * math.cos(self._psi) * dt
+
+    def _heading_rate(self, desired_compass: float) -> float:
+        err = wrap_pi(desired_compass - self._psi)
+        return self.config.heading_p * err
+
+    def _guided(self, now: float) -> tuple[float, float]:
+        c = self.config
+        if self._submode in ("heading_speed", "turn_rate_speed"):
+            # ModeGuided::update: velocity/heading/turn-rate targets time out after GUID_TIMEOUT.
+            if self._have_att_target and now - self._att_time > c.guided_timeout_s:
+                self._statustext(
+                    mav.MAV_SEVERITY_WARNING,
+                    f"target not received last {c.guided_timeout_s:.0f}secs, stopping",
+                )
+                self._have_att_target = False
+            if not self._have_att_target:
+                return 0.0, 0.0
+            if self._submode == "heading_speed":
+                return self._des_speed, self._heading_rate(self._des_yaw)
+            return self._des_speed, self._des_rate
+        if self._submode == "wp":
+            return self._navigate(now)
+        return 0.0, 0.0
+
+    def _navigate(self, now: float) -> tuple[float, float]:
+        c = self.config
+        if self._wp is None:
+            return 0.0, 0.0
+        de, dn = self._wp[0] - self._e, self._wp[1] - self._n
+        dist = math.hypot(de, dn)
+        if dist <= c.wp_radius_m:
+            if self._send_reached:
+                self._send_reached = False
+                self._count("mission_item_reached")
+                self._send(self._mav.mission_item_reached_encode(0))
+            return 0.0, 0.0
+        bearing = math.atan2(de, dn)
+        err = wrap_pi(bearing - self._psi)
+        # Skid steering pivots in place when far off the bearing (AR_PivotTurn): it starts
+        # above WP_PIVOT_ANGLE and ends once within 10 degrees.
+        if abs(err) > math.radians(c.pivot_angle_deg):
+            self._pivoting = True
+        elif abs(err) < math.radians(10.0):
+            self._pivoting = False
+        if self._pivoting:
+            rate = math.radians(c.pivot_rate_dps)
+            return 0.0, math.copysign(rate, err)
+        # Slow down so as to stop at the destination.
+        speed = min(c.wp_speed, math.sqrt(2.0 * c.decel_max * max(0.0, dist - 0.5 * c.wp_radius_m)))
+        return speed, self._heading_rate(bearing)
+
+    def _gcs_failsafe(self, now: float) -> None:
+        c = self.config
+        # Rover::gcs_failsafe_check: off unless FS_GCS_ENABLE, and only once a GCS was seen.
+        if not c.fs_gcs_enable or self._last_gcs_hb is None:
+            return
+        on = now - self._last_gcs_hb >= c.fs_gcs_timeout_s
+        if on and not self._fs_bits:
+            self._fs_start = now
+        if not on and self._fs_bits and self._fs_triggered:
+            # Rover::failsafe_trigger: says so, but stays in whatever mode it switched to.
+            self._statustext(mav.MAV_SEVERITY_INFO, "GCS Failsafe Cleared")
+        self._fs_bits = on
+        if not on:
+            self._fs_triggered = False
+            return
+        if (
+            not self._fs_triggered
+            and now - self._fs_start > c.fs_timeout_s
+            and self._mode not in (RTL, HOLD)
+        ):
+            self._fs_triggered = True
+            self._statustext(mav.MAV_SEVERITY_WARNING, "GCS Failsafe")
+            self._set_mode(HOLD, reason="GCS failsafe")
+
+    # --- control port -------------------------------------------------------------------------
+
+    def _handle_control(self) -> None:
+        assert self._control is not None
+        try:
+            data, addr = self._control.recvfrom(4096)
+        except OSError:
+            return
+        reply = self.control(data.decode(errors="replace"))
+        with contextlib.suppress(OSError):
+            self._control.sendto(reply.encode(), addr)
+
+    def control(self, line: str) -> str:
+        """Run one control-port command and return its one-line reply (JSON or an error)."""
+        words = line.strip().split()
+        if not words:
+            return "error empty command"
+        cmd, args = words[0].lower(), words[1:]
+        try:
+            with self._lock:
+                if cmd == "mode" and len(args) == 1:
+                    self.set_mode_from_rc(args[0])
+                elif cmd == "arm" and not args:
+                    self.set_armed_from_rc(True)
+                elif cmd == "disarm" and not args:
+                    self.set_armed_from_rc(False)
+                elif cmd == "drop" and len(args) == 1:
+                    self.drop_link(float(args[0]))
+                elif cmd == "state" and not args:
+                    pass
+                elif cmd == "texts" and not args:
+                    return json.dumps(self.statustexts())
+                else:
+                    return f"error unknown command {line.strip()!r}"
+                snap = self.snapshot()
+        except ValueError as exc:
+            return f"error {exc}"
+        return json.dumps(asdict(snap))
+
+
+def _mode_number(mode: int | str) -> int:
+    if isinstance(mode, int):
+        return mode
+    text = mode.strip().upper()
+    if text.isdigit():
+        return int(text)
+    for number, name in MODE_NAMES.items():
+        if name == text:
+            return number
+    raise ValueError(f"unknown rover mode {mode!r}")
