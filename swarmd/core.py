@@ -69,6 +69,48 @@ class TickOutput:
     peers: tuple[str, ...]
 
 
+@dataclass(frozen=True)
+class CkReceived:
+    message: CkUpdate
+    now: float
+
+
+@dataclass(frozen=True)
+class StateReceived:
+    message: AgentState
+    now: float
+
+
+@dataclass(frozen=True)
+class PeerLiveliness:
+    agent: str
+    alive: bool
+
+
+@dataclass(frozen=True)
+class EventReceived:
+    event: Event
+
+
+@dataclass(frozen=True)
+class CommandReceived:
+    command: OperatorCommand
+
+
+@dataclass(frozen=True)
+class Tick:
+    now: float
+    wall_time: float
+    vehicle: VehicleState
+    loop: LoopStats
+
+
+CoreInput = CkReceived | StateReceived | PeerLiveliness | EventReceived | CommandReceived | Tick
+"""Everything that can change what the core thinks; a log of these replays a run exactly."""
+
+CoreResult = TickOutput | Outcome | str | None
+
+
 def make_controller(name: str, basis: CosineBasis, dynamics: Dynamics, dt: float,
                     options: dict[str, float]) -> Controller:
     if name == "ergodic":
@@ -132,6 +174,22 @@ class AgentCore:
         self.last_metric = math.nan
 
     # -- inputs -----------------------------------------------------------------------------
+
+    def feed(self, item: CoreInput) -> CoreResult:
+        """Apply one input; the single entry point the shells (and replay) use."""
+        if isinstance(item, Tick):
+            return self.tick(item.now, item.wall_time, item.vehicle, item.loop)
+        if isinstance(item, CkReceived):
+            return self.handle_ck(item.message, item.now)
+        if isinstance(item, StateReceived):
+            self.handle_state(item.message, item.now)
+            return None
+        if isinstance(item, PeerLiveliness):
+            self.handle_alive(item.agent, item.alive)
+            return None
+        if isinstance(item, EventReceived):
+            return self.handle_event(item.event)
+        return self.handle_command(item.command)
 
     def reject(self, reason: str) -> None:
         self.rejections[reason] = self.rejections.get(reason, 0) + 1

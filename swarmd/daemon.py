@@ -24,7 +24,21 @@ from protocol import codec, keys
 from protocol.models import AgentState, CkUpdate, ControlRequest, Event, LoopStats, OperatorCommand
 from swarmd.bus import Inbound, SwarmBus, open_session
 from swarmd.config import DaemonConfig
-from swarmd.core import AgentCore, CoreSettings
+from swarmd.books import Outcome
+from swarmd.core import (
+    AgentCore,
+    CkReceived,
+    CommandReceived,
+    CoreInput,
+    CoreResult,
+    CoreSettings,
+    EventReceived,
+    PeerLiveliness,
+    StateReceived,
+    Tick,
+    TickOutput,
+)
+from swarmd.recording import NullRecorder, Recorder
 from swarmd.notify import Notifier
 from swarmd.store import Store
 from swarmd.vehicle.base import Vehicle
@@ -113,6 +127,7 @@ class Daemon:
         self.notifier = Notifier.from_env()
         self.timer = LoopTimer(1.0 / config.loop.rate_hz)
         self.stop_requested = threading.Event()
+        self.recorder: Recorder = NullRecorder()
         self.bounds = self.workspace.lengths
         self._last_state_publish = -math.inf
         self._next_sync = 0.0
@@ -121,8 +136,16 @@ class Daemon:
 
     # -- validation of what arrives ---------------------------------------------------------
 
+    def feed(self, item: CoreInput) -> CoreResult:
+        """Every input reaches the core through here, so the recorder sees all of them."""
+        self.recorder.record_input(item)
+        result = self.core.feed(item)
+        self.recorder.record_result(item, result)
+        return result
+
     def reject(self, reason: str, detail: str) -> None:
         self.core.reject(reason)
+        self.recorder.record_rejection(reason, detail)
         count = self._log_counts.get(reason, 0) + 1
         self._log_counts[reason] = count
         if count <= 5 or count % 1000 == 0:
@@ -156,7 +179,7 @@ class Daemon:
         if message.agent != name:
             self.reject("ck:agent_mismatch", f"{inbound.key} carries agent {message.agent!r}")
             return
-        reason = self.core.handle_ck(message, now)
+        reason = self.feed(CkReceived(message, now))
         if reason is not None and self._log_counts.get(f"ck:{reason}", 0) < 5:
             self._log_counts[f"ck:{reason}"] = self._log_counts.get(f"ck:{reason}", 0) + 1
             log.warning("rejected c_k from %s: %s", name, reason)
@@ -171,7 +194,7 @@ class Daemon:
         if message.agent != name:
             self.reject("state:agent_mismatch", f"{inbound.key} carries agent {message.agent!r}")
             return
-        self.core.handle_state(message, now)
+        self.feed(StateReceived(message, now))
 
     def on_event(self, inbound: Inbound) -> None:
         name = self._parse(inbound, "event")
@@ -184,7 +207,8 @@ class Daemon:
             self.reject("event:id_mismatch", f"{inbound.key} carries event {message.id!r}")
             return
         previous = self.core.events.get(message.id)
-        outcome = self.core.handle_event(message)
+        outcome = self.feed(EventReceived(message))
+        assert isinstance(outcome, Outcome)
         if outcome.changed:
             # Persist before the next tick acts on it; a failed write is logged and counted,
             # and the event is still obeyed (a DD must be avoided even on a full disk).
@@ -205,7 +229,8 @@ class Daemon:
             self.reject("cmd:operator_mismatch",
                         f"{inbound.key} carries operator {message.operator!r}")
             return
-        outcome = self.core.handle_command(message)
+        outcome = self.feed(CommandReceived(message))
+        assert isinstance(outcome, Outcome)
         if outcome.changed:
             self.store.save_command(message)
             log.info("command %s from %s: %s (%d regions)", message.id, message.operator,
@@ -217,7 +242,7 @@ class Daemon:
         name = self._parse(inbound, "alive")
         if name is None or name == self.config.agent:
             return
-        self.core.handle_alive(name, not inbound.deleted)
+        self.feed(PeerLiveliness(name, not inbound.deleted))
         log.info("peer %s %s", name, "left" if inbound.deleted else "joined")
         if not inbound.deleted:
             # A peer (re)appeared: after a heal or a restart, both sides may miss events.
@@ -332,7 +357,8 @@ class Daemon:
             self._resync_at = None
         vehicle_state = self.vehicle.read(now)
         loop_stats = self.timer.stats(self.core.rejected_total)
-        output = self.core.tick(now, time.time(), vehicle_state, loop_stats)
+        output = self.feed(Tick(now, time.time(), vehicle_state, loop_stats))
+        assert isinstance(output, TickOutput)
         self.vehicle.send(output.command, now)
         if output.phi_changed:
             log.info("phi revision %d", output.state.phi_revision)
@@ -364,6 +390,7 @@ class Daemon:
                 log.error("vehicle stop failed: %s", err)
             if bus is not None:
                 bus.undeclare()
+            self.recorder.close()
             session.close()
             log.info("swarmd %s stopped after %d ticks (%d overruns)", self.config.agent,
                      self.timer.ticks, self.timer.overruns)

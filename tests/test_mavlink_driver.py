@@ -326,19 +326,19 @@ def test_garbage_and_other_systems_are_counted_and_ignored() -> None:
 def test_velocity_is_cut_at_the_workspace_edge() -> None:
     frame, ws = frame_ws()
     origin_e, _ = frame.to_en(-35.363261, 149.165230)
-    # Start 2.5 m inside the east edge; a horizon long enough for the rover's braking.
-    sim = make_sim(start_east_m=ws.width - 2.5 - origin_e, initial_mode=GUIDED, armed=True)
-    drv = make_driver(sim, boundary_horizon_s=1.5)
+    # Start 2 m inside the east edge; a horizon long enough for the rover's braking.
+    sim = make_sim(start_east_m=ws.width - 2.0 - origin_e, initial_mode=GUIDED, armed=True)
+    drv = make_driver(sim, boundary_horizon_s=1.0)
     with running((sim, drv)):
-        assert ws.width - drv.read(time.monotonic()).position_en[0] == pytest.approx(2.5, abs=0.1)
-        pump([drv], 3.0, EAST)
+        assert ws.width - drv.read(time.monotonic()).position_en[0] == pytest.approx(2.0, abs=0.1)
+        pump([drv], 2.5, EAST)
         edge = truth_en(sim)
         # The cut target is (edge distance) / horizon: it eases in without crossing.
         assert ws.width - 1.0 < edge[0] <= ws.width + 0.05
         assert abs(sim.snapshot().speed) < 0.5
         # Along the edge is still allowed: it slides north. The targets stay inside, but a
         # skid-steer rover turning from East to North swings out a little while it turns.
-        pump([drv], 2.0, VehicleCommand(velocity_en=(1.5, 1.0)))
+        pump([drv], 1.8, VehicleCommand(velocity_en=(1.5, 1.0)))
         slid = truth_en(sim)
         assert slid[1] - edge[1] > 0.5 and slid[0] <= ws.width + 0.5
 

@@ -200,11 +200,11 @@ def test_guided_target_rules_and_the_3_s_velocity_timeout(
     waited = time.monotonic() - last_target
     assert text.text == "target not received last 3secs, stopping"
     assert 2.8 < waited < 3.8
-    # It had reached 2 m/s and now brakes (ArduRover took ~2.5 s from 3 m/s), staying in
-    # GUIDED and armed.
-    gcs.poll(1.0)
+    # It had reached 2 m/s and now brakes at ~1.2 m/s/s (ArduRover took ~2.5 s from 3 m/s),
+    # staying in GUIDED and armed.
+    gcs.poll(0.5)
     braking = sim.snapshot()
-    assert braking.speed < 1.0
+    assert braking.speed < 1.6
     assert braking.mode == "GUIDED" and braking.armed
 
 

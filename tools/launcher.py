@@ -194,7 +194,8 @@ def _play(scenario: Scenario, session: zenoh.Session, daemons: dict[str, DaemonP
             else:
                 message = operator.message_for(step, time.time())
                 assert message is not None
-                record.apply(now, message)
+                # The truth timeline is the scenario's: scoring and figures use step.at.
+                record.apply(step.at, message)
                 key = (keys.event_key(SWARM_ID, message.id) if step.do in
                        ("event", "convert", "clear")
                        else keys.command_key(SWARM_ID, step.operator))

@@ -19,7 +19,15 @@ from agents.dynamics import make_dynamics
 from agents.roles import DEFAULT_ROLES, Role
 from protocol import codec
 from protocol.models import CkUpdate, Event, LoopStats, OperatorCommand
-from swarmd.core import AgentCore, CoreSettings
+from swarmd.core import (
+    AgentCore,
+    CkReceived,
+    CommandReceived,
+    CoreSettings,
+    EventReceived,
+    Tick,
+    TickOutput,
+)
 from swarmd.vehicle.sim import SimVehicle
 from swarmd.workspace import Workspace
 from tools.record import RunRecord
@@ -113,11 +121,11 @@ class InProcessSwarm:
                  now: float) -> None:
         core = self.cores[receiver]
         if isinstance(message, CkUpdate):
-            core.handle_ck(message, now)
+            core.feed(CkReceived(message, now))
         elif isinstance(message, Event):
-            core.handle_event(message)
+            core.feed(EventReceived(message))
         else:
-            core.handle_command(message)
+            core.feed(CommandReceived(message))
 
     def _join(self, agent: str, now: float) -> None:
         self.online.add(agent)
@@ -173,7 +181,8 @@ class InProcessSwarm:
             for agent in sorted(self.online):
                 vehicle = self.vehicles[agent]
                 state = vehicle.read(now)
-                output = self.cores[agent].tick(now, now, state, loop)
+                output = self.cores[agent].feed(Tick(now, now, state, loop))
+                assert isinstance(output, TickOutput)
                 self.record.sample(now, agent, output.state.position, output.peers,
                                    output.metric, output.state.phi_revision)
                 if n < steps:
