@@ -387,11 +387,49 @@ class _Forcing:
 
 _DEFAULTS: dict[str, dict[str, float]] = {
     # horizon: steps; barrier: weight in units of the normalized ergodic forcing.
-    SingleIntegrator.name: {"horizon": 2, "barrier_weight": 0.0, "R": 1.0},
-    DoubleIntegrator.name: {"horizon": 8, "barrier_weight": 30.0, "R": 1.0},
-    Unicycle.name: {"horizon": 8, "barrier_weight": 30.0, "R": 0.05},
+    SingleIntegrator.name: {"horizon": 3, "barrier_weight": 0.0, "R": 1.0,
+                            "peer_prediction": 1.6},
+    DoubleIntegrator.name: {"horizon": 8, "barrier_weight": 30.0, "R": 1.0,
+                            "peer_prediction": 1.6},
+    Unicycle.name: {"horizon": 8, "barrier_weight": 30.0, "R": 0.05, "peer_prediction": 1.6},
 }
-_GENERIC_DEFAULTS = {"horizon": 8, "barrier_weight": 30.0, "R": 1.0}
+_GENERIC_DEFAULTS = {"horizon": 8, "barrier_weight": 30.0, "R": 1.0, "peer_prediction": 1.6}
+
+
+class _PeerRate:
+    """The others' recent rate of F_k per agent-second, from the swarm's statistics alone.
+
+    The others' combined integral is I_o = W c_swarm - w_own c_own over weight W_o = W - w_own.
+    Between two ticks they add (N - 1) dt seconds, and their old statistics decay by some d
+    (d = 1 without memory), so W_o' = d W_o + (N - 1) dt gives d, and the new part
+    I_o' - d I_o over (N - 1) dt is their rate over the last tick: where they are now, not
+    where they have been on average. With exact sharing each tick that is exact; when peers
+    publish less often, the ticks without news give back their average rate (I_o / W_o),
+    and a tick with one peer's news its rate over its last publishing period. A change in the
+    number of agents restarts the estimate.
+    """
+
+    def __init__(self, dt: float) -> None:
+        self.dt = dt
+        self._prev: tuple[FloatArray, float, int] | None = None
+
+    def reset(self) -> None:
+        self._prev = None
+
+    def update(self, inputs: _Inputs) -> FloatArray | None:
+        others = inputs.agents - 1
+        if others < 1:
+            self._prev = None
+            return None
+        weight = inputs.weight - inputs.own_weight
+        integral = inputs.weight * inputs.swarm - inputs.own_weight * inputs.own
+        prev = self._prev
+        self._prev = (integral, weight, inputs.agents)
+        if prev is None or prev[2] != inputs.agents:
+            return None
+        added = others * self.dt
+        decay = 1.0 if prev[1] <= 0.0 else min(max((weight - added) / prev[1], 0.0), 1.0)
+        return (integral - decay * prev[0]) / added
 
 
 class ErgodicController:
@@ -444,8 +482,8 @@ class ErgodicController:
         barrier_weight: float | None = None,
         barrier_band: float = 0.02,
         blend: float = 1.0,
-        peer_prediction: float = 0.0,
-        peer_recent: float = 0.0,
+        max_turn: float = 180.0,
+        peer_prediction: float | None = None,
     ) -> None:
         self.basis = basis
         self.dynamics = dynamics
@@ -459,10 +497,10 @@ class ErgodicController:
         self.blend = float(blend)
         if not (math.isfinite(self.blend) and 0.0 < self.blend <= 1.0):
             raise ValueError(f"blend must lie in (0, 1], got {blend!r}")
-        self.peer_prediction = _check_nonnegative("peer_prediction", peer_prediction)
-        self.peer_recent = _check_nonnegative("peer_recent", peer_recent)
-        self._others_prev: tuple[FloatArray, float, int] | None = None
-        self._others_rate: FloatArray | None = None
+        gain = defaults["peer_prediction"] if peer_prediction is None else peer_prediction
+        self.peer_prediction = _check_nonnegative("peer_prediction", gain)
+        self.max_turn = math.radians(_check_positive("max_turn", max_turn))
+        self._others = _PeerRate(self.dt)
         self.n = dynamics.state_dim
         self.m = dynamics.control_dim
         self.R_inv = _inverse_weight(defaults["R"] if R is None else R, self.m)
@@ -479,8 +517,7 @@ class ErgodicController:
 
     def reset(self) -> None:
         self._kernel.reset()
-        self._others_prev = None
-        self._others_rate = None
+        self._others.reset()
 
     def step(
         self,
@@ -494,24 +531,12 @@ class ErgodicController:
     ) -> ControlOutput:
         inputs = _check_inputs(self.basis, self.n, state, own_ck, own_weight, swarm_ck,
                                swarm_weight, agents, phik)
-        # The rate at which this agent's own seconds are "owed" to the target, net of what the
-        # others are predicted to add beyond it.
+        # What this agent's seconds must add for S_k to stay put: the target's rate, less
+        # what the others are predicted to add beyond it over the same seconds.
         share = inputs.phik
-        others = inputs.weight - inputs.own_weight
-        if self.peer_prediction > 0.0 and inputs.agents > 1 and others > 1e-9:
-            rate = (inputs.weight * inputs.swarm - inputs.own_weight * inputs.own) / others
+        rate = self._others.update(inputs)
+        if rate is not None and self.peer_prediction > 0.0:
             share = share - (self.peer_prediction * (inputs.agents - 1)) * (rate - inputs.phik)
-        if self.peer_recent > 0.0:
-            integral = inputs.weight * inputs.swarm - inputs.own_weight * inputs.own
-            prev = self._others_prev
-            if prev is not None and prev[2] == inputs.agents and others - prev[1] > 1e-9:
-                self._others_rate = (integral - prev[0]) / (others - prev[1])
-            elif prev is None or prev[2] != inputs.agents:
-                self._others_rate = None
-            self._others_prev = (integral, others, inputs.agents)
-            if self._others_rate is not None and inputs.agents > 1:
-                share = share - (self.peer_recent * (inputs.agents - 1)) * (
-                    self._others_rate - inputs.phik)
         return self._kernel.step(inputs, share)
 
 
@@ -564,10 +589,12 @@ class _SingleIntegratorKernel:
         self.gain = np.ascontiguousarray(-owner.dt * owner.R_inv.T)
         self.length = np.array(owner.lengths)
         self.fresh = True
+        self.last: tuple[float, float] | None = None
 
     def reset(self) -> None:
         self.u.fill(0.0)
         self.fresh = True
+        self.last = None
 
     def _rollout(self, state: FloatArray) -> FloatArray:
         pts = self.points
@@ -614,7 +641,17 @@ class _SingleIntegratorKernel:
             fx, fy = _fallback_direction(x, y, o.lengths)
             u[:] = (self.speed * fx, self.speed * fy)
             ux, uy = float(u[0, 0]), float(u[0, 1])
+        if self.last is not None and o.max_turn < math.pi:
+            lx, ly = self.last
+            cross = lx * uy - ly * ux
+            dot = lx * ux + ly * uy
+            angle = math.atan2(cross, dot)
+            if abs(angle) > o.max_turn:
+                turn = math.copysign(o.max_turn, angle)
+                c, s = math.cos(turn), math.sin(turn)
+                ux, uy = c * lx - s * ly, s * lx + c * ly
         ux, uy, flip_x, flip_y = _bounce(x, y, ux, uy, o.dt, o.lengths)
+        self.last = (ux, uy)
         # Mirror the rest of the plan with the agent, so it continues the reflected path.
         if flip_x:
             u[:, 0] *= -1.0

@@ -70,9 +70,17 @@ class WorkspaceConfig(Section):
     sw_lon: float | None = Field(None, ge=-180, le=180)
     ne_lat: float | None = Field(None, ge=-90, le=90)
     ne_lon: float | None = Field(None, ge=-180, le=180)
+    # Where a local rectangle's south-west corner lies on the globe, when known: a MAVLink
+    # vehicle reports WGS84 and needs it.
+    origin_lat: float | None = Field(None, ge=-90, le=90)
+    origin_lon: float | None = Field(None, ge=-180, le=180)
 
     @model_validator(mode="after")
     def _one_form(self) -> WorkspaceConfig:
+        if (self.origin_lat is None) != (self.origin_lon is None):
+            raise ValueError("give both origin_lat and origin_lon, or neither")
+        if self.origin_lat is not None and self.sw_lat is not None:
+            raise ValueError("origin_lat/origin_lon go with width_m/height_m, not with corners")
         local = self.width_m is not None or self.height_m is not None
         corners = [self.sw_lat, self.sw_lon, self.ne_lat, self.ne_lon]
         geo = any(v is not None for v in corners)
@@ -103,7 +111,12 @@ class WorkspaceConfig(Section):
             frame, workspace = workspace_from_corners(self.sw_lat, self.sw_lon, self.ne_lat,
                                                       self.ne_lon)
             return workspace, frame
-        return Workspace(self.width_m or 20.0, self.height_m or 20.0), None
+        frame = None
+        if self.origin_lat is not None and self.origin_lon is not None:
+            from swarmd.geodesy import GeoFrame
+
+            frame = GeoFrame(self.origin_lat, self.origin_lon)
+        return Workspace(self.width_m or 20.0, self.height_m or 20.0), frame
 
 
 class TlsConfig(Section):
@@ -239,7 +252,12 @@ def parse_config(data: dict[str, Any], environ: Mapping[str, str] | None = None,
     except ValidationError as err:
         raise ConfigError(f"{source}: {_first_error(err)}") from None
     try:
-        workspace, _ = config.workspace.build()
+        workspace, frame = config.workspace.build()
+        if config.vehicle.backend == "mavlink" and frame is None:
+            raise ValueError(
+                "workspace: a MAVLink vehicle needs the workspace on the globe: give the "
+                "sw_/ne_ corners, or origin_lat/origin_lon of the local rectangle"
+            )
         config.dynamics.build(workspace)
         if config.loop.ck_publish_hz > config.loop.rate_hz:
             raise ValueError("loop.ck_publish_hz cannot exceed loop.rate_hz")

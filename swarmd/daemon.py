@@ -75,7 +75,8 @@ def build_vehicle(config: DaemonConfig, workspace: Workspace, frame: object) -> 
         from swarmd.vehicle.mavlink import MavlinkVehicle
 
         assert config.vehicle.mavlink is not None
-        return MavlinkVehicle(config.vehicle.mavlink, workspace, frame)  # type: ignore[arg-type]
+        assert frame is not None, "parse_config requires a GeoFrame for MAVLink"
+        return MavlinkVehicle(config.vehicle.mavlink, frame, workspace)  # type: ignore[arg-type]
     from swarmd.vehicle.sim import SimVehicle
 
     start = config.vehicle.sim.start_m

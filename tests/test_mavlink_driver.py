@@ -52,7 +52,7 @@ def make_driver(sim: RoverSimulator, **overrides: object) -> MavlinkVehicle:
     if "connection" not in fields:
         fields["connection"] = sim.connection
     frame, ws = frame_ws()
-    return MavlinkVehicle(MavlinkConfig(**fields), frame, ws)  # type: ignore[arg-type]
+    return MavlinkVehicle(MavlinkConfig(**fields), frame, ws)
 
 
 @contextmanager
@@ -401,7 +401,7 @@ def test_start_times_out_without_an_autopilot() -> None:
 )
 def test_config_rejects_bad_values(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=field):
-        MavlinkConfig(**{field: value})  # type: ignore[arg-type]
+        MavlinkConfig(**{field: value})
 
 
 def test_config_accepts_the_documented_connections() -> None:

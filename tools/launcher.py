@@ -13,7 +13,9 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -35,11 +37,27 @@ SWARM_ID = "sim"
 READY_TIMEOUT_S = 60.0
 
 
+# MAVLink rovers are physical: the scenario's field is stretched so that its fastest agent
+# drives at this speed, and the simulated autopilots sit at this origin.
+ROVER_SPEED_MPS = 2.0
+MAVSIM_ORIGIN = (-35.363261, 149.165230)
+
+
+def field_scale(scenario: Scenario, vehicle: str) -> float:
+    """Metres of the daemons' field per metre of the scenario's workspace."""
+    if vehicle != "mavlink":
+        return 1.0
+    agents = resolve_agents(scenario)
+    workspace = Workspace(scenario.workspace.width, scenario.workspace.height)
+    fastest_mps = max(a.dynamics.speed for a in agents) / workspace.scale
+    return ROVER_SPEED_MPS / fastest_mps
+
+
 def daemon_config(scenario: Scenario, agent: ResolvedAgent, port: int, peers: list[int],
                   data_dir: Path, swarm: str, vehicle: str,
-                  mavlink_port: int | None) -> dict[str, Any]:
+                  mavlink_port: int | None, stretch: float = 1.0) -> dict[str, Any]:
     """The daemon config (as a TOML tree) that runs `agent` of `scenario` on loopback."""
-    workspace = Workspace(scenario.workspace.width, scenario.workspace.height)
+    workspace = Workspace(scenario.workspace.width * stretch, scenario.workspace.height * stretch)
     to_m = 1.0 / workspace.scale
     dyn = agent.dynamics
     dynamics: dict[str, Any] = {"model": dyn.model, "max_speed_mps": dyn.speed * to_m}
@@ -59,7 +77,7 @@ def daemon_config(scenario: Scenario, agent: ResolvedAgent, port: int, peers: li
             "peer_timeout_s": max(scenario.network.timeout, 1.5),
         },
         "dynamics": dynamics,
-        "workspace": {"width_m": scenario.workspace.width, "height_m": scenario.workspace.height},
+        "workspace": {"width_m": workspace.width, "height_m": workspace.height},
         "zenoh": mesh_zenoh(port, peers),
         "vehicle": {"backend": vehicle,
                     "sim": {"start_m": list(workspace.to_metres(agent.start)),
@@ -69,25 +87,29 @@ def daemon_config(scenario: Scenario, agent: ResolvedAgent, port: int, peers: li
         config["memory_s"] = scenario.memory
     if vehicle == "mavlink":
         assert mavlink_port is not None
+        config["workspace"].update(origin_lat=MAVSIM_ORIGIN[0], origin_lon=MAVSIM_ORIGIN[1])
         config["vehicle"]["mavlink"] = {"connection": f"udpout:127.0.0.1:{mavlink_port}",
                                         "allow_arm": True}
     return config
 
 
-def start_mavsims(agents: list[ResolvedAgent], scenario: Scenario,
-                  run_dir: Path) -> tuple[list[subprocess.Popen[bytes]], dict[str, int]]:
-    from tools.mavsim import process_command
-
-    workspace = Workspace(scenario.workspace.width, scenario.workspace.height)
+def start_mavsims(agents: list[ResolvedAgent], scenario: Scenario, run_dir: Path,
+                  stretch: float) -> tuple[list[subprocess.Popen[bytes]], dict[str, int]]:
+    """One simulated ArduRover per agent, each on its own UDP port, at the agent's start."""
+    workspace = Workspace(scenario.workspace.width * stretch, scenario.workspace.height * stretch)
     ports = free_ports(len(agents))
     sims = []
     for agent, port in zip(agents, ports, strict=True):
-        start_m = workspace.to_metres(agent.start)
-        speed_mps = agent.dynamics.speed / workspace.scale
-        out = (run_dir / f"{agent.id}-mavsim.log").open("ab")
-        sims.append(subprocess.Popen(process_command(port, start_m, speed_mps), stdout=out,
-                                     stderr=subprocess.STDOUT))
-        out.close()
+        east, north = workspace.to_metres(agent.start)
+        compass = (90.0 - math.degrees(agent.heading)) % 360.0
+        command = [
+            sys.executable, "-m", "tools.mavsim", "run", "--udp-listen", f"127.0.0.1:{port}",
+            "--origin-lat", str(MAVSIM_ORIGIN[0]), "--origin-lon", str(MAVSIM_ORIGIN[1]),
+            "--start-east", str(east), "--start-north", str(north),
+            "--start-heading", str(compass), "--wp-speed", str(ROVER_SPEED_MPS + 1.0),
+        ]
+        with (run_dir / f"{agent.id}-mavsim.log").open("ab") as out:
+            sims.append(subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT))
     return sims, {a.id: p for a, p in zip(agents, ports, strict=True)}
 
 
@@ -99,8 +121,9 @@ def run_with_daemons(scenario: Scenario, out_dir: Path,
     ports = dict(zip((a.id for a in agents), free_ports(len(agents)), strict=True))
     sims: list[subprocess.Popen[bytes]] = []
     mav_ports: dict[str, int] = {}
+    stretch = field_scale(scenario, vehicle)
     if vehicle == "mavlink":
-        sims, mav_ports = start_mavsims(agents, scenario, run_dir)
+        sims, mav_ports = start_mavsims(agents, scenario, run_dir, stretch)
     daemons: dict[str, DaemonProcess] = {}
     for agent in agents:
         config = run_dir / f"{agent.id}.toml"
@@ -112,7 +135,7 @@ def run_with_daemons(scenario: Scenario, out_dir: Path,
         others = [p for a, p in ports.items() if a != agent.id]
         config.write_text(dump_toml(daemon_config(scenario, agent, ports[agent.id], others,
                                                   data_dir, SWARM_ID, vehicle,
-                                                  mav_ports.get(agent.id))))
+                                                  mav_ports.get(agent.id), stretch)))
         daemons[agent.id] = DaemonProcess(agent.id, config, run_dir / f"{agent.id}.log")
     record = RunRecord.for_scenario(scenario, {a.id: a.role for a in agents})
     zconfig = {

@@ -1,6 +1,6 @@
 """A MAVLink rover that behaves like ArduRover in the GUIDED subset the swarm uses.
 
-The rules it copies come from /work/shared/notes/ardurover.md (ArduPilot's docs plus a real
+The rules it copies come from shared/notes/ardurover.md (ArduPilot's docs plus a real
 ArduRover SITL) and from ArduPilot's Rover sources (GCS_Mavlink.cpp, mode_guided.cpp,
 failsafe.cpp, AP_Common/Location.cpp); each is cited where it is used. The dynamics are a
 kinematic skid-steer model with ArduRover's default limits, not ArduRover's controllers.
@@ -28,7 +28,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmd.geodesy import EkfOrigin, GeoFrame, wrap_pi
-from tools.mavsim.links import Endpoint, open_endpoints, parse_hostport
+from tools.mavsim.links import Endpoint, UdpListen, open_endpoints, parse_hostport
 
 log = logging.getLogger("mavsim")
 
@@ -292,8 +292,6 @@ class RoverSimulator:
     @property
     def udp_port(self) -> int:
         """The first UDP listen port (the driver connects with `udpout:127.0.0.1:PORT`)."""
-        from tools.mavsim.links import UdpListen
-
         for ep in self._endpoints:
             if isinstance(ep, UdpListen):
                 return ep.address[1]
@@ -820,6 +818,8 @@ class RoverSimulator:
     def _physics(self, dt: float, now: float) -> None:
         c = self.config
         self._gcs_failsafe(now)
+        # MANUAL and HOLD stop the rover: there are no RC sticks here, so MANUAL means
+        # throttle and steering centred.
         v_des, r_des = 0.0, 0.0
         if self._armed:
             if self._mode == GUIDED:
