@@ -236,7 +236,7 @@ def _brake_double_integrator(
         p_next = p + 0.5 * dt * (v + v_next)
         stop = v_next * v_next / (2.0 * brake) + brake * dt * dt
         if (v_next > 0 and p_next + stop > length) or (v_next < 0 and p_next - stop < 0.0):
-            out[axis] = -brake if v > 0 else brake
+            out[axis] = -brake if v_next > 0 else brake
             override = True
     if override:
         # The braking axis takes its share of the acceleration limit; the other the rest.
@@ -388,10 +388,10 @@ class _Forcing:
 _DEFAULTS: dict[str, dict[str, float]] = {
     # horizon: steps; barrier: weight in units of the normalized ergodic forcing.
     SingleIntegrator.name: {"horizon": 3, "barrier_weight": 0.0, "R": 1.0,
-                            "peer_prediction": 1.6},
+                            "peer_prediction": 1.6, "max_turn": 120.0},
     DoubleIntegrator.name: {"horizon": 8, "barrier_weight": 30.0, "R": 1.0,
                             "peer_prediction": 1.6},
-    Unicycle.name: {"horizon": 8, "barrier_weight": 30.0, "R": 0.05, "peer_prediction": 1.6},
+    Unicycle.name: {"horizon": 8, "barrier_weight": 30.0, "R": 0.003, "peer_prediction": 1.6},
 }
 _GENERIC_DEFAULTS = {"horizon": 8, "barrier_weight": 30.0, "R": 1.0, "peer_prediction": 1.6}
 
@@ -482,7 +482,7 @@ class ErgodicController:
         barrier_weight: float | None = None,
         barrier_band: float = 0.02,
         blend: float = 1.0,
-        max_turn: float = 180.0,
+        max_turn: float | None = None,
         peer_prediction: float | None = None,
     ) -> None:
         self.basis = basis
@@ -499,7 +499,8 @@ class ErgodicController:
             raise ValueError(f"blend must lie in (0, 1], got {blend!r}")
         gain = defaults["peer_prediction"] if peer_prediction is None else peer_prediction
         self.peer_prediction = _check_nonnegative("peer_prediction", gain)
-        self.max_turn = math.radians(_check_positive("max_turn", max_turn))
+        turn = defaults.get("max_turn", 180.0) if max_turn is None else max_turn
+        self.max_turn = math.radians(_check_positive("max_turn", turn))
         self._others = _PeerRate(self.dt)
         self.n = dynamics.state_dim
         self.m = dynamics.control_dim

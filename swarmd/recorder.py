@@ -37,7 +37,7 @@ import pickle
 import subprocess
 import sys
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field, fields
 from functools import cache
 from pathlib import Path
@@ -656,7 +656,17 @@ class Entry:
     log_time: int
     """Nanoseconds, wall clock, when the recorder wrote it."""
     topic: str
-    record: _Record
+    data: bytes
+    """The message as recorded (JSON)."""
+    sequence: int = 0
+    """The input sequence number it belongs to (mod 2**32, as MCAP stores it)."""
+
+    def decode(self) -> _Record:
+        return RECORD_TYPES[self.topic].model_validate_json(self.data)
+
+    @property
+    def is_input(self) -> bool:
+        return self.topic.startswith("/swarmd/in/")
 
 
 @dataclass
@@ -730,10 +740,8 @@ class LogFile:
         for record in self._records(stop_at_data=False):
             if isinstance(record, Message):
                 topic = channels.get(record.channel_id)
-                model = RECORD_TYPES.get(topic or "")
-                if model is not None:
-                    assert topic is not None
-                    yield Entry(record.log_time, topic, model.model_validate_json(record.data))
+                if topic is not None:
+                    yield Entry(record.log_time, topic, record.data, record.sequence)
             elif isinstance(record, Channel):
                 channels[record.id] = record.topic
 
@@ -772,3 +780,39 @@ def find_logs(paths: Iterable[Path]) -> list[Path]:
         else:
             out.append(path)
     return out
+
+
+def rewrite(
+    source: Path, target: Path, transform: Callable[[Entry], bytes | None] | None = None
+) -> int:
+    """Copy a recording into a new, complete MCAP file (with its summary and indexes).
+
+    Repairs a file cut short by a crash, and with `transform` (which returns the new data
+    for an entry, or None to drop it) edits recorded messages. Returns the messages written.
+    """
+    from mcap.writer import CompressionType, Writer
+
+    log_file = LogFile.open(source)
+    written = 0
+    with Path(target).open("wb") as stream:
+        writer = Writer(stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        writer.start(profile="", library=f"swarmd {code_version()['version']}")
+        writer.add_metadata(HEADER, log_file.header)
+        if log_file.snapshot is not None:
+            now = time.time_ns()
+            writer.add_attachment(create_time=now, log_time=now, name=SNAPSHOT,
+                                  media_type=SNAPSHOT_MEDIA_TYPE, data=log_file.snapshot)
+        channels: dict[str, int] = {}
+        for topic, (name, schema) in schemas().items():
+            schema_id = writer.register_schema(name=name, encoding="jsonschema", data=schema)
+            channels[topic] = writer.register_channel(topic=topic, message_encoding="json",
+                                                      schema_id=schema_id)
+        for entry in log_file.entries():
+            data = entry.data if transform is None else transform(entry)
+            if data is None or entry.topic not in channels:
+                continue
+            writer.add_message(channels[entry.topic], log_time=entry.log_time, data=data,
+                               publish_time=entry.log_time, sequence=entry.sequence)
+            written += 1
+        writer.finish()
+    return written

@@ -16,8 +16,9 @@ same clock. Three phases, each with a fresh fleet and fresh data directories:
    An event counts as propagated when every daemon has it (the max over daemons). A daemon
    takes what Zenoh delivered only at the start of a tick, so both (a) and (b) include the
    wait for the next tick: up to one period, and with N daemons at independent phases the
-   max is near a full period. Hence phase 1 is repeated at `--fast-rate-hz`.
-2. The same at `--fast-rate-hz` (default 50 Hz; 0 skips it).
+   max is near a full period. Hence phase 1 is repeated at faster loops.
+2. The same at each `--fast-rate-hz` (default 25 and 50 Hz; 0 skips them). All daemons share
+   this machine's cores, unlike robots: watch the phase's overrun share.
 3. Load, `--load-daemons` daemons (default twice `--daemons`) at the default rates for
    `--seconds`: CPU % of one core from /proc/<pid>/stat, VmRSS, tick overruns from the
    agents' own states (the window's delta, and since start), c_k one-way latency
@@ -266,6 +267,10 @@ def run_events(root: Path, daemons: int, events: int, rate_hz: float,
         "all_daemons_ms": {"store_write": summary(write_all),
                            "store_on_disk": summary(visible_all),
                            "phi_state": summary(phi_all)},
+        # Per event, in publish order (events reaching every daemon only).
+        "all_daemons_samples_ms": {"store_write": [round(v, 2) for v in write_all],
+                                   "store_on_disk": [round(v, 2) for v in visible_all],
+                                   "phi_state": [round(v, 2) for v in phi_all]},
         "per_daemon_ms": {"store_write": summary(write_each),
                           "store_on_disk": summary(visible_each),
                           "phi_state": summary(phi_each)},
@@ -520,6 +525,12 @@ def _notes(report: dict[str, Any]) -> list[str]:
     fast = [p for p in report["event_propagation"]
             if p["all_daemons_ms"]["phi_state"]["p99"] is not None
             and p["all_daemons_ms"]["phi_state"]["p99"] < TARGET_EVENT_P99_MS]
+    for phase in report["event_propagation"]:
+        if (phase["overrun_pct"] or 0.0) > TARGET_OVERRUN_PCT:
+            notes.append(f"at {phase['rate_hz']:g} Hz the {phase['daemons']} daemons overran "
+                         f"{phase['overrun_pct']:.1f} % of their ticks: this machine's "
+                         f"{report['machine']['cpus']} CPUs are saturated, so that phase "
+                         "measures CPU contention, not the bus.")
     if slow and fast:
         slow_rates = ", ".join(f"{p['rate_hz']:g}" for p in slow)
         fast_rates = ", ".join(f"{p['rate_hz']:g}" for p in fast)
@@ -529,7 +540,8 @@ def _notes(report: dict[str, Any]) -> list[str]:
 
 
 def run_bench(daemons: int, events: int, seconds: float, load_daemons: int,
-              fast_rate_hz: float, seed: int = 1, progress: bool = True) -> dict[str, Any]:
+              fast_rates_hz: Sequence[float], seed: int = 1,
+              progress: bool = True) -> dict[str, Any]:
     rng = random.Random(seed)
     started = time.monotonic()
 
@@ -544,13 +556,13 @@ def run_bench(daemons: int, events: int, seconds: float, load_daemons: int,
                     "python": platform.python_version(),
                     "zenoh": importlib.metadata.version("eclipse-zenoh")},
         "settings": {"daemons": daemons, "events": events, "seconds": seconds,
-                     "load_daemons": load_daemons, "fast_rate_hz": fast_rate_hz,
+                     "load_daemons": load_daemons, "fast_rates_hz": list(fast_rates_hz),
                      "ck_publish_hz": CK_PUBLISH_HZ, "seed": seed},
         "event_propagation": [],
         "load": None,
     }
     try:
-        rates = [10.0] + ([fast_rate_hz] if fast_rate_hz > 0 and fast_rate_hz != 10.0 else [])
+        rates = [10.0, *(r for r in fast_rates_hz if r > 0 and r != 10.0)]
         for rate in rates:
             say(f"events: {daemons} daemons @ {rate:g} Hz, {events} events")
             report["event_propagation"].append(
@@ -580,8 +592,8 @@ def bus(
     seconds: Annotated[float, typer.Option(help="Length of the load window, s (0 skips).")] = 25.0,
     load_daemons: Annotated[int | None, typer.Option(
         help="Daemons for the load phase (default: twice --daemons).")] = None,
-    fast_rate_hz: Annotated[float, typer.Option(
-        help="Loop rate of the second event phase (0 skips it).")] = 50.0,
+    fast_rate_hz: Annotated[list[float] | None, typer.Option(
+        help="Loop rate of a further event phase (repeat; default 25 and 50; 0 skips).")] = None,
 ) -> None:
     """Event propagation, c_k latency, CPU/RSS/overruns and bytes/s with real daemons."""
     if not 2 <= daemons <= 64:
@@ -593,9 +605,11 @@ def bus(
     load = 2 * daemons if load_daemons is None else load_daemons
     if not 0 <= load <= 64:
         raise UserError(f"--load-daemons must be in [0, 64], got {load}")
-    if not (math.isfinite(fast_rate_hz) and 0 <= fast_rate_hz <= 200):
-        raise UserError(f"--fast-rate-hz must be in [0, 200], got {fast_rate_hz}")
-    report = run_bench(daemons, events, seconds, load, fast_rate_hz)
+    fast_rates = [25.0, 50.0] if fast_rate_hz is None else fast_rate_hz
+    for rate in fast_rates:
+        if not (math.isfinite(rate) and 0 <= rate <= 100):
+            raise UserError(f"--fast-rate-hz must be in [0, 100], got {rate}")
+    report = run_bench(daemons, events, seconds, load, fast_rates)
     typer.echo(json.dumps(report, indent=2) if json_output else render(report))
 
 

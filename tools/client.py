@@ -62,9 +62,8 @@ def client_settings(config: Path | None, swarm: str | None, connect: list[str] |
     if connect is not None:
         zenoh_data["connect"] = connect
         zenoh_data["multicast"] = zenoh_data.get("multicast", False)
-    # The operator dials out; it listens only on an ephemeral loopback port.
-    zenoh_data["listen"] = zenoh_data.get("operator_listen", ["tcp/127.0.0.1:0"])
-    zenoh_data.pop("operator_listen", None)
+    # The operator only dials out: it listens nowhere, so it opens no port on its machine.
+    zenoh_data["listen"] = []
     try:
         zenoh_config = ZenohConfig.model_validate(zenoh_data)
         workspace, frame = WorkspaceConfig.model_validate(

@@ -1,0 +1,5 @@
+"""`python -m tools.console`: run the operator console on its own."""
+
+from tools.console import main
+
+main()

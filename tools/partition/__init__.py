@@ -1,0 +1,1 @@
+"""Partition harness: real daemons in Linux network namespaces, faults on a timeline."""

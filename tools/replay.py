@@ -1,0 +1,359 @@
+"""`swarmctl replay LOG...`: feed recorded inputs through the same core and check every output.
+
+Each robot's run (its segments, by agent and run id) gets its own `AgentCore`: rebuilt from
+segment 0's header (settings, initial events and commands), or restored from the snapshot
+a later segment starts with when the earlier ones were rotated away. Consecutive segments
+chain through one core. Several robots' logs replay on one timeline, merged by the time
+each input reached its core; each core is fed only its own inputs.
+
+Every recorded output (tick outputs, results of other inputs, phi changes) is compared with
+the replayed one field by field, floats bit for bit. The first difference in a run stops
+that run and is reported with its tick, field path, recorded and replayed values.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from swarmd.core import AgentCore, CoreInput, CoreResult, Tick, TickOutput
+from swarmd.recorder import (
+    _NONE_RESULT,
+    Entry,
+    LogFile,
+    SnapshotError,
+    TickOut,
+    code_version,
+    find_logs,
+    phi_record,
+    result_record,
+)
+from tools.errors import UserError
+
+_MISSING = "<missing>"
+
+
+@dataclass(frozen=True)
+class Divergence:
+    seq: int
+    """The input whose output differs."""
+    tick: int
+    """Ticks fed before the diverging input: for a tick, its index from 0."""
+    time: float
+    """Seconds since the start of the replayed timeline."""
+    topic: str
+    path: str
+    recorded: Any
+    replayed: Any
+
+    def describe(self) -> str:
+        return (
+            f"tick {self.tick} (input seq {self.seq}, t={self.time:.3f} s) {self.topic} "
+            f"{self.path or '<root>'}: recorded {self.recorded!r}, replayed {self.replayed!r}"
+        )
+
+
+@dataclass
+class RunReport:
+    agent: str
+    run_id: str
+    files: list[Path]
+    version: str
+    inputs: int = 0
+    ticks: int = 0
+    checked: int = 0
+    divergence: Divergence | None = None
+    notes: list[str] = field(default_factory=list)
+    truncated: bool = False
+    until: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.divergence is None
+
+    def describe(self) -> str:
+        head = (
+            f"{self.agent} run {self.run_id} ({len(self.files)} file"
+            f"{'s' if len(self.files) != 1 else ''}): {self.inputs} inputs, {self.ticks} ticks, "
+            f"{self.checked} outputs checked"
+        )
+        if self.divergence is not None:
+            text = f"{head}: DIVERGED at {self.divergence.describe()}"
+        else:
+            text = f"{head}: all match"
+        extra = list(self.notes)
+        if self.truncated:
+            extra.append("log cut short (crash?): replayed up to its last complete chunk")
+        if self.until is not None:
+            extra.append(f"stopped at --until {self.until:g} s")
+        return "\n".join([text, *(f"  note: {n}" for n in extra)])
+
+
+# -- comparison ---------------------------------------------------------------------------
+
+
+def _same_float(a: float, b: float) -> bool:
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)
+
+
+def first_difference(recorded: Any, replayed: Any, path: str = "") -> tuple[str, Any, Any] | None:
+    """The first field (as a path like ``state.position[0]``) where two JSON values differ."""
+    if isinstance(recorded, dict) and isinstance(replayed, dict):
+        for key in [*recorded, *(k for k in replayed if k not in recorded)]:
+            where = f"{path}.{key}" if path else str(key)
+            if key not in recorded:
+                return where, _MISSING, replayed[key]
+            if key not in replayed:
+                return where, recorded[key], _MISSING
+            found = first_difference(recorded[key], replayed[key], where)
+            if found is not None:
+                return found
+        return None
+    if isinstance(recorded, list) and isinstance(replayed, list):
+        for i, (a, b) in enumerate(zip(recorded, replayed, strict=False)):
+            found = first_difference(a, b, f"{path}[{i}]")
+            if found is not None:
+                return found
+        if len(recorded) != len(replayed):
+            return f"{path}.length", len(recorded), len(replayed)
+        return None
+    if type(recorded) is not type(replayed):
+        return path, recorded, replayed
+    if isinstance(recorded, float):
+        return None if _same_float(recorded, replayed) else (path, recorded, replayed)
+    return None if recorded == replayed else (path, recorded, replayed)
+
+
+def _loads(data: bytes | str) -> Any:
+    return json.loads(data)
+
+
+# -- one robot's run ----------------------------------------------------------------------
+
+
+class RunReplay:
+    """Replays one agent's run: its segments in order, through one core."""
+
+    def __init__(self, segments: Sequence[LogFile]) -> None:
+        self.segments = sorted(segments, key=lambda s: s.segment)
+        first = self.segments[0]
+        self.report = RunReport(
+            agent=first.agent,
+            run_id=first.run_id,
+            files=[s.path for s in self.segments],
+            version=f"{first.header.get('version', '?')} ({first.header.get('git') or 'no git'})",
+        )
+        self.core: AgentCore | None = None
+        self.next_seq = 0
+        self.pending: tuple[int, CoreInput, CoreResult] | None = None
+        self.pending_checked = True
+        self.done = False
+        self.time = 0.0
+        mine = code_version()
+        if (first.header.get("version"), first.header.get("git")) != (
+            mine["version"],
+            mine["git"],
+        ):
+            self.report.notes.append(
+                f"recorded with swarmd {self.report.version}, replaying with "
+                f"{mine['version']} ({mine['git'] or 'no git'}): outputs may differ by design"
+            )
+        if first.segment != 0:
+            self.report.notes.append(
+                f"starts at segment {first.segment} (earlier ones rotated away): "
+                "replaying from its snapshot"
+            )
+
+    def entries(self) -> Iterator[tuple[LogFile, Entry]]:
+        previous: LogFile | None = None
+        for segment in self.segments:
+            if previous is not None and segment.segment != previous.segment + 1:
+                self.report.notes.append(
+                    f"segments {previous.segment + 1}..{segment.segment - 1} missing: "
+                    f"restarting from segment {segment.segment}'s snapshot"
+                )
+                self._start(segment)
+            elif previous is None:
+                self._start(segment)
+            elif segment.first_seq != self.next_seq:
+                self.report.notes.append(
+                    f"segment {segment.segment} starts at seq {segment.first_seq}, expected "
+                    f"{self.next_seq}: restarting from its snapshot"
+                )
+                self._start(segment)
+            for entry in segment.entries():
+                yield segment, entry
+            if segment.truncated:
+                self.report.truncated = True
+                if segment.error:
+                    self.report.notes.append(f"{segment.path.name}: {segment.error}")
+            previous = segment
+
+    def _start(self, segment: LogFile) -> None:
+        self._close_pending(end=False)
+        try:
+            self.core = segment.build_core()
+        except SnapshotError as err:
+            self.report.notes.append(str(err))
+            self.done = True
+            return
+        self.next_seq = segment.first_seq
+        self.pending = None
+
+    def feed(self, entry: Entry, t: float) -> None:
+        if self.done or self.core is None:
+            return
+        self.time = t
+        if entry.is_input:
+            self._input(entry)
+            return
+        if self.pending is None:
+            return
+        seq, item, result = self.pending
+        if entry.topic == "/swarmd/out/tick":
+            if not isinstance(result, TickOutput):
+                self._diverge(seq, entry.topic, "", _loads(entry.data), repr(result))
+                return
+            replayed = TickOut.model_construct(seq=seq, output=result).model_dump_json()
+            self._compare(seq, entry, replayed)
+            self.pending_checked = True
+        elif entry.topic == "/swarmd/out/result":
+            self._compare(seq, entry, result_record(seq, result).model_dump_json())
+            self.pending_checked = True
+        elif entry.topic == "/swarmd/phi":
+            self._compare(seq, entry, phi_record(seq, self.core).model_dump_json())
+
+    def _input(self, entry: Entry) -> None:
+        assert self.core is not None
+        record = entry.decode()
+        seq = int(getattr(record, "seq"))  # noqa: B009 - every input record has one
+        self._close_pending(end=False)
+        if self.done:
+            return
+        if seq != self.next_seq:
+            self.report.notes.append(f"inputs {self.next_seq}..{seq - 1} missing from the log")
+            self._diverge(seq, entry.topic, "seq", self.next_seq, seq)
+            return
+        item: CoreInput = getattr(record, "input")  # noqa: B009
+        result = self.core.feed(item)
+        self.report.inputs += 1
+        if isinstance(item, Tick):
+            self.report.ticks += 1
+        self.pending = (seq, item, result)
+        self.pending_checked = False
+        self.next_seq = seq + 1
+
+    def _close_pending(self, end: bool) -> None:
+        """An input whose result was not recorded: fine when its handler returns None."""
+        if self.pending is None or self.pending_checked:
+            return
+        seq, item, result = self.pending
+        self.pending_checked = True
+        if isinstance(item, _NONE_RESULT):
+            if result is not None:
+                self._diverge(seq, "/swarmd/out/result", "value", None, repr(result))
+            return
+        if end:
+            self.report.notes.append(f"the last input (seq {seq}) has no recorded output")
+        else:
+            self._diverge(seq, "/swarmd/out/result", "", _MISSING, repr(result))
+
+    def _compare(self, seq: int, entry: Entry, replayed: str) -> None:
+        self.report.checked += 1
+        found = first_difference(_loads(entry.data), _loads(replayed))
+        if found is not None:
+            self._diverge(seq, entry.topic, *found)
+
+    def _diverge(self, seq: int, topic: str, path: str, recorded: Any, replayed: Any) -> None:
+        ticks = self.report.ticks
+        pending = self.pending
+        if pending is not None and pending[0] == seq and isinstance(pending[1], Tick):
+            ticks -= 1  # the diverging tick is the one just fed: report its index
+        self.report.divergence = Divergence(
+            seq=seq, tick=ticks, time=self.time, topic=topic, path=path, recorded=recorded,
+            replayed=replayed,
+        )
+        self.done = True
+
+    def finish(self) -> RunReport:
+        if not self.done:
+            self._close_pending(end=True)
+        return self.report
+
+
+# -- the whole set ------------------------------------------------------------------------
+
+
+def group_runs(paths: Sequence[Path]) -> list[list[LogFile]]:
+    files = find_logs(paths)
+    if not files:
+        raise UserError(f"no .mcap logs in {', '.join(str(p) for p in paths)}")
+    runs: dict[tuple[str, str], list[LogFile]] = {}
+    for path in files:
+        try:
+            log_file = LogFile.open(path)
+        except (OSError, ValueError) as err:
+            raise UserError(f"cannot read {path}: {err}") from None
+        runs.setdefault((log_file.agent, log_file.run_id), []).append(log_file)
+    return [runs[k] for k in sorted(runs)]
+
+
+def replay_logs(paths: Sequence[Path], until: float | None = None) -> list[RunReport]:
+    """Replay every run found in `paths` on one timeline; returns one report per run.
+
+    `until` (seconds from the earliest input of all the logs) stops feeding after that time.
+    """
+    runs = [RunReplay(segments) for segments in group_runs(paths)]
+    streams = [
+        ((entry.log_time, i, n, entry) for n, (_, entry) in enumerate(run.entries()))
+        for i, run in enumerate(runs)
+    ]
+    start: int | None = None
+    for log_time, i, _, entry in heapq.merge(*streams):
+        if start is None:
+            start = log_time
+        t = (log_time - start) / 1e9
+        if until is not None and t > until:
+            # Leave the later entries unread: the other runs may still be before `until`.
+            runs[i].report.until = until
+            runs[i].done = True
+            if all(run.done for run in runs):
+                break
+            continue
+        runs[i].feed(entry, t)
+    return [run.finish() for run in runs]
+
+
+def replay(
+    logs: Annotated[list[Path], typer.Argument(help="MCAP logs, or data/record folders.")],
+    until: Annotated[
+        float | None, typer.Option(help="Stop after this many seconds of the timeline.")
+    ] = None,
+) -> None:
+    """Replay recorded runs through the core and check every output, bit for bit."""
+    reports = replay_logs(logs, until)
+    for report in reports:
+        typer.echo(report.describe())
+    diverged = [r for r in reports if not r.ok]
+    if diverged:
+        typer.echo(f"{len(diverged)} of {len(reports)} runs diverged", err=True)
+        raise typer.Exit(1)
+
+
+def register(app: typer.Typer) -> None:
+    """Adds `replay` and `plot` (and `foxglove`, the live view) to `swarmctl`."""
+    from tools.logplot import plot
+    from tools.watch_foxglove import foxglove
+
+    app.command("replay")(replay)
+    app.command("plot")(plot)
+    app.command("foxglove")(foxglove)
