@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from agents.dynamics import Dynamics, make_dynamics
 from agents.roles import DEFAULT_ROLES, Role, roles_from_table
+from swarmd.geodesy import GeoFrame, workspace_from_corners
 from swarmd.vehicle.mavlink_config import MavlinkConfig
 from swarmd.workspace import Workspace
 
@@ -101,22 +102,18 @@ class WorkspaceConfig(Section):
     def is_geographic(self) -> bool:
         return self.sw_lat is not None
 
-    def build(self) -> tuple[Workspace, Any]:
+    def build(self) -> tuple[Workspace, GeoFrame | None]:
         """(Workspace, GeoFrame or None)."""
         if self.is_geographic:
-            from swarmd.geodesy import workspace_from_corners
-
             assert self.sw_lat is not None and self.sw_lon is not None
             assert self.ne_lat is not None and self.ne_lon is not None
-            frame, workspace = workspace_from_corners(self.sw_lat, self.sw_lon, self.ne_lat,
-                                                      self.ne_lon)
-            return workspace, frame
-        frame = None
+            geo_frame, workspace = workspace_from_corners(self.sw_lat, self.sw_lon, self.ne_lat,
+                                                          self.ne_lon)
+            return workspace, geo_frame
+        local = Workspace(self.width_m or 20.0, self.height_m or 20.0)
         if self.origin_lat is not None and self.origin_lon is not None:
-            from swarmd.geodesy import GeoFrame
-
-            frame = GeoFrame(self.origin_lat, self.origin_lon)
-        return Workspace(self.width_m or 20.0, self.height_m or 20.0), frame
+            return local, GeoFrame(self.origin_lat, self.origin_lon)
+        return local, None
 
 
 class TlsConfig(Section):

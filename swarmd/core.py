@@ -114,7 +114,7 @@ CoreResult = TickOutput | Outcome | str | None
 def make_controller(name: str, basis: CosineBasis, dynamics: Dynamics, dt: float,
                     options: dict[str, float]) -> Controller:
     if name == "ergodic":
-        return ErgodicController(basis, dynamics, dt, **options)  # type: ignore[arg-type]
+        return ErgodicController(basis, dynamics, dt, **options)
     if name == "smc":
         return SMCController(basis, dynamics, dt)
     raise ValueError(f"unknown controller {name!r}; choose 'ergodic' or 'smc'")

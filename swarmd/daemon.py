@@ -129,6 +129,10 @@ class Daemon:
         self.timer = LoopTimer(1.0 / config.loop.rate_hz)
         self.stop_requested = threading.Event()
         self.recorder: Recorder = NullRecorder()
+        if config.record.enabled:
+            from swarmd.recorder import McapRecorder
+
+            self.recorder = McapRecorder.for_daemon(config, self.core)
         self.bounds = self.workspace.lengths
         self._last_state_publish = -math.inf
         self._next_sync = 0.0

@@ -425,8 +425,10 @@ class McapRecorder:
         keep: int = 8,
         flush_interval: float = FLUSH_INTERVAL_S,
         chunk_size: int = CHUNK_SIZE,
+        clock: Callable[[], int] = time.time_ns,
     ) -> None:
         self.directory = Path(directory)
+        self.clock = clock
         self.core = core
         self.config_json = config_json
         self.max_bytes = max_bytes
@@ -552,7 +554,7 @@ class McapRecorder:
 
     def _write_raw(self, topic: str, data: bytes, seq: int) -> None:
         assert self._writer is not None
-        now = time.time_ns()
+        now = self.clock()
         self._writer.add_message(self._channels[topic], log_time=now, data=data,
                                  publish_time=now, sequence=seq & 0xFFFFFFFF)
 
@@ -602,10 +604,20 @@ class McapRecorder:
         stream = path.open("wb")
         writer = Writer(stream, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
         writer.start(profile="", library=f"swarmd {code_version()['version']}")
-        writer.add_metadata(HEADER, self.header())
-        now = time.time_ns()
-        writer.add_attachment(create_time=now, log_time=now, name=SNAPSHOT,
-                              media_type=SNAPSHOT_MEDIA_TYPE, data=snapshot(self.core))
+        header = self.header()
+        try:
+            state: bytes | None = snapshot(self.core)
+        except Exception as err:
+            # Segment 0 still replays from its header; later segments then need the chain.
+            log.warning("recorder: cannot snapshot the core (%s); segment %d has no snapshot",
+                        err, self.segment)
+            state = None
+            header["snapshot"] = ""
+        writer.add_metadata(HEADER, header)
+        if state is not None:
+            now = time.time_ns()
+            writer.add_attachment(create_time=now, log_time=now, name=SNAPSHOT,
+                                  media_type=SNAPSHOT_MEDIA_TYPE, data=state)
         self._channels = {}
         for topic, (name, schema) in schemas().items():
             schema_id = writer.register_schema(name=name, encoding="jsonschema", data=schema)

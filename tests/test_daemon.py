@@ -108,6 +108,19 @@ def test_cli_mistakes_are_one_line(
     assert code == 2 and "no swarm 'nobody' reachable" in err
 
 
+def test_peers_and_watch(swarm: tuple[Fleet, Observer],
+                         capsys: pytest.CaptureFixture[str]) -> None:
+    fleet, _ = swarm
+    code, out, err = run_swarmctl(["peers", *connect_args(fleet)], capsys)
+    assert code == 0, err
+    lines = out.strip().splitlines()
+    assert lines[0].split()[:3] == ["agent", "role", "x"]
+    assert {line.split()[0] for line in lines[1:]} >= set(AGENTS)
+    code, out, err = run_swarmctl(["watch", "--count", "1", *connect_args(fleet)], capsys)
+    assert code == 0, err
+    assert "mean ergodic metric" in out and "a1" in out
+
+
 def test_operator_region_and_late_joiner(
     swarm: tuple[Fleet, Observer], capsys: pytest.CaptureFixture[str]
 ) -> None:

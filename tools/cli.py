@@ -85,7 +85,7 @@ def sim(
         extra = {"mode": "in-process"}
     summary = write_outputs(record, out_dir, figures=figures, extra=extra)
     typer.echo(
-        f"{spec.name}: {len(summary['agents'])} agents, {spec.duration:g} s, "  # type: ignore[arg-type]
+        f"{spec.name}: {len(record.roles)} agents, {spec.duration:g} s, "
         f"final swarm metric {summary['final_metric']:.3g}; wrote {out_dir}/"
     )
 

@@ -148,6 +148,40 @@ def cpu_seconds(pid: int) -> float:
     return (utime + stime) / CLOCK_TICKS
 
 
+def host_cpu_seconds() -> float:
+    """CPU time all cores have spent busy since boot (/proc/stat: all but idle and iowait)."""
+    with open("/proc/stat") as f:
+        fields = [int(v) for v in f.readline().split()[1:]]
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)
+    # guest time is already counted in user and nice
+    return (sum(fields[:8]) - idle) / CLOCK_TICKS
+
+
+class CpuMeter:
+    """CPU used by some processes, by this one and by the whole host over a window, in % of
+    one core: what the others (tests, builds) took of a shared machine shows as `other`."""
+
+    def __init__(self, pids: Iterable[int]) -> None:
+        self.pids = list(pids)
+        self.loadavg_start = os.getloadavg()[0]
+        self.start = time.monotonic()
+        self.host0 = host_cpu_seconds()
+        self.own0 = cpu_seconds(os.getpid())
+        self.procs0 = {p: cpu_seconds(p) for p in self.pids}
+
+    def read(self) -> dict[str, Any]:
+        """{"seconds", "per_pid": {pid: %}, "fleet", "bench", "host", "other" (all % of one
+        core), "loadavg_1m_start", "loadavg_1m_end"}; the processes must still run."""
+        elapsed = time.monotonic() - self.start
+        per_pid = {p: 100.0 * (cpu_seconds(p) - c) / elapsed for p, c in self.procs0.items()}
+        own = 100.0 * (cpu_seconds(os.getpid()) - self.own0) / elapsed
+        host = 100.0 * (host_cpu_seconds() - self.host0) / elapsed
+        fleet = sum(per_pid.values())
+        return {"seconds": elapsed, "per_pid": per_pid, "fleet": fleet, "bench": own,
+                "host": host, "other": max(0.0, host - fleet - own),
+                "loadavg_1m_start": self.loadavg_start, "loadavg_1m_end": os.getloadavg()[0]}
+
+
 def memory_bytes(pid: int) -> dict[str, int]:
     """VmRSS and VmHWM (peak RSS) of `pid`, in bytes, from /proc/<pid>/status."""
     out: dict[str, int] = {}

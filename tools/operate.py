@@ -227,14 +227,14 @@ def regions_from_geojson(settings: ClientSettings, path: Path) -> list[Region]:
     regions: list[Region] = []
     points: list[tuple[float, float]] = []
     for geometry in geometries:
-        coords = geometry.get("coordinates")
+        coords: Any = geometry.get("coordinates") or []
         kind = geometry["type"]
         if kind == "Point":
             points.append(convert(coords))
         elif kind == "MultiPoint":
-            points.extend(convert(c) for c in coords or [])
+            points.extend(convert(c) for c in coords)
         else:
-            polygons = [coords] if kind == "Polygon" else (coords or [])
+            polygons = [coords] if kind == "Polygon" else coords
             for polygon in polygons:
                 ring = [convert(c) for c in polygon[0]]  # outer ring; holes are not supported
                 if len(ring) > 1 and ring[0] == ring[-1]:

@@ -307,16 +307,19 @@ def group_runs(paths: Sequence[Path]) -> list[list[LogFile]]:
     return [runs[k] for k in sorted(runs)]
 
 
+def _stream(index: int, run: RunReplay) -> Iterator[tuple[int, int, int, Entry]]:
+    # The counter keeps heapq.merge from ever comparing two entries.
+    for n, (_, entry) in enumerate(run.entries()):
+        yield entry.log_time, index, n, entry
+
+
 def replay_logs(paths: Sequence[Path], until: float | None = None) -> list[RunReport]:
     """Replay every run found in `paths` on one timeline; returns one report per run.
 
     `until` (seconds from the earliest input of all the logs) stops feeding after that time.
     """
     runs = [RunReplay(segments) for segments in group_runs(paths)]
-    streams = [
-        ((entry.log_time, i, n, entry) for n, (_, entry) in enumerate(run.entries()))
-        for i, run in enumerate(runs)
-    ]
+    streams = [_stream(i, run) for i, run in enumerate(runs)]
     start: int | None = None
     for log_time, i, _, entry in heapq.merge(*streams):
         if start is None:
