@@ -7,25 +7,26 @@ short predicted path. Neither keeps a clock, draws random numbers or does I/O, s
 inputs always give bit-identical outputs (replay and the in-process simulator rely on it).
 
 `ErgodicController` is the decentralized ergodic controller of Prabhakar et al. (after
-Abraham & Murphey 2018) in receding-horizon form, with the agent's cost taken as the swarm's
-metric integrated over the horizon:
+Abraham & Murphey 2018) in receding-horizon form. The agent's cost is the swarm's metric
+integrated over the horizon,
 
     J = int_0^T Phi(t + s) ds,   Phi = 1/2 sum_k Lambda_k S_k^2,   S_k = W (c_k - phi_k),
 
 where W is the seconds the swarm's statistics represent, so S_k is the swarm's cumulative
 deviation from the target, history included (the horizon alone is useless: the metric is about
-the whole trajectory). Phi is the paper's metric times W^2 / 2, i.e. a time-varying q: it keeps
-the cost's scale stationary while E itself falls by orders of magnitude. The adjoint obeys the
-paper's equation with the horizon-integrated deviation M_k(t) = int_t^T S_k in place of the
-constant (c_k - phi_k):
+the whole trajectory). Phi is the paper's metric times W^2 / 2, i.e. a time-varying q that
+keeps the cost's scale stationary while E falls by orders of magnitude. Along the horizon S_k
+is predicted for the whole swarm: this agent's planned contribution plus the others', who are
+assumed to keep adding at the rate they added over the last tick (estimated from the shared
+statistics alone, see `ErgodicController.step`). The adjoint is the paper's equation with the
+horizon-integrated deviation M_k(t) = int_t^T S_k in place of the constant (c_k - phi_k):
 
     rho' = -sum_k Lambda_k M_k(t) dF_k/dx - df/dx^T rho,   rho(T) = 0,
     u*   = -R^-1 h(x)^T rho,
 
 integrated backward over the plan with the forcing sampled at the start of each step, so that
-rho(t) includes the forcing at the agent's current position. The control is then applied at
-the vehicle's full speed (agents that creep cover badly). See `ErgodicController` for what
-was measured to work, and why the default horizon is short.
+rho(t) includes the forcing at the agent's current position (with the horizon 1 this is
+exactly SMC's direction). The control is then applied at the vehicle's full speed.
 
 `SMCController` is Spectral Multiscale Coverage (Mathew & Mezic 2011), the classic baseline.
 """
@@ -109,12 +110,12 @@ def _check_count(name: str, value: object, minimum: int) -> int:
     # Config tables hand numbers over as floats; an integral float is an honest integer.
     if isinstance(value, bool):
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    if isinstance(value, int | np.integer):
-        number = int(value)
-    elif isinstance(value, float | np.floating) and math.isfinite(value) and value == int(value):
-        number = int(value)
-    else:
+    integral = isinstance(value, int | np.integer) or (
+        isinstance(value, float | np.floating) and math.isfinite(value) and value == int(value)
+    )
+    if not integral:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    number = int(value)  # type: ignore[call-overload]
     if number < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     return number
@@ -139,7 +140,6 @@ class _Inputs:
     weight: float
     agents: int
     phik: FloatArray
-    deviation: FloatArray  # S_k = W (c_k - phi_k): the swarm's cumulative deviation, seconds
 
 
 def _check_inputs(
@@ -161,7 +161,7 @@ def _check_inputs(
     weight = _check_nonnegative("swarm_weight", swarm_weight)
     count = _check_count("agents", agents, 1)
     target = _finite_array("phik", phik, shape)
-    return _Inputs(x, own, own_w, swarm, weight, count, target, weight * (swarm - target))
+    return _Inputs(x, own, own_w, swarm, weight, count, target)
 
 
 # -- walls ----------------------------------------------------------------------------------
@@ -283,40 +283,50 @@ def _safe_unicycle(
     """The fastest (v, omega) near the wanted one after which an escape circle still fits.
 
     Candidates in order: the wanted turn at speed v, the hardest turn to the wanted side, the
-    hardest turn to the other, then the same at half and a quarter of v, then turning on the
-    spot (always safe while min_speed <= 0; otherwise the slowest allowed speed).
+    hardest turn to the other; then the same at v/2, v/4, ... v/32 (a tighter circle fits
+    closer to a wall); then turning on the spot (always safe while min_speed <= 0; otherwise
+    the slowest allowed speed, turning hard).
     """
     x, y, theta = (float(s) for s in state)
     rate = model.turn_rate
     side = 1.0 if omega >= 0 else -1.0
     floor = max(model.min_speed, 0.0)
-    for speed in (v, 0.5 * v, 0.25 * v):
+    speed = v
+    for _ in range(6):
         if speed < floor:
-            continue
+            break
         for turn in (omega, side * rate, -side * rate):
             nx, ny, nt = _unicycle_arc(x, y, theta, speed, turn, dt)
             if _unicycle_circle_fits(nx, ny, nt, speed / rate, lengths):
                 return speed, turn
+        speed *= 0.5
     return floor, side * rate
 
 
 # -- the ergodic forcing --------------------------------------------------------------------
+
+# Weights of the swarm's c_k, phi_k and the others' recent rate in S_k.
+_Terms = tuple[float, float, float]
 
 
 class _Forcing:
     """sum_k Lambda_k M_k(t_i) dF_k/dx at the H points where the plan starts each step.
 
     M_k(t_i) = sum_{j >= i} S_k(t_j) (times dt): the sensitivity of the horizon-integrated cost
-    to the agent's statistics at t_i. S_k along the horizon is the swarm's deviation now plus
-    this agent's predicted contribution (trapezoid increments, as `TimeAverage` adds them) minus
-    the target's share of its time; the other agents are predicted to leave S_k alone (they
-    add at the target's rate) unless the caller passes a drift.
+    to the agent's statistics at t_i. S_k(t_j) is the swarm's deviation now, plus this agent's
+    predicted contribution (trapezoid increments, as `TimeAverage` adds them), plus the
+    others' predicted contribution, minus the target's share of all those seconds.
 
-    S_k(t_j) is linear in this agent's F_k(x_l), so all M_k(t_i) come from one small matrix
-    product, mix (H, H + 2) @ [F(x_0) .. F(x_{H-1}), S_k(now), phi_k] (H + 2, K^2), fixed at
-    construction. Everything works in h_k-scaled units (F_k h_k is a plain product of
-    cosines); all buffers are allocated once.
+    Everything in S_k(t_j) is linear in a few (K, K) arrays: this agent's F_k(x_l) along the
+    plan, the swarm's c_k, phi_k and the others' recent rate. So all M_k(t_i) come from one
+    matrix product mix (H, H + 3) @ rows (H + 3, K^2), where only the last three columns of
+    mix change from tick to tick (they carry the weights and the agent count). Everything
+    works in h_k-scaled units (F_k h_k is a plain product of cosines); all buffers are
+    allocated once.
     """
+
+    # Rows after the H rows of F(x_l): the swarm's c_k, phi_k, the others' recent rate.
+    SWARM, TARGET, RATE = range(3)
 
     def __init__(self, basis: CosineBasis, dt: float, horizon: int) -> None:
         h, k = horizon, basis.k
@@ -324,7 +334,7 @@ class _Forcing:
         self.horizon = horizon
         self.k = k
         self.wave = np.stack([basis.wave[0], basis.wave[1]])  # (2, K)
-        self.norms = np.ascontiguousarray(basis.norms)
+        self.norms = np.ascontiguousarray(basis.norms.reshape(k * k))
         self.contract = np.ascontiguousarray((basis.weights / basis.norms**2).reshape(k * k))
         # trapezoid[j, l]: the weight of F(x_l) in this agent's integral over [t_0, t_j].
         trapezoid = np.zeros((h, h))
@@ -334,11 +344,13 @@ class _Forcing:
             trapezoid[j, j] += 0.5
         tail = np.triu(np.ones((h, h)))  # tail[i, j] = 1 for j >= i: the sum over t_j >= t_i
         steps = np.arange(h, dtype=np.float64)
-        self.mix = np.empty((h, h + 2))
+        self.count = h - steps  # how many t_j >= t_i
+        self.elapsed = dt * (tail @ steps)  # sum over t_j >= t_i of (t_j - t_0)
+        self.mix = np.zeros((h, h + 3))
         self.mix[:, :h] = dt * (tail @ trapezoid)
-        self.mix[:, h] = h - steps
-        self.mix[:, h + 1] = -dt * (tail @ steps)
-        self.stack = np.empty((h + 2, k * k))
+        self.time_terms = np.stack([self.count, self.elapsed], axis=1)  # (H, 2)
+        self.coefficients = np.empty((2, 3))
+        self.rows = np.zeros((h + 3, k * k))  # finite from the start: a zero weight times NaN
         self.angles = np.empty((h, 2, k))
         self.cos = np.empty((h, 2, k))
         self.sin = np.empty((h, 2, k))
@@ -346,25 +358,40 @@ class _Forcing:
         self.partial = np.empty((h, 2, k))
         self.gradient = np.empty((h, 2))
 
-    def __call__(self, points: FloatArray, deviation: FloatArray, share: FloatArray) -> FloatArray:
-        """Forcing (H, 2) at points (H, 2); deviation S_k and the target's share rate: (K, K).
+    def load(self, inputs: _Inputs) -> None:
+        """Take this tick's swarm statistics and target."""
+        h = self.horizon
+        np.multiply(inputs.swarm.reshape(-1), self.norms, out=self.rows[h + self.SWARM])
+        np.multiply(inputs.phik.reshape(-1), self.norms, out=self.rows[h + self.TARGET])
 
+    @property
+    def rate_row(self) -> FloatArray:
+        """Where `_PeerNews` writes the others' rate, h_k-scaled, (K^2,)."""
+        return self.rows[self.horizon + self.RATE]
+
+    def __call__(self, points: FloatArray, weights: _Terms, shares: _Terms) -> FloatArray:
+        """Forcing (H, 2) at points (H, 2).
+
+        The extra rows enter M_k(t_i) as count_i * weights + elapsed_i * shares, where count_i
+        and elapsed_i are the number of t_j >= t_i and the sum of their (t_j - t_0): the
+        deviation now is counted at every t_j, the per-second terms in proportion to time.
         The result is normalized to a largest component of 1 (or is all zero), see
         `ErgodicController`.
         """
         h, k = self.horizon, self.k
+        coefficients = self.coefficients
+        coefficients[0] = weights
+        coefficients[1] = shares
+        np.matmul(self.time_terms, coefficients, out=self.mix[:, h:])
         np.multiply(points[:, :, None], self.wave, out=self.angles)
         np.cos(self.angles, out=self.cos)
         np.sin(self.angles, out=self.sin)
         self.sin *= self.wave
         cx = self.cos[:, 0, :]
         cy = self.cos[:, 1, :]
-        stack = self.stack
-        np.multiply(cx[:, :, None], cy[:, None, :], out=stack[:h].reshape(h, k, k))
-        np.multiply(deviation, self.norms, out=stack[h].reshape(k, k))
-        np.multiply(share, self.norms, out=stack[h + 1].reshape(k, k))
+        np.multiply(cx[:, :, None], cy[:, None, :], out=self.rows[:h].reshape(h, k, k))
         m = self.m
-        np.matmul(self.mix, stack, out=m)
+        np.matmul(self.mix, self.rows, out=m)
         m *= self.contract
         m3 = m.reshape(h, k, k)
         partial = self.partial
@@ -375,7 +402,7 @@ class _Forcing:
         g = self.gradient
         np.sum(partial, axis=2, out=g)
         # d cos(a x)/dx = -a sin(a x); normalization makes dt a pure convention here.
-        scale = float(np.max(np.abs(g)))
+        scale = max(float(g.max()), -float(g.min()))
         if scale > 0.0 and math.isfinite(scale):
             g *= -1.0 / scale
         else:
@@ -396,80 +423,122 @@ _DEFAULTS: dict[str, dict[str, float]] = {
 _GENERIC_DEFAULTS = {"horizon": 8, "barrier_weight": 30.0, "R": 1.0, "peer_prediction": 1.6}
 
 
-class _PeerRate:
-    """The others' recent rate of F_k per agent-second, from the swarm's statistics alone.
+# Ticks an estimate of the others' rate is kept while no news of them arrives (1 s at 10 Hz).
+_NEWS_TICKS = 10
 
-    The others' combined integral is I_o = W c_swarm - w_own c_own over weight W_o = W - w_own.
-    Between two ticks they add (N - 1) dt seconds, and their old statistics decay by some d
-    (d = 1 without memory), so W_o' = d W_o + (N - 1) dt gives d, and the new part
-    I_o' - d I_o over (N - 1) dt is their rate over the last tick: where they are now, not
-    where they have been on average. With exact sharing each tick that is exact; when peers
-    publish less often, the ticks without news give back their average rate (I_o / W_o),
-    and a tick with one peer's news its rate over its last publishing period. A change in the
-    number of agents restarts the estimate.
+
+class _PeerNews:
+    """The others' recent rate of F_k per agent-second, from the shared statistics alone.
+
+    Their combined integral is I_o = W c_swarm - w c_own over W_o = W - w. Between two ticks
+    it becomes I_o' = d I_o + (what they added), with d the statistics' decay per tick (1
+    without memory), taken from this agent's own weight (w' = d w + dt; all agents share the
+    memory setting). So (I_o' - d I_o) / (W_o' - d W_o) is the others' rate over their latest
+    news: where they are now, not where they have been on average. With exact sharing each
+    tick it is exact; with peers publishing less often it is the publishing peers' rate over
+    their last period, kept through ticks without news for up to `_NEWS_TICKS`. A change in
+    the number of agents restarts it. One call per tick of dt is assumed.
     """
 
-    def __init__(self, dt: float) -> None:
+    def __init__(self, basis: CosineBasis, dt: float) -> None:
+        size = basis.k * basis.k
         self.dt = dt
-        self._prev: tuple[FloatArray, float, int] | None = None
+        self.norms = np.ascontiguousarray(basis.norms.reshape(size))
+        self.current = np.zeros(size)  # I_o now
+        self.before = np.zeros(size)  # I_o a tick ago
+        self.tmp = np.empty(size)
+        self.previous: tuple[float, float, int] | None = None  # W_o, w, N a tick ago
+        self.valid = False
+        self.age = 0
 
     def reset(self) -> None:
-        self._prev = None
+        self.previous = None
+        self.valid = False
 
-    def update(self, inputs: _Inputs) -> FloatArray | None:
-        others = inputs.agents - 1
-        if others < 1:
-            self._prev = None
-            return None
-        weight = inputs.weight - inputs.own_weight
-        integral = inputs.weight * inputs.swarm - inputs.own_weight * inputs.own
-        prev = self._prev
-        self._prev = (integral, weight, inputs.agents)
-        if prev is None or prev[2] != inputs.agents:
-            return None
-        added = others * self.dt
-        decay = 1.0 if prev[1] <= 0.0 else min(max((weight - added) / prev[1], 0.0), 1.0)
-        return (integral - decay * prev[0]) / added
+    def update(self, inputs: _Inputs, rate: FloatArray) -> bool:
+        """Refresh `rate` (h_k-scaled, (K^2,)) if there is news; whether it holds an estimate."""
+        if inputs.agents < 2:
+            self.reset()
+            return False
+        others = inputs.weight - inputs.own_weight
+        current, before = self.current, self.before
+        np.multiply(inputs.swarm.reshape(-1), inputs.weight, out=current)
+        np.multiply(inputs.own.reshape(-1), inputs.own_weight, out=self.tmp)
+        current -= self.tmp
+        previous = self.previous
+        self.previous = (others, inputs.own_weight, inputs.agents)
+        # The next tick's "before" is this tick's I_o: swap the buffers instead of copying.
+        self.current, self.before = before, current
+        if previous is None or previous[2] != inputs.agents:
+            self.valid = False
+            return False
+        decay = 1.0
+        if previous[1] > 0.0:
+            decay = min(max((inputs.own_weight - self.dt) / previous[1], 0.0), 1.0)
+        news = others - decay * previous[0]
+        if news > 0.5 * self.dt:
+            np.multiply(before, decay, out=self.tmp)
+            np.subtract(current, self.tmp, out=rate)
+            rate *= self.norms
+            rate *= 1.0 / news
+            self.valid = True
+            self.age = 0
+            return True
+        self.age += 1
+        if self.age > _NEWS_TICKS:
+            self.valid = False
+        return self.valid
 
 
 class ErgodicController:
     """The paper's decentralized ergodic controller, receding horizon, warm-started.
 
     Each tick: shift the previous plan one step; roll the model forward over `horizon` steps
-    from the current state; compute the ergodic forcing along the rollout (the swarm's
-    deviation S_k, history included, plus this agent's predicted contribution); integrate
-    the adjoint rho backward (with -df/dx^T rho and the wall barrier); set the plan to
-    u = -R^-1 h(x)^T rho, saturated (`blend` < 1 would mix it with the old plan instead);
-    apply the first control at the vehicle's full speed.
+    from the current state; compute the ergodic forcing along the rollout from the predicted
+    swarm deviation S_k (module docstring); integrate the adjoint rho backward (with
+    -df/dx^T rho and the wall barrier); set the plan to u = -R^-1 h(x)^T rho, saturated and
+    at full speed; apply its first control, after the model's wall safety.
 
-    Measured (tools/bench.py coverage, and a 30-seed dev set; single integrators, dt = 0.1,
-    |u| <= 1): with the forcing sampled at the start of each step, horizon 1 is exactly SMC's
-    direction; horizons 2-3 tie SMC (geometric-mean ratio ~0.92-1.05); 5 and longer lose
-    (~1.8 at H = 5), and a terminal cost loses more, as does evaluating the forcing only at
-    the predicted points (which is what makes the literal law chatter). Any damping of the
-    plan update (blend < 1, or a unit-norm trust region) loses clearly (x2 and worse):
-    reversing within a tick is what covers 0.1-wide bumps at 0.1 per tick. The default
-    horizon for the single integrator is therefore 2; models that must plan ahead to turn or
-    brake use longer ones.
+    What was measured (single integrators |u| <= 1, dt = 0.1, K = 10, exact sharing; dev
+    seeds 5-24, scored by the geometric mean over seeds of ours/SMC, both on E at 60 s and on
+    the far less noisy time average of log(W^2 E) over 30-60 s, which is what separated the
+    variants; N = 6 unless said):
 
-    Scaling: the forcing is normalized each tick to a largest value of 1 (q chosen per tick),
-    so R and the barrier weight keep their meaning while the metric falls by orders of
-    magnitude. For the single integrator the direction alone matters and walls are handled by
-    reflecting the plan (the cosine basis is mirror-symmetric at the walls), which beat a
-    barrier; the other models use the quadratic barrier in the plan plus a safety filter
-    on the applied control (braking for the double integrator, slowing before a turn that no
-    longer fits for the unicycle) so that they stay inside.
+    - Others assumed to add at the target's rate (no peer prediction): horizon 1 is SMC;
+      H = 2 / 3 lose (1.25 / 1.5 on uniform), terminal cost and forcing only at the
+      predicted points lose more (the latter is the literal law that chatters). Others at
+      their long-run average rate: no better. This is the tie (or loss) the notes report.
+    - Others at their rate over the last tick (`peer_prediction` = gain 1): 0.51 / 0.15 /
+      0.37 (uniform / bimodal / ee-dd) at H = 3. The gain 1.6 (default): 0.35 / 0.09 / 0.28;
+      gains 1.3-2 are alike, 0.7 is worse. H = 3-4 is best; H = 8 is back to 1.1 on uniform.
+      N = 3: ~0.5 / 0.2 / 0.5. Alone (N = 1) the lookahead alone gives ~0.85 / 0.75 / 0.9.
+      With peers publishing at 2 Hz instead of every tick, and with a 20-60 s memory, the
+      gain holds (0.3-0.5).
+    - Damping the plan update (`blend` < 1) loses (x2 with blend 0.5); capping the turn of
+      the applied direction at 120 degrees per tick (`max_turn`, single integrator only)
+      costs nothing measurable and removes the > 150-degree reversals that otherwise come
+      with 0.1-wide bumps at 0.1 per tick (35 % of ticks on bimodal, for SMC too).
 
-    Parameters
+    Scaling: the forcing is normalized each tick to a largest component of 1 (q chosen per
+    tick), so R and the barrier weight mean the same thing at t = 1 s and at t = 1 h. For the
+    single integrator only the direction matters and walls are handled by reflecting the
+    plan (the cosine basis is mirror-symmetric at the walls), which beat a barrier; the other
+    models use the quadratic barrier in the plan plus a safety filter on the applied control
+    (braking for the double integrator, slowing when no turning circle fits for the
+    unicycle) so that they stay inside; any other control-affine model gets the barrier and
+    a one-step lookahead that keeps the next position inside where its controls allow.
+
+    Parameters (defaults per model in `_DEFAULTS`)
     ----------
-    horizon: steps of dt in the plan, >= 1 (default per model, see `_DEFAULTS`).
+    horizon: steps of dt in the plan, >= 1.
     R: control weight: a positive number (R I), m positive numbers (diagonal) or an (m, m)
-        symmetric positive definite matrix.
-    barrier_weight, barrier_band: the quadratic wall barrier, weight * (band - d)^2 for a
-        distance d < band from a wall.
+        symmetric positive definite matrix. For the single integrator only its shape matters.
+    barrier_weight, barrier_band: the wall barrier, weight * (band - d)^2 at a distance d <
+        band from a wall, in units of the normalized forcing.
     blend: fraction of the new -R^-1 h^T rho taken into the plan each tick (1 = the law).
-    peer_prediction: 0 predicts that the other agents leave the swarm's deviation alone
-        (they add at the target's rate); 1 that they keep adding at their own average rate.
+    max_turn: degrees the applied direction of a single integrator may turn per tick.
+    peer_prediction: the gain on the others' predicted contribution (0 = they add at the
+        target's rate, i.e. leave S_k alone).
     """
 
     def __init__(
@@ -501,7 +570,7 @@ class ErgodicController:
         self.peer_prediction = _check_nonnegative("peer_prediction", gain)
         turn = defaults.get("max_turn", 180.0) if max_turn is None else max_turn
         self.max_turn = math.radians(_check_positive("max_turn", turn))
-        self._others = _PeerRate(self.dt)
+        self._news = _PeerNews(basis, self.dt)
         self.n = dynamics.state_dim
         self.m = dynamics.control_dim
         self.R_inv = _inverse_weight(defaults["R"] if R is None else R, self.m)
@@ -518,7 +587,7 @@ class ErgodicController:
 
     def reset(self) -> None:
         self._kernel.reset()
-        self._others.reset()
+        self._news.reset()
 
     def step(
         self,
@@ -532,14 +601,18 @@ class ErgodicController:
     ) -> ControlOutput:
         inputs = _check_inputs(self.basis, self.n, state, own_ck, own_weight, swarm_ck,
                                swarm_weight, agents, phik)
-        # What this agent's seconds must add for S_k to stay put: the target's rate, less
-        # what the others are predicted to add beyond it over the same seconds.
-        share = inputs.phik
-        rate = self._others.update(inputs)
-        if rate is not None and self.peer_prediction > 0.0:
-            share = share - (self.peer_prediction * (inputs.agents - 1)) * (rate - inputs.phik)
-        return self._kernel.step(inputs, share)
-
+        forcing = self._forcing
+        forcing.load(inputs)
+        weight = inputs.weight
+        n_others = inputs.agents - 1
+        # S_k now = W (swarm - phi); each second of this agent's is owed phi_k, ...
+        weights = (weight, -weight, 0.0)
+        shares = (0.0, -1.0, 0.0)
+        if self._news.update(inputs, forcing.rate_row) and self.peer_prediction > 0.0:
+            # ... and each other agent is predicted to go on adding at its recent rate.
+            c = self.peer_prediction * n_others
+            shares = (0.0, -(1.0 + c), c)
+        return self._kernel.step(inputs, weights, shares)
 
 def _inverse_weight(R: object, m: int) -> FloatArray:
     array = np.asarray(R, dtype=np.float64)
@@ -564,7 +637,7 @@ def _inverse_weight(R: object, m: int) -> FloatArray:
 class _Kernel(Protocol):
     def reset(self) -> None: ...
 
-    def step(self, inputs: _Inputs, share: FloatArray) -> ControlOutput: ...
+    def step(self, inputs: _Inputs, weights: _Terms, shares: _Terms) -> ControlOutput: ...
 
 
 def _fallback_direction(x: float, y: float, lengths: tuple[float, float]) -> tuple[float, float]:
@@ -589,6 +662,7 @@ class _SingleIntegratorKernel:
         # u = -R^-1 rho, rho = dt * (reverse cumsum of the forcing): one (2, 2) product.
         self.gain = np.ascontiguousarray(-owner.dt * owner.R_inv.T)
         self.length = np.array(owner.lengths)
+        self.period = 2.0 * self.length
         self.fresh = True
         self.last: tuple[float, float] | None = None
 
@@ -606,7 +680,7 @@ class _SingleIntegratorKernel:
         ahead += state
         return pts
 
-    def step(self, inputs: _Inputs, share: FloatArray) -> ControlOutput:
+    def step(self, inputs: _Inputs, weights: _Terms, shares: _Terms) -> ControlOutput:
         o = self.o
         h = o.horizon
         state = inputs.state
@@ -614,7 +688,7 @@ class _SingleIntegratorKernel:
         if not self.fresh:
             u[:-1] = u[1:]
         pts = self._rollout(state)
-        g = o._forcing(pts[:h], inputs.deviation, share)
+        g = o._forcing(pts[:h], weights, shares)
         if o.barrier_weight > 0.0:
             g = g + self._barrier(pts[:h])
         rho = self.rho
@@ -627,7 +701,7 @@ class _SingleIntegratorKernel:
             target += (1.0 - o.blend) * u
         norms = self.norms
         np.hypot(target[:, 0], target[:, 1], out=norms)
-        if bool(np.all(norms > 1e-12)):
+        if float(norms.min()) > 1e-12:
             # Full speed along each planned direction (agents that creep cover badly).
             np.divide(self.speed, norms, out=norms)
             np.multiply(target, norms[:, None], out=u)
@@ -661,7 +735,11 @@ class _SingleIntegratorKernel:
         u[0, 0] = ux
         u[0, 1] = uy
         self.fresh = False
-        plan = _fold(self._rollout(state)[1:], self.length)[0]
+        # The predicted states, folded back into the workspace: |((p + L) mod 2L) - L|.
+        plan = self._rollout(state)[1:] + self.length
+        np.mod(plan, self.period, out=plan)
+        plan -= self.length
+        np.abs(plan, out=plan)
         return ControlOutput(np.array((ux, uy)), plan, u.copy())
 
     def _barrier(self, pts: FloatArray) -> FloatArray:
@@ -709,7 +787,7 @@ class _DoubleIntegratorKernel:
             out.append((px, py, vx, vy))
         return out
 
-    def step(self, inputs: _Inputs, share: FloatArray) -> ControlOutput:
+    def step(self, inputs: _Inputs, weights: _Terms, shares: _Terms) -> ControlOutput:
         o = self.o
         dt, h = o.dt, o.horizon
         accel = self.model.accel
@@ -718,18 +796,19 @@ class _DoubleIntegratorKernel:
             u.append(list(u[-1]))
             del u[0]
         states = self._rollout(inputs.state)
-        g = o._forcing(np.array(states[:h])[:, :2], inputs.deviation, share).tolist()
+        g = o._forcing(np.array(states[:h])[:, :2], weights, shares).tolist()
         w, band = o.barrier_weight, o.barrier_band
-        l1, l2 = o.lengths
+        high_x, high_y = o.lengths[0] - band, o.lengths[1] - band
         blend = o.blend if not self.fresh else 1.0
         r00, r01, r10, r11 = self.r
         # Backward: rho_p' = -forcing, rho_v' = -rho_p (dp/dt = v); u = -R^-1 rho_v.
         rpx = rpy = rvx = rvy = 0.0
         for i in range(h - 1, -1, -1):
             fx, fy = g[i]
-            if w > 0.0:
-                fx += _barrier_gradient(states[i][0], l1, band, w)
-                fy += _barrier_gradient(states[i][1], l2, band, w)
+            x, y = states[i][0], states[i][1]
+            if w > 0.0 and not (band <= x <= high_x and band <= y <= high_y):
+                fx += _barrier_gradient(x, o.lengths[0], band, w)
+                fy += _barrier_gradient(y, o.lengths[1], band, w)
             rvx += dt * rpx
             rvy += dt * rpy
             rpx += dt * fx
@@ -782,7 +861,7 @@ class _UnicycleKernel:
             out.append((x, y, theta))
         return out
 
-    def step(self, inputs: _Inputs, share: FloatArray) -> ControlOutput:
+    def step(self, inputs: _Inputs, weights: _Terms, shares: _Terms) -> ControlOutput:
         o = self.o
         dt, h = o.dt, o.horizon
         model = self.model
@@ -791,9 +870,9 @@ class _UnicycleKernel:
             u.append(list(u[-1]))
             del u[0]
         states = self._rollout(inputs.state)
-        g = o._forcing(np.array(states[:h])[:, :2], inputs.deviation, share).tolist()
+        g = o._forcing(np.array(states[:h])[:, :2], weights, shares).tolist()
         w, band = o.barrier_weight, o.barrier_band
-        l1, l2 = o.lengths
+        high_x, high_y = o.lengths[0] - band, o.lengths[1] - band
         rate = model.turn_rate
         blend = o.blend if not self.fresh else 1.0
         rx = ry = rt = 0.0
@@ -804,9 +883,9 @@ class _UnicycleKernel:
             # df/dtheta = v (-sin, cos): the heading feels the positional adjoint ahead of it.
             rt += dt * row[0] * (-s * rx + c * ry)
             fx, fy = g[i]
-            if w > 0.0:
-                fx += _barrier_gradient(x, l1, band, w)
-                fy += _barrier_gradient(y, l2, band, w)
+            if w > 0.0 and not (band <= x <= high_x and band <= y <= high_y):
+                fx += _barrier_gradient(x, o.lengths[0], band, w)
+                fy += _barrier_gradient(y, o.lengths[1], band, w)
             rx += dt * fx
             ry += dt * fy
             omega = -(self.r10 * (c * rx + s * ry) + self.r11 * rt)
@@ -841,6 +920,29 @@ class _GenericKernel:
         self.u = np.zeros((self.o.horizon, self.o.m))
         self.fresh = True
 
+    def _keep_inside(self, state: FloatArray, control: FloatArray) -> FloatArray:
+        """One step of lookahead: the first of the control, its sign-mirrored variants, and
+        shorter versions of those, whose next position lies inside (else the least outside).
+
+        For a velocity-like control this is the mirror at the wall; a model with momentum
+        needs more than one step of warning, which only the barrier in the plan gives.
+        """
+        model, dt, (l1, l2) = self.o.dynamics, self.o.dt, self.o.lengths
+        best, best_out = control, math.inf
+        signs = [np.array([1.0 if (mask >> j) & 1 == 0 else -1.0 for j in range(self.o.m)])
+                 for mask in range(2 ** self.o.m)]
+        for scale in (1.0, 0.5, 0.25, 0.0):
+            for sign in signs:
+                candidate = control * sign * scale
+                p = model.step(state, candidate, dt)
+                out = (max(0.0, -p[0]) + max(0.0, p[0] - l1) + max(0.0, -p[1])
+                       + max(0.0, p[1] - l2))
+                if out == 0.0:
+                    return np.asarray(candidate, dtype=np.float64)
+                if out < best_out:
+                    best, best_out = candidate, out
+        return np.asarray(best, dtype=np.float64)
+
     def _rollout(self, state: FloatArray) -> FloatArray:
         model, dt = self.o.dynamics, self.o.dt
         states = np.empty((self.o.horizon + 1, self.o.n))
@@ -849,14 +951,14 @@ class _GenericKernel:
             states[i + 1] = model.step(states[i], self.u[i], dt)
         return states
 
-    def step(self, inputs: _Inputs, share: FloatArray) -> ControlOutput:
+    def step(self, inputs: _Inputs, weights: _Terms, shares: _Terms) -> ControlOutput:
         o = self.o
         model, dt, h = o.dynamics, o.dt, o.horizon
         if not self.fresh:
             self.u = np.concatenate([self.u[1:], self.u[-1:]])
         states = self._rollout(inputs.state)
         forcing = np.zeros((h, o.n))
-        forcing[:, :2] = o._forcing(states[:h, :2], inputs.deviation, share)
+        forcing[:, :2] = o._forcing(states[:h, :2], weights, shares)
         if o.barrier_weight > 0.0:
             for i in range(h):
                 for axis in range(2):
@@ -876,7 +978,9 @@ class _GenericKernel:
         new = model.full_speed(model.saturate(target), states[:h])
         self.u = np.where(live[:, None], new, self.u)
         self.fresh = False
-        control = np.asarray(model.full_speed(self.u[:1], states[:1])[0], dtype=np.float64)
+        control = self._keep_inside(
+            inputs.state, np.asarray(model.full_speed(self.u[:1], states[:1])[0], dtype=np.float64)
+        )
         self.u[0] = control
         plan = self._rollout(inputs.state)[1:]
         return ControlOutput(control.copy(), plan, self.u.copy())
@@ -930,7 +1034,8 @@ class SMCController:
         inputs = _check_inputs(self.basis, model.state_dim, state, own_ck, own_weight, swarm_ck,
                                swarm_weight, agents, phik)
         s = inputs.state
-        dx, dy = self.direction(float(s[0]), float(s[1]), inputs.deviation)
+        deviation = inputs.weight * (inputs.swarm - inputs.phik)
+        dx, dy = self.direction(float(s[0]), float(s[1]), deviation)
         dt = self.dt
         if type(model) is SingleIntegrator:
             ux, uy, _, _ = _bounce(float(s[0]), float(s[1]), model.speed * dx, model.speed * dy,

@@ -107,6 +107,32 @@ class ReplyBox:
             yield self.replies.popleft()
 
 
+class WakingInbox:
+    """A subscription handler that queues samples and wakes the control loop.
+
+    Events and commands should be acted on as they arrive, not at the next tick; the callback
+    (on a Zenoh thread) only copies the bytes, appends and sets the loop's wake-up flag.
+    """
+
+    def __init__(self, wake: threading.Event, limit: int) -> None:
+        self.wake = wake
+        self.queue: collections.deque[Inbound] = collections.deque(maxlen=limit)
+        self.overflowed = 0
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        if len(self.queue) == self.queue.maxlen:
+            self.overflowed += 1
+        self.queue.append(Inbound(str(sample.key_expr), sample.payload.to_bytes(),
+                                  deleted=sample.kind == zenoh.SampleKind.DELETE))
+        self.wake.set()
+
+    def try_recv(self) -> Inbound | None:
+        try:
+            return self.queue.popleft()
+        except IndexError:
+            return None
+
+
 class SwarmBus:
     """The declarations one agent needs, over one session."""
 
@@ -114,12 +140,14 @@ class SwarmBus:
         self.session = session
         self.swarm = swarm
         self.agent = agent
-        self._lock = threading.Lock()
+        self.wake = threading.Event()
+        self.event_inbox = WakingInbox(self.wake, 4 * RING_SIZE)
+        self.cmd_inbox = WakingInbox(self.wake, RING_SIZE)
         ring = zenoh.handlers.RingChannel
         self.ck_sub = session.declare_subscriber(keys.all_ck(swarm), ring(RING_SIZE))
         self.state_sub = session.declare_subscriber(keys.all_state(swarm), ring(RING_SIZE))
-        self.event_sub = session.declare_subscriber(keys.all_events(swarm), ring(4 * RING_SIZE))
-        self.cmd_sub = session.declare_subscriber(keys.all_commands(swarm), ring(RING_SIZE))
+        self.event_sub = session.declare_subscriber(keys.all_events(swarm), self.event_inbox)
+        self.cmd_sub = session.declare_subscriber(keys.all_commands(swarm), self.cmd_inbox)
         self.alive_sub = session.liveliness().declare_subscriber(
             keys.all_alive(swarm), ring(RING_SIZE), history=True
         )
@@ -137,6 +165,9 @@ class SwarmBus:
             sample = subscriber.try_recv()
             if sample is None:
                 return
+            if isinstance(sample, Inbound):
+                yield sample
+                continue
             yield Inbound(str(sample.key_expr), sample.payload.to_bytes(),
                           deleted=sample.kind == zenoh.SampleKind.DELETE)
 

@@ -165,6 +165,8 @@ class AgentCore:
         self.phik: FloatArray = np.zeros(self.basis.shape)
         self.phi_revision = 0
         self._phi_dirty = True
+        self._phi_changed_since_tick = False
+        self.last_state: AgentState | None = None
         self._seq = 0
         self._state_seq = 0
         self._last_tick: float | None = None
@@ -222,12 +224,16 @@ class AgentCore:
         outcome = self.events.offer(event)
         if outcome.changed:
             self._phi_dirty = True
+            # Act at once, not at the next tick: the phi the next control step uses is the
+            # same either way, and a DD is avoided up to a tick sooner.
+            self.recompose()
         return outcome
 
     def handle_command(self, command: OperatorCommand) -> Outcome:
         outcome = self.commands.offer(command)
         if outcome.changed:
             self._phi_dirty = True
+            self.recompose()
         return outcome
 
     # -- the tick ---------------------------------------------------------------------------
@@ -241,6 +247,7 @@ class AgentCore:
         self.phik = target.coefficients(self.basis)
         self.phi_revision += 1
         self._phi_dirty = False
+        self._phi_changed_since_tick = True
         return True
 
     def _update_statistics(self, position: tuple[float, float], now: float) -> None:
@@ -267,7 +274,8 @@ class AgentCore:
         """
         settings = self.settings
         workspace = settings.workspace
-        phi_changed = self.recompose()
+        self.recompose()
+        phi_changed, self._phi_changed_since_tick = self._phi_changed_since_tick, False
         position = workspace.clamp(workspace.to_units(vehicle.position_en))
         velocity = workspace.to_units(vehicle.velocity_en)
         if vehicle.fresh:
@@ -289,7 +297,9 @@ class AgentCore:
             command = VehicleCommand(stop=True)
 
         ck_message = None
-        if now - self._last_ck_publish >= 1.0 / settings.ck_publish_hz - 1e-9:
+        # Half a tick of slack: tick start times jitter, and a tick a hair early must not
+        # skip its publish (that turned 2 Hz into 1.8 Hz).
+        if now - self._last_ck_publish >= 1.0 / settings.ck_publish_hz - 0.5 * settings.dt:
             ck_message = CkUpdate.from_array(
                 settings.agent, self._seq, wall_time, self.stats.weight, self.stats.coefficients()
             )
@@ -321,7 +331,22 @@ class AgentCore:
             command_id=active[-1].id if active else None,
         )
         self._state_seq += 1
+        self.last_state = agent_state
         return TickOutput(command, ck_message, agent_state, phi_changed, metric, peer_ids)
+
+    def state_between_ticks(self, wall_time: float) -> AgentState | None:
+        """The last tick's state with what changed since (phi, events, command), for peers
+        and operators who should not wait for the next tick to see an event taken.
+
+        Reads the core without changing it, so replay is unaffected; `seq` stays the tick's.
+        """
+        if self.last_state is None:
+            return None
+        active = self.commands.active()
+        return self.last_state.model_copy(update={
+            "time": wall_time, "phi_revision": self.phi_revision,
+            "events_known": len(self.events), "command_id": active[-1].id if active else None,
+        })
 
     def _vehicle_command(self, state: FloatArray, control: FloatArray,
                          plan: FloatArray) -> VehicleCommand:

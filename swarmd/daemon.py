@@ -129,10 +129,11 @@ class Daemon:
         self.timer = LoopTimer(1.0 / config.loop.rate_hz)
         self.stop_requested = threading.Event()
         self.recorder: Recorder = NullRecorder()
+        self.bus: SwarmBus | None = None
         if config.record.enabled:
-            from swarmd.recorder import McapRecorder
+            from swarmd.recorder import recorder_for_daemon
 
-            self.recorder = McapRecorder.for_daemon(config, self.core)
+            self.recorder = recorder_for_daemon(config, self.core)
         self.bounds = self.workspace.lengths
         self._last_state_publish = -math.inf
         self._next_sync = 0.0
@@ -334,8 +335,8 @@ class Daemon:
         budget_end = time.monotonic() + DRAIN_BUDGET * self.timer.period
         sources = [
             (bus.alive_sub, lambda m: self.on_alive(m, now)),
-            (bus.event_sub, self.on_event),
-            (bus.cmd_sub, self.on_command),
+            (bus.event_inbox, self.on_event),
+            (bus.cmd_inbox, self.on_command),
             (bus.ck_sub, lambda m: self.on_ck(m, now)),
             (bus.state_sub, lambda m: self.on_state(m, now)),
         ]
@@ -369,7 +370,8 @@ class Daemon:
             log.info("phi revision %d", output.state.phi_revision)
         if output.ck is not None:
             bus.ck_pub.put(codec.encode(output.ck))
-        if now - self._last_state_publish >= 1.0 / self.config.loop.state_publish_hz - 1e-6:
+        state_period = 1.0 / self.config.loop.state_publish_hz
+        if now - self._last_state_publish >= state_period - 0.5 * self.timer.period:
             bus.state_pub.put(codec.encode(output.state))
             self._last_state_publish = now
         self.notifier.watchdog()
@@ -378,7 +380,7 @@ class Daemon:
         session = open_session(self.config.zenoh, self.config.swarm)
         bus: SwarmBus | None = None
         try:
-            bus = SwarmBus(session, self.config.swarm, self.config.agent)
+            bus = self.bus = SwarmBus(session, self.config.swarm, self.config.agent)
             self.vehicle.start(time.monotonic())
             bus.ask_peers()
             self.notifier.ready(f"agent {self.config.agent} in swarm {self.config.swarm}")
@@ -416,12 +418,38 @@ class Daemon:
                 # Missed the next slot: count it and re-anchor rather than burst to catch up.
                 self.timer.overruns += 1
                 deadline = end
-            self.stop_requested.wait(max(0.0, deadline - time.monotonic()))
+            self._wait_until(bus, deadline)
+
+    def _wait_until(self, bus: SwarmBus, deadline: float) -> None:
+        """Sleep to the next tick, waking to take events and commands the moment they land."""
+        while not self.stop_requested.is_set():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return
+            if not bus.wake.wait(remaining):
+                return
+            bus.wake.clear()
+            self.take_urgent(bus)
+
+    def take_urgent(self, bus: SwarmBus) -> None:
+        revision = self.core.phi_revision
+        for inbound in bus.drain(bus.event_inbox, DRAIN_BATCH * 4):
+            self.on_event(inbound)
+        for inbound in bus.drain(bus.cmd_inbox, DRAIN_BATCH * 4):
+            self.on_command(inbound)
+        if bus.event_inbox.queue or bus.cmd_inbox.queue:
+            bus.wake.set()  # more arrived than one batch: come back after a look at the clock
+        if self.core.phi_revision != revision:
+            state = self.core.state_between_ticks(time.time())
+            if state is not None:
+                bus.state_pub.put(codec.encode(state))
 
     def install_signal_handlers(self) -> None:
         def handler(signum: int, frame: FrameType | None) -> None:
             log.info("signal %d: shutting down", signum)
             self.stop_requested.set()
+            if self.bus is not None:
+                self.bus.wake.set()
 
         signal.signal(signal.SIGTERM, handler)
         signal.signal(signal.SIGINT, handler)

@@ -28,6 +28,8 @@ recording is logged once and recording stops.
 
 from __future__ import annotations
 
+import contextlib
+import importlib
 import io
 import json
 import logging
@@ -62,6 +64,7 @@ from swarmd.core import (
     Tick,
     TickOutput,
 )
+from swarmd.recording import NullRecorder, Recorder
 from swarmd.workspace import Workspace
 
 if TYPE_CHECKING:
@@ -78,6 +81,7 @@ SNAPSHOT_MEDIA_TYPE = "application/x-python-pickle"
 SUFFIX = ".mcap"
 FLUSH_INTERVAL_S = 1.0
 CHUNK_SIZE = 64 * 1024
+REJECTIONS_PER_SECOND = 5
 
 
 # -- the records --------------------------------------------------------------------------
@@ -149,6 +153,8 @@ class Rejection(_Record):
     """The last input recorded before the rejection."""
     reason: str
     detail: str
+    suppressed: int = 0
+    """Rejections for the same reason not written since the previous record (rate limit)."""
 
 
 class Timing(_Record):
@@ -184,7 +190,7 @@ RECORD_TYPES: dict[str, type[_Record]] = {
 }
 
 # Inputs whose handlers always return None: their results are not written.
-_NONE_RESULT = (StateReceived, PeerLiveliness)
+NONE_RESULT_INPUTS = (StateReceived, PeerLiveliness)
 
 LOCATION_FIX_SCHEMA: dict[str, Any] = {
     "title": "foxglove.LocationFix",
@@ -390,9 +396,23 @@ def code_version() -> dict[str, str]:
     return {
         "version": package,
         "git": git,
+        "source": source_hash(),
         "python": sys.version.split()[0],
         "numpy": numpy.__version__,
     }
+
+
+def source_hash() -> str:
+    """A hash of the code a core's decisions depend on, uncommitted edits included."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    root = Path(__file__).resolve().parent.parent
+    for package in ("agents", "protocol", "swarmd"):
+        for path in sorted((root / package).rglob("*.py")):
+            digest.update(str(path.relative_to(root)).encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
 
 
 # -- the recorder -------------------------------------------------------------------------
@@ -408,7 +428,135 @@ def segment_name(agent: str, run_id: str, segment: int) -> str:
     return f"{agent}_{run_id}_{segment:04d}{SUFFIX}"
 
 
-class McapRecorder:
+class _Encoder:
+    """Turns the daemon's recorder calls into (topic, JSON) messages for `_emit`.
+
+    Subclasses say where messages go (`_emit`), whether a topic is wanted at all (so nothing
+    is serialised for nobody), and what to do after each result (flush, rotate).
+    """
+
+    def __init__(self, core: AgentCore) -> None:
+        self.core = core
+        self.failed: str | None = None
+        self._seq = 0
+        self._feed_started = 0.0
+        self._record_s = 0.0
+        self._rejections: dict[str, tuple[int, int, int]] = {}
+
+    # -- what subclasses provide ------------------------------------------------------------
+
+    @property
+    def active(self) -> bool:
+        return self.failed is None
+
+    def _wants(self, topic: str) -> bool:
+        return True
+
+    def _emit(self, topic: str, data: bytes, seq: int) -> None:
+        raise NotImplementedError
+
+    def _after_result(self) -> None:
+        pass
+
+    def _stop(self) -> None:
+        pass
+
+    # -- the Recorder interface ---------------------------------------------------------------
+
+    def record_input(self, item: CoreInput) -> None:
+        if not self.active:
+            return
+        start = time.perf_counter()
+        try:
+            topic, model = TOPIC_IN[type(item)]
+            if self._wants(topic):
+                self._write(topic, model.model_construct(seq=self._seq, input=item), self._seq)
+        except Exception as err:
+            self._fail(err)
+        self._seq += 1
+        self._feed_started = time.perf_counter()
+        self._record_s += self._feed_started - start
+
+    def record_result(self, item: CoreInput, result: CoreResult) -> None:
+        if not self.active:
+            return
+        start = time.perf_counter()
+        feed_s = start - self._feed_started
+        seq = self._seq - 1
+        try:
+            if isinstance(result, TickOutput):
+                assert isinstance(item, Tick)
+                self._write_tick(seq, item, result)
+                self._record_s += time.perf_counter() - start
+                if self._wants("/swarmd/timing"):
+                    timing = Timing(seq=seq, feed_us=feed_s * 1e6, record_us=self._record_s * 1e6)
+                    self._write("/swarmd/timing", timing, seq)
+                # A flush (and a rotation) counts toward the next tick's record_us.
+                self._record_s = 0.0
+                start = time.perf_counter()
+            elif (not isinstance(item, NONE_RESULT_INPUTS) or result is not None) and self._wants(
+                "/swarmd/out/result"
+            ):
+                self._write("/swarmd/out/result", result_record(seq, result), seq)
+            self._after_result()
+        except Exception as err:
+            self._fail(err)
+        self._record_s += time.perf_counter() - start
+
+    def record_rejection(self, reason: str, detail: str) -> None:
+        if not self.active or not self._wants("/swarmd/rejection"):
+            return
+        start = time.perf_counter()
+        # Rejections are not core inputs, and a flood of garbage must not become a flood of
+        # log writes: a few per reason and second, with a count of those left out.
+        second = int(time.monotonic())
+        window, written, suppressed = self._rejections.get(reason, (second, 0, 0))
+        if window != second:
+            window, written = second, 0
+        if written >= REJECTIONS_PER_SECOND:
+            self._rejections[reason] = (window, written, suppressed + 1)
+            self._record_s += time.perf_counter() - start
+            return
+        self._rejections[reason] = (window, written + 1, 0)
+        try:
+            record = Rejection(
+                seq=self._seq - 1, reason=reason, detail=detail[:500], suppressed=suppressed
+            )
+            self._write("/swarmd/rejection", record, self._seq - 1)
+        except Exception as err:
+            self._fail(err)
+        self._record_s += time.perf_counter() - start
+
+    def close(self) -> None:
+        if not self.active:
+            return
+        try:
+            self._stop()
+        except Exception as err:
+            self._fail(err)
+
+    # -- encoding -----------------------------------------------------------------------------
+
+    def _write_tick(self, seq: int, item: Tick, result: TickOutput) -> None:
+        if self._wants("/swarmd/out/tick"):
+            self._write("/swarmd/out/tick", TickOut.model_construct(seq=seq, output=result), seq)
+        if result.phi_changed and self._wants("/swarmd/phi"):
+            self._write("/swarmd/phi", phi_record(seq, self.core), seq)
+        if self._wants(TOPIC_LOCATION):
+            fix = location_fix(result, item.wall_time, self.core.settings.agent)
+            if fix is not None:
+                self._emit(TOPIC_LOCATION, json.dumps(fix).encode(), seq)
+
+    def _write(self, topic: str, record: _Record, seq: int) -> None:
+        self._emit(topic, record.model_dump_json().encode(), seq)
+
+    def _fail(self, err: Exception) -> None:
+        if self.failed is None:
+            log.error("recorder: stopped recording after an error: %s: %s", type(err).__name__, err)
+        self.failed = f"{type(err).__name__}: {err}"
+
+
+class McapRecorder(_Encoder):
     """Records one core's inputs and results to `directory` (see the module docstring).
 
     Build it right after the core and before the first feed: the core's state then is what
@@ -427,9 +575,9 @@ class McapRecorder:
         chunk_size: int = CHUNK_SIZE,
         clock: Callable[[], int] = time.time_ns,
     ) -> None:
+        super().__init__(core)
         self.directory = Path(directory)
         self.clock = clock
-        self.core = core
         self.config_json = config_json
         self.max_bytes = max_bytes
         self.keep = max(1, keep)
@@ -438,15 +586,11 @@ class McapRecorder:
         self.run_id = _run_id()
         self.segment = -1
         self.path: Path | None = None
-        self.failed: str | None = None
         self.files_written: list[Path] = []
-        self._seq = 0
         self._stream: IO[bytes] | None = None
         self._writer: Writer | None = None
         self._channels: dict[str, int] = {}
         self._last_flush = time.monotonic()
-        self._feed_started = 0.0
-        self._record_s = 0.0
         self._settings_json = json.dumps(settings_to_dict(core.settings))
         try:
             exact = settings_from_dict(json.loads(self._settings_json)) == core.settings
@@ -454,8 +598,10 @@ class McapRecorder:
             exact = False
         self._settings_exact = exact
         if not exact:
-            log.warning("recorder: core settings do not round-trip through JSON; replay will "
-                        "start from the snapshot")
+            log.warning(
+                "recorder: core settings do not round-trip through JSON; replay will "
+                "start from the snapshot"
+            )
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
             self._open_segment()
@@ -472,71 +618,9 @@ class McapRecorder:
             keep=config.record.keep,
         )
 
-    # -- the Recorder interface ---------------------------------------------------------------
-
-    def record_input(self, item: CoreInput) -> None:
-        if self._writer is None:
-            return
-        start = time.perf_counter()
-        try:
-            topic, model = TOPIC_IN[type(item)]
-            self._write(topic, model.model_construct(seq=self._seq, input=item), self._seq)
-        except Exception as err:
-            self._fail(err)
-        self._seq += 1
-        self._feed_started = time.perf_counter()
-        self._record_s += self._feed_started - start
-
-    def record_result(self, item: CoreInput, result: CoreResult) -> None:
-        if self._writer is None:
-            return
-        start = time.perf_counter()
-        feed_s = start - self._feed_started
-        seq = self._seq - 1
-        try:
-            if isinstance(result, TickOutput):
-                assert isinstance(item, Tick)
-                self._write("/swarmd/out/tick", TickOut.model_construct(seq=seq, output=result),
-                            seq)
-                if result.phi_changed:
-                    self._write("/swarmd/phi", phi_record(seq, self.core), seq)
-                fix = location_fix(result, item.wall_time, self.core.settings.agent)
-                if fix is not None:
-                    self._write_raw(TOPIC_LOCATION, json.dumps(fix).encode(), seq)
-                self._record_s += time.perf_counter() - start
-                timing = Timing(seq=seq, feed_us=feed_s * 1e6, record_us=self._record_s * 1e6)
-                self._write("/swarmd/timing", timing, seq)
-                # A flush (and a rotation) counts toward the next tick's record_us.
-                self._record_s = 0.0
-                start = time.perf_counter()
-                self._flush_if_due()
-                self._record_s += time.perf_counter() - start
-                return
-            if not isinstance(item, _NONE_RESULT) or result is not None:
-                self._write("/swarmd/out/result", result_record(seq, result), seq)
-            self._flush_if_due()
-        except Exception as err:
-            self._fail(err)
-        self._record_s += time.perf_counter() - start
-
-    def record_rejection(self, reason: str, detail: str) -> None:
-        if self._writer is None:
-            return
-        start = time.perf_counter()
-        try:
-            record = Rejection(seq=self._seq - 1, reason=reason, detail=detail[:500])
-            self._write("/swarmd/rejection", record, self._seq - 1)
-        except Exception as err:
-            self._fail(err)
-        self._record_s += time.perf_counter() - start
-
-    def close(self) -> None:
-        if self._writer is None:
-            return
-        try:
-            self._close_segment()
-        except Exception as err:
-            self._fail(err)
+    @property
+    def active(self) -> bool:
+        return self._writer is not None
 
     def flush(self) -> None:
         if self._writer is None:
@@ -549,16 +633,18 @@ class McapRecorder:
 
     # -- files --------------------------------------------------------------------------------
 
-    def _write(self, topic: str, record: _Record, seq: int) -> None:
-        self._write_raw(topic, record.model_dump_json().encode(), seq)
-
-    def _write_raw(self, topic: str, data: bytes, seq: int) -> None:
+    def _emit(self, topic: str, data: bytes, seq: int) -> None:
         assert self._writer is not None
         now = self.clock()
-        self._writer.add_message(self._channels[topic], log_time=now, data=data,
-                                 publish_time=now, sequence=seq & 0xFFFFFFFF)
+        self._writer.add_message(
+            self._channels[topic],
+            log_time=now,
+            data=data,
+            publish_time=now,
+            sequence=seq & 0xFFFFFFFF,
+        )
 
-    def _flush_if_due(self) -> None:
+    def _after_result(self) -> None:
         now = time.monotonic()
         if now - self._last_flush < self.flush_interval:
             return
@@ -568,6 +654,9 @@ class McapRecorder:
         if self._stream.tell() >= self.max_bytes:
             self._close_segment()
             self._open_segment()
+
+    def _stop(self) -> None:
+        self._close_segment()
 
     def header(self) -> dict[str, str]:
         settings = self.core.settings
@@ -582,6 +671,7 @@ class McapRecorder:
             "started": repr(time.time()),
             "version": version["version"],
             "git": version["git"],
+            "source": version["source"],
             "python": version["python"],
             "numpy": version["numpy"],
             "config": self.config_json,
@@ -599,8 +689,7 @@ class McapRecorder:
         from mcap.writer import CompressionType, Writer
 
         self.segment += 1
-        path = self.directory / segment_name(self.core.settings.agent, self.run_id,
-                                             self.segment)
+        path = self.directory / segment_name(self.core.settings.agent, self.run_id, self.segment)
         stream = path.open("wb")
         writer = Writer(stream, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
         writer.start(profile="", library=f"swarmd {code_version()['version']}")
@@ -609,20 +698,24 @@ class McapRecorder:
             state: bytes | None = snapshot(self.core)
         except Exception as err:
             # Segment 0 still replays from its header; later segments then need the chain.
-            log.warning("recorder: cannot snapshot the core (%s); segment %d has no snapshot",
-                        err, self.segment)
+            log.warning(
+                "recorder: cannot snapshot the core (%s); segment %d has no snapshot",
+                err,
+                self.segment,
+            )
             state = None
             header["snapshot"] = ""
         writer.add_metadata(HEADER, header)
         if state is not None:
             now = time.time_ns()
-            writer.add_attachment(create_time=now, log_time=now, name=SNAPSHOT,
-                                  media_type=SNAPSHOT_MEDIA_TYPE, data=state)
-        self._channels = {}
-        for topic, (name, schema) in schemas().items():
-            schema_id = writer.register_schema(name=name, encoding="jsonschema", data=schema)
-            self._channels[topic] = writer.register_channel(topic=topic, message_encoding="json",
-                                                            schema_id=schema_id)
+            writer.add_attachment(
+                create_time=now,
+                log_time=now,
+                name=SNAPSHOT,
+                media_type=SNAPSHOT_MEDIA_TYPE,
+                data=state,
+            )
+        self._channels = _register(writer)
         stream.flush()
         self._stream, self._writer, self.path = stream, writer, path
         self.files_written.append(path)
@@ -647,17 +740,109 @@ class McapRecorder:
                     log.warning("recorder: cannot remove old log %s: %s", old, err)
 
     def _fail(self, err: Exception) -> None:
-        if self.failed is None:
-            log.error("recorder: stopped recording after an error: %s: %s",
-                      type(err).__name__, err)
-        self.failed = f"{type(err).__name__}: {err}"
+        super()._fail(err)
         stream = self._stream
         self._writer = self._stream = None
         if stream is not None:
-            try:
+            with contextlib.suppress(Exception):
                 stream.close()
-            except Exception:
-                pass
+
+
+def _register(writer: Writer) -> dict[str, int]:
+    channels = {}
+    for topic, (name, schema) in schemas().items():
+        schema_id = writer.register_schema(name=name, encoding="jsonschema", data=schema)
+        channels[topic] = writer.register_channel(
+            topic=topic, message_encoding="json", schema_id=schema_id
+        )
+    return channels
+
+
+class LiveRecorder(_Encoder):
+    """Streams the same channels live to Foxglove over its WebSocket protocol (foxglove-sdk).
+
+    Nothing is serialised while no Foxglove client is connected. Topics are prefixed with
+    the agent (`/<agent>/swarmd/...`) so several robots can be shown side by side.
+    """
+
+    def __init__(self, core: AgentCore, port: int = 8765, host: str = "127.0.0.1") -> None:
+        # Imported by name: foxglove-sdk is optional, and absent where type checks run.
+        foxglove: Any = importlib.import_module("foxglove")
+        super().__init__(core)
+        agent = core.settings.agent
+        self._stopped = False
+        self.context = foxglove.Context()
+        self.server = foxglove.start_server(
+            name=f"swarmd {agent}", host=host, port=port, context=self.context
+        )
+        self._channels = {
+            topic: foxglove.Channel(
+                f"/{agent}{topic}",
+                schema=foxglove.Schema(name=name, encoding="jsonschema", data=data),
+                message_encoding="json",
+                context=self.context,
+            )
+            for topic, (name, data) in schemas().items()
+        }
+
+    @property
+    def port(self) -> int:
+        return int(self.server.port)
+
+    def _wants(self, topic: str) -> bool:
+        return bool(self._channels[topic].has_sinks())
+
+    def _emit(self, topic: str, data: bytes, seq: int) -> None:
+        self._channels[topic].log(data, log_time=time.time_ns())
+
+    @property
+    def active(self) -> bool:
+        return self.failed is None and not self._stopped
+
+    def _stop(self) -> None:
+        self._stopped = True
+        self.server.stop()
+
+
+class TeeRecorder:
+    """Hands every call to several recorders (the MCAP log and the live view)."""
+
+    def __init__(self, *recorders: Recorder) -> None:
+        self.recorders = recorders
+
+    def record_input(self, item: CoreInput) -> None:
+        for recorder in self.recorders:
+            recorder.record_input(item)
+
+    def record_result(self, item: CoreInput, result: CoreResult) -> None:
+        for recorder in self.recorders:
+            recorder.record_result(item, result)
+
+    def record_rejection(self, reason: str, detail: str) -> None:
+        for recorder in self.recorders:
+            recorder.record_rejection(reason, detail)
+
+    def close(self) -> None:
+        for recorder in self.recorders:
+            recorder.close()
+
+
+def recorder_for_daemon(config: DaemonConfig, core: AgentCore) -> Recorder:
+    """The daemon's recorder: the MCAP log when `[record] enabled`, plus the live Foxglove
+    stream when the config names a `foxglove_port` (the live view needs foxglove-sdk)."""
+    recorders: list[Recorder] = []
+    if config.record.enabled:
+        recorders.append(McapRecorder.for_daemon(config, core))
+    # Read leniently: the live view is optional and its config field may be absent.
+    port = getattr(config.record, "foxglove_port", None)
+    if port:
+        try:
+            recorders.append(LiveRecorder(core, port=int(port)))
+        except Exception as err:
+            log.warning("recorder: no live Foxglove view (%s: %s)", type(err).__name__, err)
+    if not recorders:
+        return NullRecorder()
+    return recorders[0] if len(recorders) == 1 else TeeRecorder(*recorders)
 
 
 # -- reading ------------------------------------------------------------------------------
@@ -739,8 +924,11 @@ class LogFile:
             try:
                 return AgentCore(self.settings(), self.events(), self.commands())
             except (TypeError, ValueError, KeyError) as err:
-                log.warning("%s: cannot rebuild the core from the header (%s); using the "
-                            "snapshot", self.path, err)
+                log.warning(
+                    "%s: cannot rebuild the core from the header (%s); using the snapshot",
+                    self.path,
+                    err,
+                )
         if self.snapshot is None:
             raise SnapshotError(f"{self.path}: no snapshot to start from")
         return restore(self.snapshot)
@@ -812,19 +1000,25 @@ def rewrite(
         writer.add_metadata(HEADER, log_file.header)
         if log_file.snapshot is not None:
             now = time.time_ns()
-            writer.add_attachment(create_time=now, log_time=now, name=SNAPSHOT,
-                                  media_type=SNAPSHOT_MEDIA_TYPE, data=log_file.snapshot)
-        channels: dict[str, int] = {}
-        for topic, (name, schema) in schemas().items():
-            schema_id = writer.register_schema(name=name, encoding="jsonschema", data=schema)
-            channels[topic] = writer.register_channel(topic=topic, message_encoding="json",
-                                                      schema_id=schema_id)
+            writer.add_attachment(
+                create_time=now,
+                log_time=now,
+                name=SNAPSHOT,
+                media_type=SNAPSHOT_MEDIA_TYPE,
+                data=log_file.snapshot,
+            )
+        channels = _register(writer)
         for entry in log_file.entries():
             data = entry.data if transform is None else transform(entry)
             if data is None or entry.topic not in channels:
                 continue
-            writer.add_message(channels[entry.topic], log_time=entry.log_time, data=data,
-                               publish_time=entry.log_time, sequence=entry.sequence)
+            writer.add_message(
+                channels[entry.topic],
+                log_time=entry.log_time,
+                data=data,
+                publish_time=entry.log_time,
+                sequence=entry.sequence,
+            )
             written += 1
         writer.finish()
     return written

@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from multiprocessing import get_context
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 import typer
@@ -36,7 +36,8 @@ REPORT_TIMES = (10.0, 30.0, 60.0)
 # -- targets --------------------------------------------------------------------------------
 
 
-def _gaussian(x: FloatArray, y: FloatArray, centre: tuple[float, float], sigma: float) -> FloatArray:
+def _gaussian(x: FloatArray, y: FloatArray, centre: tuple[float, float],
+              sigma: float) -> FloatArray:
     return np.asarray(
         np.exp(-((x - centre[0]) ** 2 + (y - centre[1]) ** 2) / (2.0 * sigma * sigma))
     )
@@ -62,7 +63,7 @@ def _fallback_density(name: str, basis: CosineBasis, resolution: int = 100) -> F
 def target_coefficients(name: str, basis: CosineBasis) -> tuple[FloatArray, str]:
     """phi_k of a benchmark target and where it came from (agents.targets or the fallback)."""
     try:
-        from agents import targets  # type: ignore[attr-defined, unused-ignore]
+        from agents import targets
     except ImportError:
         return basis.project(_fallback_density(name, basis)), "tools.bench fallback"
     builders: dict[str, str] = {
@@ -82,7 +83,7 @@ def target_coefficients(name: str, basis: CosineBasis) -> tuple[FloatArray, str]
 def make_law(law: str, basis: CosineBasis, dynamics: Dynamics, dt: float,
              options: dict[str, float] | None = None) -> Controller:
     if law == "ergodic":
-        return ErgodicController(basis, dynamics, dt, **(options or {}))  # type: ignore[arg-type]
+        return ErgodicController(basis, dynamics, dt, **(options or {}))
     if law == "smc":
         return SMCController(basis, dynamics, dt)
     raise ValueError(f"unknown law {law!r}; choose one of {LAWS}")
@@ -272,21 +273,24 @@ def _print_coverage(report: dict[str, Any]) -> None:
 
 @app.command()
 def coverage(
-    json_output: bool = typer.Option(False, "--json", help="Print one JSON document."),
-    seeds: str = typer.Option("0-4", "--seeds", help="Seeds, e.g. 0-4 or 0,3,7."),
-    duration: float = typer.Option(60.0, "--duration", help="Seconds per run."),
-    agents: str = typer.Option("1,3,6", "--agents", help="Swarm sizes."),
-    target: list[str] = typer.Option(list(TARGETS), "--target", help="Targets to run."),
-    processes: int = typer.Option(2, "--processes", help="Worker processes (spawn)."),
+    json_output: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
+    seeds: Annotated[str, typer.Option("--seeds", help="Seeds, e.g. 0-4 or 0,3,7.")] = "0-4",
+    duration: Annotated[float, typer.Option("--duration", help="Seconds per run.")] = 60.0,
+    agents: Annotated[str, typer.Option("--agents", help="Swarm sizes, e.g. 1,3,6.")] = "1,3,6",
+    target: Annotated[
+        list[str] | None, typer.Option("--target", help="A target to run (repeat; default all).")
+    ] = None,
+    processes: Annotated[int, typer.Option("--processes", help="Worker processes (spawn).")] = 2,
 ) -> None:
     """Swarm ergodic metric at 10/30/60 s, the paper's controller against SMC."""
     if duration <= 0:
         raise typer.BadParameter("duration must be > 0")
-    for name in target:
+    names = target or list(TARGETS)
+    for name in names:
         if name not in TARGETS:
             raise typer.BadParameter(f"unknown target {name!r}; choose from {TARGETS}")
     counts = [int(v) for v in agents.split(",") if v.strip()]
-    report = run_coverage(parse_seeds(seeds), duration, counts, target, max(1, processes))
+    report = run_coverage(parse_seeds(seeds), duration, counts, names, max(1, processes))
     if json_output:
         typer.echo(json.dumps(report, indent=2))
     else:
@@ -296,8 +300,11 @@ def coverage(
 # -- controller timing ----------------------------------------------------------------------
 
 
+HistoryEntry = tuple[FloatArray, float, FloatArray, float, FloatArray]
+
+
 def _history_inputs(basis: CosineBasis, phik: FloatArray, seconds: float = 20.0,
-                    dt: float = 0.1) -> list[tuple[FloatArray, float, FloatArray, float, FloatArray]]:
+                    dt: float = 0.1) -> list[HistoryEntry]:
     """Realistic step inputs: c_k of a short 3-agent SMC run, one entry per tick."""
     model = SingleIntegrator()
     positions = initial_positions(7, 3, basis.lengths)
@@ -364,7 +371,7 @@ def run_controller_timing(horizon: int = 15, steps: int = 2000) -> dict[str, Any
 def _phi_recompute_ms(basis: CosineBasis, repeats: int = 50) -> float | None:
     """Median time to rebuild phi_k of a Target with EE + DD + existing terms after an event."""
     try:
-        from agents import targets  # type: ignore[attr-defined, unused-ignore]
+        from agents import targets
     except ImportError:
         return None
     builder = getattr(targets, "ee_dd_target", None)
@@ -380,9 +387,9 @@ def _phi_recompute_ms(basis: CosineBasis, repeats: int = 50) -> float | None:
 
 @app.command()
 def controller(
-    json_output: bool = typer.Option(False, "--json", help="Print one JSON document."),
-    horizon: int = typer.Option(15, "--horizon", help="Plan length in steps."),
-    steps: int = typer.Option(2000, "--steps", help="Timed steps per model."),
+    json_output: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
+    horizon: Annotated[int, typer.Option("--horizon", help="Plan length in steps.")] = 15,
+    steps: Annotated[int, typer.Option("--steps", help="Timed steps per model.")] = 2000,
 ) -> None:
     """Time one agent's control step per dynamics model (K=10) and the phi_k recompute."""
     report = run_controller_timing(horizon, steps)

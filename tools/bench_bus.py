@@ -37,6 +37,7 @@ import math
 import os
 import platform
 import random
+import re
 import shutil
 import signal
 import sys
@@ -44,6 +45,7 @@ import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -54,7 +56,7 @@ from protocol import codec, keys
 from protocol.models import AgentState, Event
 from tools.errors import UserError
 from tools.fleet import DaemonProcess, dump_toml, free_ports, mesh_zenoh
-from tools.observe import Received, SwarmObserver, cpu_seconds, memory_bytes, tcp_bytes_sent
+from tools.observe import CpuMeter, Received, SwarmObserver, memory_bytes, tcp_bytes_sent
 
 app = typer.Typer(help="Benchmarks of the Zenoh bus with real daemons.", no_args_is_help=True)
 
@@ -148,7 +150,7 @@ def wait_ready(fleet: BenchFleet, observer: SwarmObserver, timeout: float = READ
         if time.monotonic() - start > timeout:
             counts = {a: len(s.peers) for a, s in sorted(states.items())}
             raise UserError(f"{fleet.count} daemons did not all count each other within "
-                            f"{timeout:.0f} s (peers counted: {counts}); logs in {fleet.root}")
+                            f"{timeout:.0f} s (peers counted: {counts})")
         fleet.check_running()
         time.sleep(0.05)
 
@@ -214,6 +216,7 @@ def run_events(root: Path, daemons: int, events: int, rate_hz: float,
     visible_each: list[float] = []
     phi_each: list[float] = []
     missing = 0
+    tracked: list[Tracked] = []
     fleet.start()
     try:
         with SwarmObserver(SWARM, fleet.endpoints) as observer:
@@ -228,6 +231,7 @@ def run_events(root: Path, daemons: int, events: int, rate_hz: float,
             first = dict(observer.states)
             agents = sorted(fleet.daemons)
             t0 = time.monotonic()
+            meter = CpuMeter(fleet.pids().values())
             for index in range(events):
                 time.sleep(rng.uniform(0.0, period) + 0.2 * period)
                 sink(observer.drain())  # the states from before the event
@@ -241,6 +245,8 @@ def run_events(root: Path, daemons: int, events: int, rate_hz: float,
                 t_pub = time.time_ns()
                 observer.put(keys.event_key(SWARM, event_id), payload)
                 written, visible, phi = track_event(observer, paths, base, t_pub, sink)
+                tracked.append(Tracked(event_id, t_pub, {a: s.phi_revision for a, s in
+                                                         base.items()}, written, phi))
                 missing += 3 * len(agents) - len(written) - len(visible) - len(phi)
                 write_each.extend(written.values())
                 visible_each.extend(visible.values())
@@ -253,6 +259,7 @@ def run_events(root: Path, daemons: int, events: int, rate_hz: float,
                     phi_all.append(max(phi.values()))
                 fleet.check_running()
             elapsed = time.monotonic() - t0
+            cpu = meter.read()
             last = dict(observer.states)
     finally:
         fleet.stop()
@@ -278,7 +285,75 @@ def run_events(root: Path, daemons: int, events: int, rate_hz: float,
                                   3),
         "overrun_pct": round(100.0 * overruns / ticks, 3) if ticks else None,
         "ck_latency_ms": summary(ck.samples_ms),
+        "host": host_summary(cpu),
+        "breakdown_ms": breakdown(fleet, tracked),
     }
+
+
+@dataclass(frozen=True)
+class Tracked:
+    """One event's measurements, kept for the breakdown from the daemons' logs."""
+
+    event_id: str
+    t_pub: int
+    phi_before: dict[str, int]
+    written: dict[str, float]
+    phi: dict[str, float]
+
+
+_LOG_LINE = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3}) INFO swarmd: "
+                       r"(?:event (\S+) (?:new|updated):|phi revision (\d+)$)")
+
+
+def _log_times(text: str) -> tuple[dict[str, float], dict[int, float]]:
+    """Wall clock (ms since the epoch) of each "event <id> new" and "phi revision <n>" line.
+
+    `logging` truncates to the millisecond, so half a millisecond is added back.
+    """
+    events: dict[str, float] = {}
+    revisions: dict[int, float] = {}
+    for line in text.splitlines():
+        match = _LOG_LINE.match(line)
+        if match is None:
+            continue
+        when = datetime.strptime(match.group(1), "%Y-%m-%d %H:%M:%S,%f").timestamp() * 1e3
+        if match.group(2) is not None:
+            events.setdefault(match.group(2), when + 0.5)
+        else:
+            revisions.setdefault(int(match.group(3)), when + 0.5)
+    return events, revisions
+
+
+def breakdown(fleet: BenchFleet, tracked: list[Tracked]) -> dict[str, Any] | None:
+    """Where an event's time goes in each daemon, from the daemons' own log lines (1 ms
+    resolution): waiting for the tick + wire (to the store write), persisting (fsync, rename,
+    fsync of the folder), recomposing phi + the control step, and publishing the state."""
+    stages: dict[str, list[float]] = {"tick_wait_and_wire": [], "persist": [],
+                                      "recompose_and_control": [], "state_publish": []}
+    for agent, daemon in fleet.daemons.items():
+        events, revisions = _log_times(daemon.log_text())
+        for item in tracked:
+            logged = events.get(item.event_id)
+            recomposed = revisions.get(item.phi_before[agent] + 1)
+            written, phi = item.written.get(agent), item.phi.get(agent)
+            if logged is None or recomposed is None or written is None or phi is None:
+                continue
+            t_written = item.t_pub / 1e6 + written
+            stages["tick_wait_and_wire"].append(written)
+            stages["persist"].append(logged - t_written)
+            stages["recompose_and_control"].append(recomposed - logged)
+            stages["state_publish"].append(item.t_pub / 1e6 + phi - recomposed)
+    if not stages["persist"]:
+        return None  # e.g. logs without timestamps (under systemd)
+    return {name: summary(values) for name, values in stages.items()}
+
+
+def host_summary(cpu: dict[str, Any]) -> dict[str, float]:
+    """What the machine did over a phase, in % of one core (see tools.observe.CpuMeter)."""
+    return {"fleet_cpu_pct": round(cpu["fleet"], 1), "bench_cpu_pct": round(cpu["bench"], 1),
+            "other_cpu_pct": round(cpu["other"], 1), "host_cpu_pct": round(cpu["host"], 1),
+            "loadavg_1m_start": round(cpu["loadavg_1m_start"], 2),
+            "loadavg_1m_end": round(cpu["loadavg_1m_end"], 2)}
 
 
 def track_event(observer: SwarmObserver, paths: dict[str, Path], base: dict[str, AgentState],
@@ -332,8 +407,7 @@ def run_load(root: Path, daemons: int, seconds: float) -> dict[str, Any]:
             ck = CkLatency(observer)
             traffic = Traffic()
             first = dict(observer.states)
-            cpu0 = {a: cpu_seconds(p) for a, p in pids.items()}
-            own0 = cpu_seconds(os.getpid())
+            meter = CpuMeter(pids.values())
             tcp0 = tcp_bytes_sent(pids.values())
             t0 = time.monotonic()
             end = t0 + seconds
@@ -343,8 +417,7 @@ def run_load(root: Path, daemons: int, seconds: float) -> dict[str, Any]:
                 traffic(items)
                 time.sleep(0.02)
             elapsed = time.monotonic() - t0
-            cpu1 = {a: cpu_seconds(p) for a, p in pids.items()}
-            own1 = cpu_seconds(os.getpid())
+            cpu = meter.read()
             tcp1 = tcp_bytes_sent(pids.values())
             memory = {a: memory_bytes(p) for a, p in pids.items()}
             items = observer.drain()
@@ -360,7 +433,7 @@ def run_load(root: Path, daemons: int, seconds: float) -> dict[str, Any]:
         ticks = final.ticks - begin.ticks
         overruns = final.overruns - begin.overruns
         entry: dict[str, Any] = {
-            "cpu_pct": round(100.0 * (cpu1[agent] - cpu0[agent]) / elapsed, 2),
+            "cpu_pct": round(cpu["per_pid"][pid], 2),
             "rss_mb": round(memory[agent].get("VmRSS", 0) / 2**20, 1),
             "peak_rss_mb": round(memory[agent].get("VmHWM", 0) / 2**20, 1),
             "ticks": ticks, "overruns": overruns,
@@ -397,8 +470,7 @@ def run_load(root: Path, daemons: int, seconds: float) -> dict[str, Any]:
     return {
         "daemons": daemons, "rate_hz": 10.0, "ck_publish_hz": CK_PUBLISH_HZ,
         "state_publish_hz": 10.0, "seconds": round(elapsed, 2), "ready_s": round(ready_s, 2),
-        "cpus": os.cpu_count(), "bench_process_cpu_pct": round(100.0 * (own1 - own0) / elapsed, 2),
-        "fleet_cpu_pct": round(sum(column("cpu_pct")), 2),
+        "cpus": os.cpu_count(), "host": host_summary(cpu),
         "ck_latency_ms": summary(ck.samples_ms),
         "per_agent_summary": totals, "per_agent": per_agent,
         "ticks": sum(int(e["ticks"]) for e in per_agent.values()),
@@ -478,13 +550,27 @@ def render(report: dict[str, Any]) -> str:
                      f"{_fmt(phase['overrun_pct'], 2)} %; c_k latency p50 "
                      f"{_fmt(phase['ck_latency_ms']['p50'], 2)} / p99 "
                      f"{_fmt(phase['ck_latency_ms']['p99'], 2)} ms")
+        parts = phase["breakdown_ms"]
+        if parts is not None:
+            names = {"tick_wait_and_wire": "tick wait + wire", "persist": "persist (fsync x2)",
+                     "recompose_and_control": "recompose phi + control",
+                     "state_publish": "state out"}
+            lines.append("  per daemon, from its log (p50/p99 ms): " + ", ".join(
+                f"{label} {_fmt(parts[key]['p50'])}/{_fmt(parts[key]['p99'])}"
+                for key, label in names.items()))
+        host = phase["host"]
+        lines.append(f"  CPU (% of one core): fleet {host['fleet_cpu_pct']:.0f}, this process "
+                     f"{host['bench_cpu_pct']:.0f}, other processes {host['other_cpu_pct']:.0f}"
+                     f" (load avg {host['loadavg_1m_start']:.1f} at start)")
     load = report["load"]
     if load is not None:
         lines.append("")
         lines.append(f"load: {load['daemons']} daemons @ 10 Hz (c_k {CK_PUBLISH_HZ:g} Hz, state "
                      f"10 Hz) for {load['seconds']:.0f} s on {load['cpus']} CPUs; fleet CPU "
-                     f"{load['fleet_cpu_pct']:.0f} % of one core, this process "
-                     f"{load['bench_process_cpu_pct']:.1f} %")
+                     f"{load['host']['fleet_cpu_pct']:.0f} % of one core, this process "
+                     f"{load['host']['bench_cpu_pct']:.1f} %, other processes "
+                     f"{load['host']['other_cpu_pct']:.0f} % (load avg "
+                     f"{load['host']['loadavg_1m_start']:.1f} at start)")
         lat = load["ck_latency_ms"]
         lines.append(f"  c_k one-way latency (arrival - CkUpdate.time, {lat['count']} samples): "
                      f"p50 {_fmt(lat['p50'], 2)} ms, p99 {_fmt(lat['p99'], 2)} ms, max "
@@ -516,7 +602,8 @@ def render(report: dict[str, Any]) -> str:
 def _notes(report: dict[str, Any]) -> list[str]:
     notes = ["a daemon takes in what Zenoh delivered only at the start of its next tick, so "
              "(a) and (b) include up to one tick period of waiting; the max over N daemons at "
-             "independent phases is close to a full period. (b) - (a) is that tick's work.",
+             "independent phases is close to a full period. The per-daemon breakdown (from the "
+             "daemons' log lines, 1 ms resolution) shows what the rest of the tick adds.",
              "c_k latency counts from the sender's tick start (CkUpdate.time), so it includes "
              "the sender's control step as well as the wire."]
     slow = [p for p in report["event_propagation"]
@@ -525,18 +612,45 @@ def _notes(report: dict[str, Any]) -> list[str]:
     fast = [p for p in report["event_propagation"]
             if p["all_daemons_ms"]["phi_state"]["p99"] is not None
             and p["all_daemons_ms"]["phi_state"]["p99"] < TARGET_EVENT_P99_MS]
+    phases = [*report["event_propagation"], *([report["load"]] if report["load"] else [])]
+    busy = [p for p in phases if p["host"]["other_cpu_pct"] > 20.0]
+    if busy:
+        worst = max(p["host"]["other_cpu_pct"] for p in busy)
+        notes.append(f"other processes on this machine used up to {worst:.0f} % of one core "
+                     "during the run: latencies and overruns are inflated by them.")
     for phase in report["event_propagation"]:
         if (phase["overrun_pct"] or 0.0) > TARGET_OVERRUN_PCT:
             notes.append(f"at {phase['rate_hz']:g} Hz the {phase['daemons']} daemons overran "
                          f"{phase['overrun_pct']:.1f} % of their ticks: this machine's "
                          f"{report['machine']['cpus']} CPUs are saturated, so that phase "
                          "measures CPU contention, not the bus.")
+    estimate = report.get("estimated_rate_for_target_hz")
+    if estimate is not None and slow:
+        notes.append(f"estimate: beyond the tick wait, (b) costs p99 {estimate['fixed_ms_p99']:g} "
+                     f"ms at {estimate['from_rate_hz']:g} Hz (persist + recompose/control + "
+                     f"state out: the stages' p99s summed, a conservative bound measured "
+                     f"under this run's host load), so with a CPU per daemon a loop of >= "
+                     f"{estimate['rate_hz']:g} Hz would bring (b) p99 under "
+                     f"{TARGET_EVENT_P99_MS:g} ms.")
     if slow and fast:
         slow_rates = ", ".join(f"{p['rate_hz']:g}" for p in slow)
         fast_rates = ", ".join(f"{p['rate_hz']:g}" for p in fast)
         notes.append(f"the {TARGET_EVENT_P99_MS:g} ms p99 is out of reach at {slow_rates} Hz "
                      f"by the tick alone; at {fast_rates} Hz it is met.")
     return notes
+
+
+def estimate_rate(phases: list[dict[str, Any]]) -> dict[str, float] | None:
+    """The loop rate at which (b) would meet its target if nothing but the tick wait changed:
+    1 / (target - the other stages' summed p99s), from the first (slowest) phase's breakdown."""
+    if not phases or phases[0]["breakdown_ms"] is None:
+        return None
+    parts = phases[0]["breakdown_ms"]
+    fixed = sum(parts[k]["p99"] for k in ("persist", "recompose_and_control", "state_publish"))
+    if fixed >= TARGET_EVENT_P99_MS:
+        return None
+    return {"from_rate_hz": phases[0]["rate_hz"], "fixed_ms_p99": round(fixed, 1),
+            "rate_hz": math.ceil(1e3 / (TARGET_EVENT_P99_MS - fixed))}
 
 
 def run_bench(daemons: int, events: int, seconds: float, load_daemons: int,
@@ -570,9 +684,14 @@ def run_bench(daemons: int, events: int, seconds: float, load_daemons: int,
         if seconds > 0 and load_daemons > 0:
             say(f"load: {load_daemons} daemons @ 10 Hz for {seconds:g} s")
             report["load"] = run_load(root / "load", load_daemons, seconds)
-    finally:
+    except UserError as err:
+        raise UserError(f"{err}\n(configs and daemon logs kept in {root})") from None
+    except BaseException:
         shutil.rmtree(root, ignore_errors=True)
+        raise
+    shutil.rmtree(root, ignore_errors=True)
     report["total_s"] = round(time.monotonic() - started, 1)
+    report["estimated_rate_for_target_hz"] = estimate_rate(report["event_propagation"])
     report["targets"] = targets(report)
     report["pass"] = all(t["pass"] for t in report["targets"])
     report["notes"] = _notes(report)

@@ -28,7 +28,7 @@ from agents.stats import combine
 from protocol.models import Event, OperatorCommand
 from swarmd.books import CommandBook, EventBook
 from swarmd.core import CommandReceived, EventReceived, event_spec, region_specs
-from swarmd.recorder import CommandIn, EventIn, LogFile
+from swarmd.recorder import CommandIn, EventIn
 from tools.errors import UserError
 from tools.figures import Marker, PhaseFigure, RegionMark, write_metric_figure, write_phase_figures
 from tools.replay import group_runs
@@ -138,9 +138,7 @@ def load_swarm(paths: list[Path]) -> SwarmLog:
         if segment.segment == 0:
             initial.extend(segment.events())
             initial.extend(segment.commands())
-        robot = robots.setdefault(
-            segment.agent, RobotTrack(segment.agent, seg_settings.role.name)
-        )
+        robot = robots.setdefault(segment.agent, RobotTrack(segment.agent, seg_settings.role.name))
         for entry in segment.entries():
             if entry.topic == "/swarmd/out/tick":
                 output = json.loads(entry.data)["output"]
@@ -151,8 +149,10 @@ def load_swarm(paths: list[Path]) -> SwarmLog:
                 record = entry.decode()
                 assert isinstance(record, EventIn | CommandIn)
                 item = record.input
-                message = item.event if isinstance(item, EventReceived) else (
-                    item.command if isinstance(item, CommandReceived) else None
+                message = (
+                    item.event
+                    if isinstance(item, EventReceived)
+                    else (item.command if isinstance(item, CommandReceived) else None)
                 )
                 if message is not None:
                     arrivals.append((entry.log_time / 1e9, order, message))
@@ -236,9 +236,16 @@ def phase_figures(swarm: SwarmLog) -> list[PhaseFigure]:
         markers, regions = _marks(swarm, t_task)
         out.append(
             PhaseFigure(
-                name=name, t0=t0, t1=t1, trajectories=trajectories, roles=roles_of,
-                target=swarm.target(main, t_task), role_targets=extra,
-                reconstruction=reconstruction, markers=markers, regions=regions,
+                name=name,
+                t0=t0,
+                t1=t1,
+                trajectories=trajectories,
+                roles=roles_of,
+                target=swarm.target(main, t_task),
+                role_targets=extra,
+                reconstruction=reconstruction,
+                markers=markers,
+                regions=regions,
             )
         )
     return out
@@ -286,7 +293,11 @@ def write_plots(paths: list[Path], out: Path) -> list[Path]:
         own = np.array(robot.own, dtype=np.float64).reshape(-1, 3)
         written.append(
             write_metric_figure(
-                out / "robots" / agent, own[:, 0], own[:, 1], own[:, 2], starts,
+                out / "robots" / agent,
+                own[:, 0],
+                own[:, 1],
+                own[:, 2],
+                starts,
                 f"{agent}: its own view of the swarm",
             )
         )
@@ -301,9 +312,7 @@ def write_plots(paths: list[Path], out: Path) -> list[Path]:
         "duration": swarm.end,
         "phases": [{"name": n, "t0": t0, "t1": t1} for n, t0, t1 in phases],
         "final_metric": float(metric[-1]) if len(metric) else None,
-        "changes": [
-            {"t": when, "message": m.model_dump(mode="json")} for when, m in swarm.changes
-        ],
+        "changes": [{"t": when, "message": m.model_dump(mode="json")} for when, m in swarm.changes],
         "figures": [str(p.relative_to(out)) for p in written],
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1))

@@ -25,8 +25,9 @@ import typer
 
 from swarmd.core import AgentCore, CoreInput, CoreResult, Tick, TickOutput
 from swarmd.recorder import (
-    _NONE_RESULT,
+    NONE_RESULT_INPUTS,
     Entry,
+    InputRecord,
     LogFile,
     SnapshotError,
     TickOut,
@@ -70,13 +71,15 @@ class RunReport:
     ticks: int = 0
     checked: int = 0
     divergence: Divergence | None = None
+    failed: str | None = None
+    """Why the run could not be replayed (further), when it could not."""
     notes: list[str] = field(default_factory=list)
     truncated: bool = False
     until: float | None = None
 
     @property
     def ok(self) -> bool:
-        return self.divergence is None
+        return self.divergence is None and self.failed is None
 
     def describe(self) -> str:
         head = (
@@ -86,6 +89,8 @@ class RunReport:
         )
         if self.divergence is not None:
             text = f"{head}: DIVERGED at {self.divergence.describe()}"
+        elif self.failed is not None:
+            text = f"{head}: COULD NOT REPLAY: {self.failed}"
         else:
             text = f"{head}: all match"
         extra = list(self.notes)
@@ -133,10 +138,6 @@ def first_difference(recorded: Any, replayed: Any, path: str = "") -> tuple[str,
     return None if recorded == replayed else (path, recorded, replayed)
 
 
-def _loads(data: bytes | str) -> Any:
-    return json.loads(data)
-
-
 # -- one robot's run ----------------------------------------------------------------------
 
 
@@ -159,13 +160,13 @@ class RunReplay:
         self.done = False
         self.time = 0.0
         mine = code_version()
-        if (first.header.get("version"), first.header.get("git")) != (
-            mine["version"],
-            mine["git"],
-        ):
+        recorded = {k: first.header.get(k, "") for k in ("version", "git", "source", "numpy")}
+        changed = [k for k, v in recorded.items() if v != mine[k]]
+        if changed:
             self.report.notes.append(
-                f"recorded with swarmd {self.report.version}, replaying with "
-                f"{mine['version']} ({mine['git'] or 'no git'}): outputs may differ by design"
+                "recorded with other code ("
+                + ", ".join(f"{k} {recorded[k] or '?'} -> {mine[k] or '?'}" for k in changed)
+                + "): outputs may differ by design"
             )
         if first.segment != 0:
             self.report.notes.append(
@@ -203,7 +204,7 @@ class RunReplay:
         try:
             self.core = segment.build_core()
         except SnapshotError as err:
-            self.report.notes.append(str(err))
+            self.report.failed = str(err)
             self.done = True
             return
         self.next_seq = segment.first_seq
@@ -218,10 +219,10 @@ class RunReplay:
             return
         if self.pending is None:
             return
-        seq, item, result = self.pending
+        seq, _, result = self.pending
         if entry.topic == "/swarmd/out/tick":
             if not isinstance(result, TickOutput):
-                self._diverge(seq, entry.topic, "", _loads(entry.data), repr(result))
+                self._diverge(seq, entry.topic, "", json.loads(entry.data), repr(result))
                 return
             replayed = TickOut.model_construct(seq=seq, output=result).model_dump_json()
             self._compare(seq, entry, replayed)
@@ -235,15 +236,16 @@ class RunReplay:
     def _input(self, entry: Entry) -> None:
         assert self.core is not None
         record = entry.decode()
-        seq = int(getattr(record, "seq"))  # noqa: B009 - every input record has one
+        assert isinstance(record, InputRecord)
+        seq = record.seq
         self._close_pending(end=False)
         if self.done:
             return
         if seq != self.next_seq:
-            self.report.notes.append(f"inputs {self.next_seq}..{seq - 1} missing from the log")
-            self._diverge(seq, entry.topic, "seq", self.next_seq, seq)
+            self.report.failed = f"inputs {self.next_seq}..{seq - 1} are missing from the log"
+            self.done = True
             return
-        item: CoreInput = getattr(record, "input")  # noqa: B009
+        item: CoreInput = record.input
         result = self.core.feed(item)
         self.report.inputs += 1
         if isinstance(item, Tick):
@@ -258,7 +260,7 @@ class RunReplay:
             return
         seq, item, result = self.pending
         self.pending_checked = True
-        if isinstance(item, _NONE_RESULT):
+        if isinstance(item, NONE_RESULT_INPUTS):
             if result is not None:
                 self._diverge(seq, "/swarmd/out/result", "value", None, repr(result))
             return
@@ -269,7 +271,7 @@ class RunReplay:
 
     def _compare(self, seq: int, entry: Entry, replayed: str) -> None:
         self.report.checked += 1
-        found = first_difference(_loads(entry.data), _loads(replayed))
+        found = first_difference(json.loads(entry.data), json.loads(replayed))
         if found is not None:
             self._diverge(seq, entry.topic, *found)
 
@@ -279,7 +281,12 @@ class RunReplay:
         if pending is not None and pending[0] == seq and isinstance(pending[1], Tick):
             ticks -= 1  # the diverging tick is the one just fed: report its index
         self.report.divergence = Divergence(
-            seq=seq, tick=ticks, time=self.time, topic=topic, path=path, recorded=recorded,
+            seq=seq,
+            tick=ticks,
+            time=self.time,
+            topic=topic,
+            path=path,
+            recorded=recorded,
             replayed=replayed,
         )
         self.done = True
@@ -346,9 +353,9 @@ def replay(
     reports = replay_logs(logs, until)
     for report in reports:
         typer.echo(report.describe())
-    diverged = [r for r in reports if not r.ok]
-    if diverged:
-        typer.echo(f"{len(diverged)} of {len(reports)} runs diverged", err=True)
+    bad = [r for r in reports if not r.ok]
+    if bad:
+        typer.echo(f"{len(bad)} of {len(reports)} runs did not replay cleanly", err=True)
         raise typer.Exit(1)
 
 

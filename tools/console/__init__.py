@@ -15,6 +15,7 @@ import logging
 import os
 import signal
 import sys
+import time
 import tomllib
 from pathlib import Path
 from types import FrameType
@@ -32,8 +33,9 @@ def _roles(config: Path | None) -> dict[str, object] | None:
     """The config's [roles] table on top of the built-in roles (None: the built-ins)."""
     from agents.roles import roles_from_table
 
-    path = config or (Path(os.environ["SWARMCTL_CONFIG"]) if "SWARMCTL_CONFIG" in os.environ
-                      else None)
+    path = config or (
+        Path(os.environ["SWARMCTL_CONFIG"]) if "SWARMCTL_CONFIG" in os.environ else None
+    )
     if path is None:
         return None
     try:
@@ -47,14 +49,23 @@ def _roles(config: Path | None) -> dict[str, object] | None:
 
 def console(
     port: Annotated[int, typer.Option(help="TCP port to serve on (0 picks a free one).")] = 8080,
-    bind: Annotated[str, typer.Option(
-        help="Address to listen on. The default serves this machine only; 0.0.0.0 serves "
-             "every network (the console has no login: only on a trusted network).")
+    bind: Annotated[
+        str,
+        typer.Option(
+            help="Address to listen on. The default serves this machine only; 0.0.0.0 serves "
+            "every network (the console has no login: only on a trusted network)."
+        ),
     ] = "127.0.0.1",
-    background: Annotated[Path | None, typer.Option(
-        help="An image (PNG, JPEG, WebP, SVG) stretched over the workspace rectangle.")] = None,
-    outline: Annotated[Path | None, typer.Option(
-        help="A GeoJSON file (WGS84) of outlines to draw, e.g. the field's boundary.")] = None,
+    background: Annotated[
+        Path | None,
+        typer.Option(
+            help="An image (PNG, JPEG, WebP, SVG) stretched over the workspace rectangle."
+        ),
+    ] = None,
+    outline: Annotated[
+        Path | None,
+        typer.Option(help="A GeoJSON file (WGS84) of outlines to draw, e.g. the field's boundary."),
+    ] = None,
     config: ConfigOpt = None,
     swarm: SwarmOpt = None,
     connect: ConnectOpt = None,
@@ -72,16 +83,23 @@ def console(
     lines = outline_from_geojson(settings, outline) if outline is not None else None
     if background is not None:
         if background.suffix.lower() not in IMAGE_TYPES:
-            raise UserError(f"--background must be one of {', '.join(sorted(IMAGE_TYPES))}, "
-                            f"got {background.name!r}")
+            raise UserError(
+                f"--background must be one of {', '.join(sorted(IMAGE_TYPES))}, "
+                f"got {background.name!r}"
+            )
         if not background.is_file():
             raise UserError(f"cannot read {background}: no such file")
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.WARNING, format="swarmctl console: %(message)s")
     view = SwarmView(settings, roles)  # type: ignore[arg-type]
-    app = ConsoleApp(settings, view, background, lines,
-                     metres_known=(config or os.environ.get("SWARMCTL_CONFIG")) is not None,
-                     bind=bind)
+    app = ConsoleApp(
+        settings,
+        view,
+        background,
+        lines,
+        metres_known=(config or os.environ.get("SWARMCTL_CONFIG")) is not None,
+        bind=bind,
+    )
     server = serve(app, port)
 
     def stop(signum: int, frame: FrameType | None) -> None:
@@ -90,13 +108,27 @@ def console(
     previous = signal.signal(signal.SIGTERM, stop)
     try:
         view.start()
-        typer.echo(f"console for swarm {settings.swarm} (operator {settings.operator}) at "
-                   f"{server.url}  Ctrl-C to stop")
+        deadline = time.monotonic() + 2.0
+        while not view.live_agents() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        if not view.live_agents():
+            where = ", ".join(settings.zenoh.connect) or "multicast"
+            typer.echo(
+                f"warning: no agent of swarm {settings.swarm!r} visible yet via {where}; "
+                "the page shows them as they appear",
+                err=True,
+            )
+        typer.echo(
+            f"console for swarm {settings.swarm} (operator {settings.operator}) at "
+            f"{server.url}  Ctrl-C to stop"
+        )
         from tools.console.server import _loopback
 
         if not _loopback(bind):
-            typer.echo(f"warning: serving on {bind}: anyone who reaches this port can command "
-                       "the swarm", err=True)
+            typer.echo(
+                f"warning: serving on {bind}: anyone who reaches this port can command the swarm",
+                err=True,
+            )
         server.serve_forever(poll_interval=0.25)
     except KeyboardInterrupt:
         pass

@@ -1,6 +1,6 @@
 """What the page may ask for, validated, turned into the swarm's messages.
 
-Every request body is checked field by field; a mistake raises `BadRequest` with one line that
+Every request body is checked field by field; a mistake raises `RequestError` with one line that
 names the field, which the server answers as JSON `{"error": ...}` with status 400. The checks
 and the message shapes are `swarmctl`'s own (`tools.operate`: `check_inside`, `_region`, the
 event and command ids), so a region drawn on the tablet reaches the daemons exactly as the same
@@ -32,7 +32,7 @@ from tools.errors import UserError
 from tools.operate import _region, check_inside
 
 
-class BadRequest(Exception):
+class RequestError(Exception):
     """A request the console refuses; `status` is the HTTP status to answer with."""
 
     def __init__(self, message: str, status: int = 400) -> None:
@@ -43,44 +43,44 @@ class BadRequest(Exception):
 
 def expect_object(body: object, what: str = "request body") -> dict[str, Any]:
     if not isinstance(body, dict):
-        raise BadRequest(f"{what} must be a JSON object, got {type(body).__name__}")
+        raise RequestError(f"{what} must be a JSON object, got {type(body).__name__}")
     return body
 
 
-def _only(body: dict[str, Any], allowed: set[str], what: str) -> None:
+def only_fields(body: dict[str, Any], allowed: set[str], what: str) -> None:
     unknown = sorted(set(body) - allowed)
     if unknown:
-        raise BadRequest(f"{what}: unknown field {unknown[0]!r}; fields are {sorted(allowed)}")
+        raise RequestError(f"{what}: unknown field {unknown[0]!r}; fields are {sorted(allowed)}")
 
 
 def number(body: dict[str, Any], name: str, default: float | None = None) -> float:
     value = body.get(name, default)
     if value is None:
-        raise BadRequest(f"missing field {name!r}")
+        raise RequestError(f"missing field {name!r}")
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise BadRequest(f"{name} must be a number, got {value!r}")
+        raise RequestError(f"{name} must be a number, got {value!r}")
     number = float(value)
     if not math.isfinite(number):
-        raise BadRequest(f"{name} must be finite, got {value!r}")
+        raise RequestError(f"{name} must be finite, got {value!r}")
     return number
 
 
 def weight_of(body: dict[str, Any]) -> float:
     weight = number(body, "weight", 1.0)
     if not weight > 0:
-        raise BadRequest(f"weight must be > 0, got {weight:g}")
+        raise RequestError(f"weight must be > 0, got {weight:g}")
     return weight
 
 
 def point_of(value: object, what: str) -> tuple[float, float]:
     if not isinstance(value, list | tuple) or len(value) != 2:
-        raise BadRequest(f"{what}: a point must be [x, y], got {value!r}"[:200])
+        raise RequestError(f"{what}: a point must be [x, y], got {value!r}"[:200])
     out = []
     for coordinate in value:
         if isinstance(coordinate, bool) or not isinstance(coordinate, int | float):
-            raise BadRequest(f"{what}: coordinates must be numbers, got {value!r}"[:200])
+            raise RequestError(f"{what}: coordinates must be numbers, got {value!r}"[:200])
         if not math.isfinite(coordinate):
-            raise BadRequest(f"{what}: coordinates must be finite, got {value!r}"[:200])
+            raise RequestError(f"{what}: coordinates must be finite, got {value!r}"[:200])
         out.append(float(coordinate))
     return (out[0], out[1])
 
@@ -89,31 +89,31 @@ def _inside(settings: ClientSettings, point: tuple[float, float], what: str) -> 
     try:
         check_inside(settings, point, what)
     except UserError as err:
-        raise BadRequest(str(err)) from None
+        raise RequestError(str(err)) from None
 
 
 def regions_of(settings: ClientSettings, body: dict[str, Any], required: bool) -> list[Region]:
     items = body.get("regions", [])
     if not isinstance(items, list):
-        raise BadRequest(f"regions must be a list, got {type(items).__name__}")
+        raise RequestError(f"regions must be a list, got {type(items).__name__}")
     if required and not items:
-        raise BadRequest("regions: shade an area or draw a polygon first (no region given)")
+        raise RequestError("regions: shade an area or draw a polygon first (no region given)")
     if len(items) > MAX_REGIONS:
-        raise BadRequest(f"regions: at most {MAX_REGIONS} regions, got {len(items)}")
+        raise RequestError(f"regions: at most {MAX_REGIONS} regions, got {len(items)}")
     regions = []
     for index, item in enumerate(items):
         what = f"regions[{index}]"
         if not isinstance(item, dict):
-            raise BadRequest(f"{what} must be an object with points or polygon")
-        _only(item, {"points", "polygon"}, what)
+            raise RequestError(f"{what} must be an object with points or polygon")
+        only_fields(item, {"points", "polygon"}, what)
         if ("points" in item) == ("polygon" in item):
-            raise BadRequest(f"{what} must have exactly one of points or polygon")
+            raise RequestError(f"{what} must have exactly one of points or polygon")
         shape = "points" if "points" in item else "polygon"
         values = item[shape]
         if not isinstance(values, list) or not values:
-            raise BadRequest(f"{what}.{shape} must be a non-empty list of [x, y]")
+            raise RequestError(f"{what}.{shape} must be a non-empty list of [x, y]")
         if len(values) > MAX_REGION_POINTS:
-            raise BadRequest(
+            raise RequestError(
                 f"{what}.{shape}: {len(values)} points, at most {MAX_REGION_POINTS} in one "
                 "region; shade less or draw a polygon"
             )
@@ -124,13 +124,11 @@ def regions_of(settings: ClientSettings, body: dict[str, Any], required: bool) -
             if len(points) > 1 and points[0] == points[-1]:
                 points = points[:-1]
             if len(points) < 3:
-                raise BadRequest(f"{what}.polygon needs at least 3 vertices, got {len(points)}")
+                raise RequestError(f"{what}.polygon needs at least 3 vertices, got {len(points)}")
         try:
-            regions.append(
-                _region(points=points) if shape == "points" else _region(polygon=points)
-            )
+            regions.append(_region(points=points) if shape == "points" else _region(polygon=points))
         except UserError as err:
-            raise BadRequest(f"{what}: {err}") from None
+            raise RequestError(f"{what}: {err}") from None
     return regions
 
 
@@ -139,24 +137,24 @@ def _event_id(body: dict[str, Any], kind: str) -> str:
     try:
         return keys.validate_id("event", event_id)
     except ValueError as err:
-        raise BadRequest(str(err)) from None
+        raise RequestError(str(err)) from None
 
 
 def new_event(settings: ClientSettings, body: dict[str, Any], known: dict[str, Event]) -> Event:
     """The Event for a drill EE or DD placed on the map (`swarmctl event ee|dd`)."""
-    _only(body, {"kind", "x", "y", "sigma", "weight", "id"}, "event")
+    only_fields(body, {"kind", "x", "y", "sigma", "weight", "id"}, "event")
     kind = body.get("kind")
     if kind not in ("ee", "dd"):
-        raise BadRequest(f"kind must be 'ee' or 'dd', got {kind!r}"[:200])
+        raise RequestError(f"kind must be 'ee' or 'dd', got {kind!r}"[:200])
     position = (number(body, "x"), number(body, "y"))
     _inside(settings, position, "the event")
     sigma = number(body, "sigma", 0.01)
     if not 0 < sigma <= 1:
-        raise BadRequest(f"sigma must be a variance in (0, 1], got {sigma:g}")
+        raise RequestError(f"sigma must be a variance in (0, 1], got {sigma:g}")
     weight = weight_of(body)
     event_id = _event_id(body, kind)
     if event_id in known:
-        raise BadRequest(f"event {event_id!r} exists already; clear or convert it", 409)
+        raise RequestError(f"event {event_id!r} exists already; clear or convert it", 409)
     return Event(
         id=event_id,
         kind=kind,
@@ -170,26 +168,24 @@ def new_event(settings: ClientSettings, body: dict[str, Any], known: dict[str, E
     )
 
 
-def revised_event(
-    settings: ClientSettings, body: dict[str, Any], known: dict[str, Event]
-) -> Event:
+def revised_event(settings: ClientSettings, body: dict[str, Any], known: dict[str, Event]) -> Event:
     """The next revision of a known event: cleared, or converted to the other kind."""
-    _only(body, {"id", "action", "to"}, "event revision")
+    only_fields(body, {"id", "action", "to"}, "event revision")
     event_id = body.get("id")
     current = known.get(event_id) if isinstance(event_id, str) else None
     if current is None:
         listing = ", ".join(sorted(known)) or "none"
-        raise BadRequest(f"unknown event id {event_id!r} (known: {listing})"[:300], 404)
+        raise RequestError(f"unknown event id {event_id!r} (known: {listing})"[:300], 404)
     action = body.get("action")
     if action == "clear":
         update: dict[str, Any] = {"status": "cleared"}
     elif action == "convert":
         to = body.get("to")
         if to not in ("ee", "dd"):
-            raise BadRequest(f"to must be 'ee' or 'dd', got {to!r}"[:200])
+            raise RequestError(f"to must be 'ee' or 'dd', got {to!r}"[:200])
         update = {"kind": to, "status": "active"}
     else:
-        raise BadRequest(f"action must be 'clear' or 'convert', got {action!r}"[:200])
+        raise RequestError(f"action must be 'clear' or 'convert', got {action!r}"[:200])
     data = current.model_dump()
     data.update(update, time=time.time(), revision=current.revision + 1, origin=settings.operator)
     return Event.model_validate(data)
@@ -198,7 +194,7 @@ def revised_event(
 def command_action(body: dict[str, Any]) -> str:
     action = body.get("action", "set")
     if action not in ("set", "clear"):
-        raise BadRequest(f"action must be 'set' or 'clear', got {action!r}"[:200])
+        raise RequestError(f"action must be 'set' or 'clear', got {action!r}"[:200])
     return str(action)
 
 
@@ -218,5 +214,5 @@ def new_command(
     try:
         codec.encode(command)
     except codec.EncodeError as err:
-        raise BadRequest(f"{err}: shade a smaller area or draw a polygon instead", 413) from None
+        raise RequestError(f"{err}: shade a smaller area or draw a polygon instead", 413) from None
     return command

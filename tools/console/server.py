@@ -21,6 +21,7 @@ each becomes a 500 with a one-line message, and the traceback goes to the log.
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import json
 import logging
@@ -39,7 +40,7 @@ from protocol import codec, keys
 from protocol.keys import MAX_REGION_POINTS, MAX_REGIONS
 from tools.client import ClientSettings, publish
 from tools.console import actions
-from tools.console.actions import BadRequest
+from tools.console.actions import RequestError
 from tools.console.state import TARGET_RESOLUTION, SwarmView
 from tools.errors import UserError
 
@@ -154,6 +155,7 @@ class ConsoleApp:
         settings = self.settings
         workspace = settings.workspace
         gx, gy = self.view.basis.grid_axes(TARGET_RESOLUTION)
+        roles = sorted(self.view.roles)
         return {
             "swarm": settings.swarm,
             "operator": settings.operator,
@@ -164,8 +166,8 @@ class ConsoleApp:
                 "geographic": settings.frame is not None,
             },
             "grid": {"w": int(gx.size), "h": int(gy.size)},
-            "roles": sorted(self.view.roles),
-            "default_role": "explorer" if "explorer" in self.view.roles else "",
+            "roles": roles,
+            "default_role": "explorer" if "explorer" in roles else roles[0],
             "limits": {"region_points": MAX_REGION_POINTS, "regions": MAX_REGIONS},
             "background": "/background" if self.background is not None else None,
             "outline": self.outline,
@@ -176,18 +178,20 @@ class ConsoleApp:
     def _session(self) -> Any:
         session = self.view.session
         if session is None:
-            raise BadRequest("the console is not connected to the swarm", 503)
+            raise RequestError("the console is not connected to the swarm", 503)
         return session
 
     def _require_agents(self) -> None:
         if not self.view.live_agents():
             where = ", ".join(self.settings.zenoh.connect) or "multicast"
-            raise BadRequest(f"no agent of swarm {self.settings.swarm!r} is live via {where}", 503)
+            raise RequestError(
+                f"no agent of swarm {self.settings.swarm!r} is live via {where}", 503
+            )
 
     def post_event(self, body: dict[str, Any]) -> dict[str, Any]:
-        self._require_agents()
         with self.publish_lock:
             event = actions.new_event(self.settings, body, self.view.events())
+            self._require_agents()
             publish(
                 self._session(),
                 keys.event_key(self.settings.swarm, event.id),
@@ -197,24 +201,29 @@ class ConsoleApp:
         return {"ok": True, "id": event.id, "kind": event.kind, "revision": event.revision}
 
     def revise_event(self, body: dict[str, Any]) -> dict[str, Any]:
-        self._require_agents()
         with self.publish_lock:
             event = actions.revised_event(self.settings, body, self.view.events())
+            self._require_agents()
             publish(
                 self._session(),
                 keys.event_key(self.settings.swarm, event.id),
                 codec.encode(event),
             )
             self.view.offer_event(event)
-        return {"ok": True, "id": event.id, "kind": event.kind, "status": event.status,
-                "revision": event.revision}
+        return {
+            "ok": True,
+            "id": event.id,
+            "kind": event.kind,
+            "status": event.status,
+            "revision": event.revision,
+        }
 
     def post_command(self, body: dict[str, Any]) -> dict[str, Any]:
-        actions._only(body, {"action", "regions", "weight"}, "command")
+        actions.only_fields(body, {"action", "regions", "weight"}, "command")
         action = actions.command_action(body)
         regions = actions.regions_of(self.settings, body, required=action == "set")
         if action == "clear" and regions:
-            raise BadRequest("a 'clear' command takes no regions")
+            raise RequestError("a 'clear' command takes no regions")
         weight = actions.weight_of(body)
         self._require_agents()
         with self.publish_lock:
@@ -226,17 +235,22 @@ class ConsoleApp:
                 codec.encode(command),
             )
             self.view.offer_command(command)
-        return {"ok": True, "id": command.id, "action": action, "regions": len(regions),
-                "revision": command.revision}
+        return {
+            "ok": True,
+            "id": command.id,
+            "action": action,
+            "regions": len(regions),
+            "revision": command.revision,
+        }
 
     def preview(self, body: dict[str, Any]) -> dict[str, Any]:
-        actions._only(body, {"regions", "weight", "role"}, "preview")
+        actions.only_fields(body, {"regions", "weight", "role"}, "preview")
         regions = actions.regions_of(self.settings, body, required=False)
         weight = actions.weight_of(body)
         role = body.get("role") or self.config()["default_role"]
         if not isinstance(role, str) or role not in self.view.roles:
             known = ", ".join(sorted(self.view.roles))
-            raise BadRequest(f"role must be one of {known}, got {role!r}"[:200])
+            raise RequestError(f"role must be one of {known}, got {role!r}"[:200])
         own = None
         if regions:
             mine = self.view.commands().get(self.settings.operator)
@@ -245,7 +259,7 @@ class ConsoleApp:
         try:
             grid = self.view.preview(role, own)
         except ValueError as err:
-            raise BadRequest(f"cannot compose the target: {err}") from None
+            raise RequestError(f"cannot compose the target: {err}") from None
         return {"ok": True, "role": role, "regions": len(regions), "grid": grid}
 
 
@@ -277,7 +291,7 @@ class ConsoleHandler(BaseHTTPRequestHandler):
 
     # -- plumbing -------------------------------------------------------------------------------
 
-    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 (the base's name)
+    def log_message(self, format: str, *args: Any) -> None:
         log.debug("%s %s", self.address_string(), format % args)
 
     def _send(
@@ -316,22 +330,20 @@ class ConsoleHandler(BaseHTTPRequestHandler):
     def _guard(self, handler: Any) -> None:
         try:
             if not self._host_ok():
-                raise BadRequest(
+                raise RequestError(
                     f"unexpected Host header {self.headers.get('Host', '')!r}: open the console "
                     f"as {self.server.url}",
                     403,
                 )
             handler()
-        except BadRequest as err:
+        except RequestError as err:
             self._error(err.status, err.message)
         except (BrokenPipeError, ConnectionResetError, TimeoutError):
             pass  # the browser went away
         except Exception as err:  # never let one request take the server down
             log.exception("%s %s failed", self.command, self.path)
-            try:
+            with contextlib.suppress(OSError):
                 self._error(500, f"internal error: {type(err).__name__}: {err}"[:300])
-            except OSError:
-                pass
 
     def do_GET(self) -> None:
         self._guard(self._get)
@@ -349,7 +361,7 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         self._guard(self._not_allowed)
 
     def _not_allowed(self) -> None:
-        raise BadRequest(f"{self.command} is not supported", 405)
+        raise RequestError(f"{self.command} is not supported", 405)
 
     # -- GET ------------------------------------------------------------------------------------
 
@@ -361,19 +373,19 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         elif path.startswith("/static/"):
             name = path.removeprefix("/static/")
             if name not in STATIC_FILES:
-                raise BadRequest(f"no such file {name!r}", 404)
+                raise RequestError(f"no such file {name!r}", 404)
             self._send(200, static_file(name), STATIC_FILES[name])
         elif path == "/favicon.ico":
             self._send(200, static_file("icon.svg"), STATIC_FILES["icon.svg"])
         elif path == "/background":
             if app.background is None:
-                raise BadRequest("no --background image was given", 404)
+                raise RequestError("no --background image was given", 404)
             kind = IMAGE_TYPES.get(app.background.suffix.lower())
             kind = kind or mimetypes.guess_type(app.background.name)[0] or "image/png"
             try:
                 data = app.background.read_bytes()
             except OSError as err:
-                raise BadRequest(f"cannot read the background: {err.strerror}", 500) from None
+                raise RequestError(f"cannot read the background: {err.strerror}", 500) from None
             self._send(200, data, kind)
         elif path == "/api/config":
             self._json(200, app.config())
@@ -384,7 +396,7 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         elif path == "/healthz":
             self._json(200, {"ok": True, "agents": app.view.live_agents()})
         else:
-            raise BadRequest(f"no such page {path!r}", 404)
+            raise RequestError(f"no such page {path!r}", 404)
 
     def _stream(self) -> None:
         view = self.server.app.view
@@ -436,7 +448,7 @@ class ConsoleHandler(BaseHTTPRequestHandler):
     def _body(self) -> dict[str, Any]:
         content_type = self.headers.get("Content-Type", "")
         if content_type.split(";")[0].strip().lower() != "application/json":
-            raise BadRequest(
+            raise RequestError(
                 f"send the body as application/json (got {content_type or 'no content type'!r})",
                 415,
             )
@@ -444,22 +456,23 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         if origin is not None and origin != "null":
             host = urlsplit(origin).netloc
             if host != self.headers.get("Host", ""):
-                raise BadRequest(f"cross-origin request from {origin!r} refused", 403)
+                raise RequestError(f"cross-origin request from {origin!r} refused", 403)
         length_text = self.headers.get("Content-Length")
         if length_text is None:
-            raise BadRequest("a Content-Length header is required", 411)
+            raise RequestError("a Content-Length header is required", 411)
         try:
             length = int(length_text)
         except ValueError:
-            raise BadRequest(f"bad Content-Length {length_text!r}") from None
+            raise RequestError(f"bad Content-Length {length_text!r}") from None
         if length < 0:
-            raise BadRequest(f"bad Content-Length {length_text!r}")
+            raise RequestError(f"bad Content-Length {length_text!r}")
         if length > MAX_BODY_BYTES:
-            raise BadRequest(f"request body too large ({length} bytes, at most "
-                             f"{MAX_BODY_BYTES})", 413)
+            raise RequestError(
+                f"request body too large ({length} bytes, at most {MAX_BODY_BYTES})", 413
+            )
         raw = self.rfile.read(length)
         if len(raw) != length:
-            raise BadRequest("request body ended early")
+            raise RequestError("request body ended early")
 
         def no_constants(name: str) -> Any:
             raise ValueError(f"{name} is not a number JSON allows")
@@ -467,12 +480,13 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         try:
             body = json.loads(raw.decode("utf-8"), parse_constant=no_constants)
         except UnicodeDecodeError:
-            raise BadRequest("request body is not UTF-8") from None
+            raise RequestError("request body is not UTF-8") from None
         except json.JSONDecodeError as err:
-            raise BadRequest(f"bad JSON: {err.msg} at line {err.lineno} column {err.colno}"
-                             ) from None
+            raise RequestError(
+                f"bad JSON: {err.msg} at line {err.lineno} column {err.colno}"
+            ) from None
         except (ValueError, RecursionError) as err:
-            raise BadRequest(f"bad JSON: {err}"[:200]) from None
+            raise RequestError(f"bad JSON: {err}"[:200]) from None
         return actions.expect_object(body)
 
     def _post(self) -> None:
@@ -486,12 +500,12 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         }
         route = routes.get(path)
         if route is None:
-            raise BadRequest(f"no such action {path!r}", 404)
+            raise RequestError(f"no such action {path!r}", 404)
         body = self._body()
         try:
             result = route(body)
         except ValueError as err:  # a model's own validation, past the checks above
-            raise BadRequest(str(err).splitlines()[-1].strip()[:300]) from None
+            raise RequestError(str(err).splitlines()[-1].strip()[:300]) from None
         self._json(HTTPStatus.OK, result)
 
 

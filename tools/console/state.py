@@ -7,9 +7,10 @@ commands (the winning revision of each, as every replica picks it), and the live
 Threads. Zenoh delivers into `RingChannel`s, so no Python code of ours runs on Zenoh's threads;
 the view's own loop thread drains them, rebuilds the JSON the page reads (`state_json`,
 `book_json`, `coverage_json`, `targets_json`, each with a version number) and computes the
-heat maps with numpy. A second thread re-asks the agents for their events and commands now and then (a late joiner's
-catch-up, as the daemons do). HTTP threads only read prebuilt bytes under the lock, or call
-`preview`, which composes a target from a copy of the current inputs.
+heat maps with numpy. A second thread re-asks the agents for their events and commands now
+and then (a late joiner's catch-up, as the daemons do). HTTP threads only read prebuilt
+bytes under the lock, or call `preview`, which composes a target from a copy of the current
+inputs.
 
 Heat maps travel as small arrays: values scaled to 0..255 by their maximum (`max` is sent
 alongside), one byte per cell, base64, rows of constant y from y = 0 up (`encode_grid`).
@@ -78,10 +79,15 @@ TARGET_RESOLUTION = DEFAULT_RESOLUTION
 
 
 def encode_grid(values: FloatArray) -> dict[str, Any]:
-    """A (G1, G2) density as {"w": G1, "h": G2, "max", "data": base64 of G2 rows of G1 bytes}."""
+    """A (G1, G2) density as {"w": G1, "h": G2, "max", "data": base64 of G2 rows of G1 bytes}.
+
+    Byte v stands for v / 255 * max.
+    """
     grid = np.nan_to_num(np.asarray(values, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
     grid = np.clip(grid, 0.0, None)
-    top = float(grid.max()) if grid.size else 0.0
+    # Scaled by the larger of the peak and twice the mean, so a flat map reads as middling
+    # rather than as all peak.
+    top = max(float(grid.max()), 2.0 * float(grid.mean())) if grid.size else 0.0
     if top > 0:
         quantized = np.round(grid / top * 255.0).astype(np.uint8)
     else:
@@ -293,8 +299,7 @@ class SwarmView:
         """Everything at once (the page's first load, and tests): state, book, heat, trails."""
         trails = self.trails()
         with self._lock:
-            blobs = (self._state_bytes, self._book_bytes, self._coverage_bytes,
-                     self._targets_bytes)
+            blobs = (self._state_bytes, self._book_bytes, self._coverage_bytes, self._targets_bytes)
         state, book, coverage, targets = (json.loads(b) for b in blobs)
         return {
             "state": state,
@@ -395,7 +400,7 @@ class SwarmView:
 
     def _samples(self, name: str, limit: int) -> list[Any]:
         subscriber = self._subscribers.get(name)
-        out = []
+        out: list[Any] = []
         if subscriber is None:
             return out
         for _ in range(limit):
@@ -420,7 +425,7 @@ class SwarmView:
                     continue
                 try:
                     parsed = keys.parse_key(str(sample.key_expr), swarm)
-                    message = codec.decode(sample.payload.to_bytes(), model)  # type: ignore[type-var]
+                    message = codec.decode(sample.payload.to_bytes(), model)
                 except (ValueError, codec.DecodeError):
                     self._rejected += 1
                     continue

@@ -64,6 +64,14 @@ class StoreCheck:
     undecodable: list[str]
 
 
+def merge(into: dict[str, Any], extra: dict[str, Any]) -> None:
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(into.get(key), dict):
+            merge(into[key], value)
+        else:
+            into[key] = value
+
+
 def _connected(members: Iterable[str], hears: dict[str, set[str]], start: str) -> set[str]:
     """Agents reachable from `start` over links that work both ways."""
     members = set(members)
@@ -157,17 +165,36 @@ class Harness:
                 "lease_ms": s.lease_ms,
             },
         }
+        if s.zenoh:
+            config["zenoh"] = {"config_file": str(self._zenoh_file(agent, config["zenoh"]))}
         path = self.workdir / f"{agent}.toml"
         path.write_text(dump_toml(config))
         daemon = DaemonProcess(agent, path, self.workdir / f"{agent}.log",
                                command_prefix=self.network.exec_prefix(agent))
         return daemon
 
+    def _zenoh_file(self, agent: str, table: dict[str, Any]) -> Path:
+        """The daemon's own Zenoh config with the scenario's overrides merged in."""
+        from swarmd.bus import zenoh_config_dict
+        from swarmd.config import ZenohConfig
+
+        data = zenoh_config_dict(ZenohConfig.model_validate(table), self.scenario.swarm)
+        merge(data, self.scenario.zenoh)
+        path = self.workdir / f"{agent}.zenoh.json5"
+        path.write_text(json.dumps(data, indent=1))
+        return path
+
+    def _session_args(self) -> list[str]:
+        args = ["--lease-ms", str(self.scenario.lease_ms)]
+        if self.scenario.zenoh:
+            args += ["--zenoh", json.dumps(self.scenario.zenoh)]
+        return args
+
     def _start_observer(self) -> None:
         assert self.network is not None
         args = [*self.network.exec_prefix(None), self.python, "-m", "tools.partition.observer",
                 "--swarm", self.scenario.swarm, "--listen", f"tcp/{HUB_ADDRESS}:{PORT}",
-                "--lease-ms", str(self.scenario.lease_ms)]
+                *self._session_args()]
         for agent in self.agents:
             args += ["--connect", f"tcp/{self.network.addresses[agent]}:{PORT}"]
         with (self.workdir / "observer.log").open("ab") as errors:
@@ -333,7 +360,7 @@ class Harness:
         if step.do in ("split", "isolate"):
             groups = step.resolved_groups(self.agents) if step.do == "split" else \
                 [[step.agent], [a for a in self.agents if a != step.agent]]
-            net.split(groups)
+            net.split(groups, reject=step.mode == "reject")
             group_of = {a: i for i, g in enumerate(groups) for a in g}
             for a in self.agents:
                 self._hears[a] = {o for o in self._hears[a] if group_of.get(o) == group_of.get(a)}
@@ -342,7 +369,7 @@ class Harness:
             self._mark(step, {"separated": separated, "groups": groups})
         elif step.do == "oneway":
             assert step.src is not None and step.dst is not None
-            net.one_way(step.src, step.dst)
+            net.one_way(step.src, step.dst, reject=step.mode == "reject")
             self._hears[step.dst].discard(step.src)
             self._mark(step, {"separated": [[step.dst, step.src]],
                               "reverse": [[step.src, step.dst]]})
@@ -444,8 +471,10 @@ class Harness:
         args = [*self.network.exec_prefix(step.agent), self.python, "-m",
                 "tools.partition.inject", "--swarm", swarm, "--key", key,
                 "--payload", codec.encode(message).hex(), "--expect", ",".join(group),
-                "--lease-ms", str(self.scenario.lease_ms)]
-        for agent in self.agents:
+                *self._session_args()]
+        # Only the agents it can reach: a session dialling black-holed addresses was measured
+        # to deliver nothing at all until they answered (zenoh 1.10).
+        for agent in group:
             args += ["--connect", f"tcp/{self.network.addresses[agent]}:{PORT}"]
         # Bookkeeping now, in timeline order; the put time comes from the injector.
         if isinstance(message, Event):

@@ -41,10 +41,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--payload", required=True, help="Hex-encoded bytes.")
     parser.add_argument("--timeout", type=float, default=8.0)
     parser.add_argument("--lease-ms", type=int, default=1000)
+    parser.add_argument("--zenoh", default=None, help="JSON merged over the session config.")
     args = parser.parse_args(argv)
     expect = {a for a in args.expect.split(",") if a}
     payload = bytes.fromhex(args.payload)
-    config = session_config(["tcp/127.0.0.1:0"], args.connect, args.lease_ms)
+    config = session_config(["tcp/127.0.0.1:0"], args.connect, args.lease_ms, args.zenoh)
     with zenoh.open(zenoh.Config.from_json5(json.dumps(config))) as session:
         deadline = time.monotonic() + args.timeout
         seen: set[str] = set()
@@ -58,10 +59,12 @@ def main(argv: list[str] | None = None) -> int:
             return 3
         # A token is visible a moment before the matching subscriber declarations settle.
         time.sleep(0.2)
-        session.put(args.key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
         sent = time.monotonic()
-        # Give the transport time to flush before the session closes.
-        time.sleep(0.3)
+        # Repeated, because a token is visible a moment before every subscriber declaration
+        # has settled; agents take a duplicate as a duplicate (neither new nor rejected).
+        for _ in range(3):
+            session.put(args.key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+            time.sleep(0.3)
     print(json.dumps({"t": sent, "reached": sorted(seen & expect) or sorted(seen)}),
           flush=True)
     return 0

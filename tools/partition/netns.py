@@ -155,23 +155,30 @@ class Firewall:
                    "{ type filter hook output priority 0 ; policy accept ; }")
         self._active = True
 
-    def drop_from(self, address: str) -> None:
-        """This namespace stops hearing `address`."""
+    def _block(self, chain: str, address: str, reject: bool) -> None:
         self._ensure()
         if self.tool == "nft":
-            self._exec("nft", "add", "rule", "inet", "swp", "input", "ip", "saddr", address,
-                       "drop")
+            match = ["ip", "saddr" if chain == "input" else "daddr", address]
+            base = ["nft", "add", "rule", "inet", "swp", chain, *match]
+            if reject:
+                # A reset kills the connection on both ends at once: a link that fails loudly.
+                self._exec(*base, "meta", "l4proto", "tcp", "reject", "with", "tcp", "reset")
+            self._exec(*base, "drop")
         else:
-            self._exec("iptables", "-A", "INPUT", "-s", address, "-j", "DROP")
+            flag = "-s" if chain == "input" else "-d"
+            name = chain.upper()
+            if reject:
+                self._exec("iptables", "-A", name, flag, address, "-p", "tcp", "-j", "REJECT",
+                           "--reject-with", "tcp-reset")
+            self._exec("iptables", "-A", name, flag, address, "-j", "DROP")
 
-    def drop_to(self, address: str) -> None:
+    def drop_from(self, address: str, reject: bool = False) -> None:
+        """This namespace stops hearing `address` (silently, or with a TCP reset)."""
+        self._block("input", address, reject)
+
+    def drop_to(self, address: str, reject: bool = False) -> None:
         """Nothing from this namespace reaches `address`."""
-        self._ensure()
-        if self.tool == "nft":
-            self._exec("nft", "add", "rule", "inet", "swp", "output", "ip", "daddr", address,
-                       "drop")
-        else:
-            self._exec("iptables", "-A", "OUTPUT", "-d", address, "-j", "DROP")
+        self._block("output", address, reject)
 
     def random_loss(self, percent: float, addresses: Sequence[str]) -> None:
         """Drop `percent` % of packets to and from `addresses`, each way (the no-netem path)."""
@@ -266,22 +273,26 @@ class Network:
 
     # -- faults -----------------------------------------------------------------------------
 
-    def split(self, groups: Sequence[Sequence[str]]) -> None:
-        """Agents hear only the agents of their own group (everyone still reaches the hub)."""
+    def split(self, groups: Sequence[Sequence[str]], reject: bool = False) -> None:
+        """Agents hear only the agents of their own group (everyone still reaches the hub).
+
+        By default packets vanish (a radio out of range); `reject` answers TCP with a reset
+        instead (a link that fails loudly, e.g. a router that knows the route is gone).
+        """
         group_of = {a: i for i, group in enumerate(groups) for a in group}
         for agent in self.agents:
             for other in self.agents:
                 if other == agent or group_of.get(other, -1) == group_of.get(agent, -2):
                     continue
-                self.firewalls[agent].drop_from(self.addresses[other])
-                self.firewalls[agent].drop_to(self.addresses[other])
+                self.firewalls[agent].drop_from(self.addresses[other], reject)
+                self.firewalls[agent].drop_to(self.addresses[other], reject)
 
-    def isolate(self, agent: str) -> None:
-        self.split([[agent], [a for a in self.agents if a != agent]])
+    def isolate(self, agent: str, reject: bool = False) -> None:
+        self.split([[agent], [a for a in self.agents if a != agent]], reject)
 
-    def one_way(self, src: str, dst: str) -> None:
+    def one_way(self, src: str, dst: str, reject: bool = False) -> None:
         """`dst` stops hearing `src`; `src` still receives what `dst` sends."""
-        self.firewalls[dst].drop_from(self.addresses[src])
+        self.firewalls[dst].drop_from(self.addresses[src], reject)
 
     def shape(self, agent: str, loss: float = 0.0, delay_ms: float = 0.0,
               jitter_ms: float = 0.0) -> str:

@@ -44,8 +44,10 @@ def state_record(state: AgentState, now: float) -> dict[str, Any]:
     }
 
 
-def session_config(listen: list[str], connect: list[str], lease_ms: int) -> dict[str, Any]:
-    return {
+def session_config(listen: list[str], connect: list[str], lease_ms: int,
+                   extra: str | None = None) -> dict[str, Any]:
+    """The harness's sessions: peers like the daemons, with the scenario's overrides."""
+    config: dict[str, Any] = {
         "mode": "peer",
         "listen": {"endpoints": listen},
         "connect": {
@@ -57,6 +59,11 @@ def session_config(listen: list[str], connect: list[str], lease_ms: int) -> dict
         # The same lease as the agents: asymmetric leases were measured to break recovery.
         "transport": {"link": {"tx": {"lease": lease_ms, "keep_alive": 4}}},
     }
+    if extra:
+        from tools.partition.harness import merge
+
+        merge(config, json.loads(extra))
+    return config
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--listen", action="append", default=[])
     parser.add_argument("--connect", action="append", default=[])
     parser.add_argument("--lease-ms", type=int, default=1000)
+    parser.add_argument("--zenoh", default=None, help="JSON merged over the session config.")
     args = parser.parse_args(argv)
 
     stop = threading.Event()
@@ -74,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    config = session_config(args.listen, args.connect, args.lease_ms)
+    config = session_config(args.listen, args.connect, args.lease_ms, args.zenoh)
     out = sys.stdout
     with zenoh.open(zenoh.Config.from_json5(json.dumps(config))) as session:
         states = session.declare_subscriber(keys.all_state(args.swarm),

@@ -35,7 +35,7 @@ from __future__ import annotations
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -60,6 +60,8 @@ class Step(Strict):
     groups: tuple[tuple[Identifier, ...], ...] | Literal["halves"] | None = None
     src: Identifier | None = None
     dst: Identifier | None = None
+    mode: Literal["drop", "reject"] = "drop"
+    """How a cut link behaves: packets vanish, or TCP is answered with a reset."""
     loss: float = Field(0.0, ge=0, le=100)
     delay_ms: float = Field(0.0, ge=0, le=10000)
     jitter_ms: float = Field(0.0, ge=0, le=10000)
@@ -106,11 +108,15 @@ class Step(Strict):
         return [list(g) for g in self.groups]
 
     def describe(self) -> str:
+        cut = " (reject)" if self.mode == "reject" else ""
         if self.do == "split":
-            return "split " + " | ".join(",".join(g) for g in self.groups or ()) \
-                if isinstance(self.groups, tuple) else "split halves"
+            groups = "halves" if not isinstance(self.groups, tuple) else " | ".join(
+                ",".join(g) for g in self.groups)
+            return f"split {groups}{cut}"
+        if self.do == "isolate":
+            return f"isolate {self.agent}{cut}"
         if self.do == "oneway":
-            return f"oneway {self.dst} stops hearing {self.src}"
+            return f"oneway: {self.dst} stops hearing {self.src}{cut}"
         if self.do == "shape":
             return (f"shape {self.agent} loss={self.loss:g}% delay={self.delay_ms:g}ms "
                     f"jitter={self.jitter_ms:g}ms")
@@ -137,6 +143,9 @@ class Scenario(Strict):
     settle_timeout_s: float = Field(30.0, gt=0)
     final_settle_s: float = Field(10.0, ge=0)
     half_connected_limit_s: float | None = Field(None, gt=0)
+    zenoh: dict[str, Any] = Field(default_factory=dict)
+    """Zenoh settings merged over the daemons' own (and the harness's sessions'), to try a
+    transport setting without changing the daemon; empty runs the daemon as shipped."""
     timeline: tuple[Step, ...] = ()
 
     @property
@@ -265,12 +274,12 @@ def parse_step(text: str) -> Step:
             data.update(agent=plain[0], polygon=[_point(p) for p in plain[1:]])
         elif plain:
             data["agent"] = plain[0]
-        names = {"loss": "loss", "delay": "delay_ms", "jitter": "jitter_ms",
+        names = {"mode": "mode", "loss": "loss", "delay": "delay_ms", "jitter": "jitter_ms",
                  "period": "period_s", "down": "down_s", "id": "id", "operator": "operator"}
         for key, value in options.items():
             if key not in names:
                 raise ScenarioError(f"step {text!r}: unknown option {key!r}")
-            data[names[key]] = value if key in ("id", "operator") else float(value)
+            data[names[key]] = value if key in ("id", "operator", "mode") else float(value)
         return Step.model_validate(data)
     except ValidationError as err:
         raise ScenarioError(f"step {text!r}: {_first_error(err)}") from None
