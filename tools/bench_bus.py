@@ -14,10 +14,8 @@ same clock. Three phases, each with a fresh fleet and fresh data directories:
    (b) phi: arrival here of the daemon's first state whose `phi_revision` and `events_known`
        show the event.
    An event counts as propagated when every daemon has it (the max over daemons). A daemon
-   takes what Zenoh delivered only at the start of a tick, so both (a) and (b) include the
-   wait for the next tick: up to one period, and with N daemons at independent phases the
-   max is near a full period. Hence phase 1 is repeated at faster loops.
-2. The same at each `--fast-rate-hz` (default 25 and 50 Hz; 0 skips them). All daemons share
+   wakes between ticks for events and commands, so neither (a) nor (b) waits for a tick.
+2. The same at each `--fast-rate-hz` (none by default; 0 skips). All daemons share
    this machine's cores, unlike robots: watch the phase's overrun share.
 3. Load, `--load-daemons` daemons (default twice `--daemons`) at the default rates for
    `--seconds`: CPU % of one core from /proc/<pid>/stat, VmRSS, tick overruns from the
@@ -495,7 +493,7 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
     out = []
     for phase in report["event_propagation"]:
         rate = phase["rate_hz"]
-        tick = f"includes up to one {phase['tick_period_ms']:g} ms tick of waiting"
+        tick = f"loop period {phase['tick_period_ms']:g} ms (events are taken between ticks)"
         out.append(target(f"event to every daemon's store, p99 @ {rate:g} Hz",
                           phase["all_daemons_ms"]["store_write"]["p99"], TARGET_EVENT_P99_MS,
                           "ms", note=tick))
@@ -600,10 +598,10 @@ def render(report: dict[str, Any]) -> str:
 
 
 def _notes(report: dict[str, Any]) -> list[str]:
-    notes = ["a daemon takes in what Zenoh delivered only at the start of its next tick, so "
-             "(a) and (b) include up to one tick period of waiting; the max over N daemons at "
-             "independent phases is close to a full period. The per-daemon breakdown (from the "
-             "daemons' log lines, 1 ms resolution) shows what the rest of the tick adds.",
+    notes = ["a daemon wakes for an event or command the moment Zenoh delivers it (it does "
+             "not wait for its next tick): it persists it, recomposes phi and publishes its "
+             "state at once. What is left is the wire, the GIL and two fsyncs per event; the "
+             "per-daemon breakdown comes from the daemons' log lines (1 ms resolution).",
              "c_k latency counts from the sender's tick start (CkUpdate.time), so it includes "
              "the sender's control step as well as the wire."]
     slow = [p for p in report["event_propagation"]
@@ -724,7 +722,7 @@ def bus(
     load = 2 * daemons if load_daemons is None else load_daemons
     if not 0 <= load <= 64:
         raise UserError(f"--load-daemons must be in [0, 64], got {load}")
-    fast_rates = [25.0, 50.0] if fast_rate_hz is None else fast_rate_hz
+    fast_rates = [] if fast_rate_hz is None else fast_rate_hz
     for rate in fast_rates:
         if not (math.isfinite(rate) and 0 <= rate <= 100):
             raise UserError(f"--fast-rate-hz must be in [0, 100], got {rate}")

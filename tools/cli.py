@@ -98,6 +98,9 @@ def _mount() -> None:
     app.add_typer(keys.app, name="keys", help="Make the swarm's CA and certificates.")
     app.add_typer(mavsim.app, name="mavsim", help="A MAVLink ArduRover simulator.")
     operate.register(app)
+    from tools.console import register as register_console
+
+    register_console(app)
 
 
 _mounted = False

@@ -1,0 +1,130 @@
+"""`swarmctl partition`: run fault scenarios against real daemons in network namespaces."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import tempfile
+from pathlib import Path
+from types import FrameType
+from typing import Annotated
+
+import typer
+
+from tools.errors import UserError
+
+app = typer.Typer(help="Partition real daemons in network namespaces and report what held.",
+                  no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    # SIGTERM takes the same path as Ctrl-C, so `finally` tears the namespaces down.
+    raise KeyboardInterrupt
+
+
+@app.command()
+def run(
+    scenario: Annotated[str, typer.Argument(help="A built-in scenario name or a TOML file.")],
+    agents: Annotated[int | None, typer.Option(help="Number of daemons (a1..aN).")] = None,
+    step: Annotated[list[str] | None, typer.Option(
+        "--step", help="An extra timeline step, e.g. '3 split a1,a2/a3,a4' (repeat).")] = None,
+    duration: Annotated[float | None, typer.Option(help="Seconds of timeline.")] = None,
+    report: Annotated[Path | None, typer.Option(help="Write the full report as JSON here.")] = None,
+    workdir: Annotated[Path | None, typer.Option(help="Configs, logs and stores go here.")] = None,
+    keep: Annotated[bool, typer.Option(help="Keep the workdir even when the run passed.")] = False,
+) -> None:
+    """Start the daemons, play the timeline, print detection/convergence times and losses."""
+    from tools.partition.harness import Harness, HarnessError
+    from tools.partition.report import analyze, failures, format_report
+    from tools.partition.scenario import ScenarioError, load_scenario, parse_step
+
+    try:
+        spec = load_scenario(scenario)
+        if agents is not None:
+            spec = spec.with_agents(agents)
+        extra = [parse_step(text) for text in step or []]
+        if extra or duration is not None:
+            spec = spec.with_steps(extra, duration)
+    except ScenarioError as err:
+        raise UserError(str(err)) from None
+    root = workdir or Path(tempfile.mkdtemp(prefix="swarmd-partition-"))
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    harness = Harness(spec, root, echo=typer.echo)
+    problems: list[str] = []
+    try:
+        harness.start()
+        harness.run()
+        result = analyze(harness)
+        problems = failures(result)
+        typer.echo(format_report(result))
+        if report is not None:
+            report.write_text(json.dumps(result, indent=1, default=str))
+    except HarnessError as err:
+        problems = [str(err)]
+        raise UserError(str(err)) from None
+    except KeyboardInterrupt:
+        problems = ["interrupted"]
+        typer.echo("interrupted: tearing down", err=True)
+        raise typer.Exit(130) from None
+    finally:
+        harness.close()
+        signal.signal(signal.SIGTERM, previous)
+        if problems or keep:
+            typer.echo(f"logs, configs and stores kept in {root}")
+        elif workdir is None:
+            shutil.rmtree(root, ignore_errors=True)
+    if problems:
+        raise typer.Exit(1)
+
+
+@app.command()
+def check() -> None:
+    """Say whether this machine can run the harness (root, iproute2, packet filter, netem)."""
+    from tools.partition.netns import firewall_tool, missing_requirements
+
+    problem = missing_requirements()
+    if problem is not None:
+        raise UserError(problem)
+    typer.echo(f"ok: root, iproute2, network namespaces, packet filter {firewall_tool()}; "
+               f"tc {'found' if shutil.which('tc') else 'missing (no loss/delay/jitter)'}")
+
+
+@app.command()
+def cleanup(
+    all_runs: Annotated[bool, typer.Option(
+        "--all", help="Also remove namespaces of runs whose process is still alive.")] = False,
+) -> None:
+    """Delete namespaces (and kill their processes) left behind by crashed runs."""
+    from tools.partition.netns import cleanup_leftovers, missing_requirements
+
+    problem = missing_requirements()
+    if problem is not None:
+        raise UserError(problem)
+    removed = cleanup_leftovers(include_live=all_runs)
+    typer.echo(f"removed {len(removed)} namespaces" + (f": {', '.join(removed)}" if removed else ""))
+
+
+@app.command("list")
+def list_scenarios() -> None:
+    """The built-in scenarios."""
+    from tools.partition.scenario import builtin_names, load_scenario
+
+    for name in builtin_names():
+        spec = load_scenario(name)
+        steps = ", ".join(s.describe() for s in spec.timeline)
+        typer.echo(f"{name:<18} {spec.agents} agents, {spec.duration:g} s: {steps}")
+
+
+def main() -> None:
+    import sys
+
+    try:
+        app()
+    except UserError as err:
+        print(f"swarmctl partition: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":
+    main()
