@@ -852,13 +852,28 @@ class _UnicycleKernel:
         self.u = [[self.model.speed, 0.0] for _ in range(self.o.horizon)]
         self.fresh = True
 
-    def _rollout(self, state: FloatArray) -> list[tuple[float, float, float]]:
+    def _rollout(self, state: FloatArray) -> list[tuple[float, float, float, float, float]]:
+        """(x, y, theta, cos theta, sin theta) along the plan, exact arcs as `Unicycle.step`.
+
+        theta is left unwrapped and each step's sine and cosine are the next step's, so a
+        step costs two trigonometric calls.
+        """
         dt = self.o.dt
-        x, y, theta = (float(s) for s in state)
-        out = [(x, y, theta)]
+        x, y, theta = float(state[0]), float(state[1]), float(state[2])
+        c, s = math.cos(theta), math.sin(theta)
+        out = [(x, y, theta, c, s)]
         for v, omega in self.u:
-            x, y, theta = _unicycle_arc(x, y, theta, v, omega, dt)
-            out.append((x, y, theta))
+            if abs(omega) < 1e-9:
+                x += v * dt * c
+                y += v * dt * s
+            else:
+                theta += omega * dt
+                c_next, s_next = math.cos(theta), math.sin(theta)
+                radius = v / omega
+                x += radius * (s_next - s)
+                y += radius * (c - c_next)
+                c, s = c_next, s_next
+            out.append((x, y, theta, c, s))
         return out
 
     def step(self, inputs: _Inputs, weights: _Terms, shares: _Terms) -> ControlOutput:
@@ -877,9 +892,8 @@ class _UnicycleKernel:
         blend = o.blend if not self.fresh else 1.0
         rx = ry = rt = 0.0
         for i in range(h - 1, -1, -1):
-            x, y, theta = states[i]
+            x, y, _, c, s = states[i]
             row = u[i]
-            c, s = math.cos(theta), math.sin(theta)
             # df/dtheta = v (-sin, cos): the heading feels the positional adjoint ahead of it.
             rt += dt * row[0] * (-s * rx + c * ry)
             fx, fy = g[i]
@@ -896,7 +910,8 @@ class _UnicycleKernel:
         v0, w0 = _safe_unicycle(model, inputs.state, u[0][0], u[0][1], dt, o.lengths)
         u[0][0], u[0][1] = v0, w0
         self.fresh = False
-        plan = np.array(self._rollout(inputs.state)[1:])
+        plan = np.array([(x, y, math.atan2(s, c)) for x, y, _, c, s in
+                         self._rollout(inputs.state)[1:]])
         return ControlOutput(np.array((v0, w0)), plan, np.array(u))
 
 
