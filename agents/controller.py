@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -131,8 +131,9 @@ def _finite_array(name: str, value: object, shape: tuple[int, ...]) -> FloatArra
     return array
 
 
-@dataclass(frozen=True)
-class _Inputs:
+class _Inputs(NamedTuple):
+    """One tick's checked inputs (a tuple: cheaper to build every tick than a dataclass)."""
+
     state: FloatArray
     own: FloatArray
     own_weight: float
@@ -180,9 +181,7 @@ def _fold(values: FloatArray, length: FloatArray | float) -> tuple[FloatArray, F
     return np.where(upper, period - wrapped, wrapped), np.where(upper, -1.0, 1.0)
 
 
-def _barrier_gradient(
-    coordinate: float, length: float, band: float, weight: float
-) -> float:
+def _barrier_gradient(coordinate: float, length: float, band: float, weight: float) -> float:
     """d/dx of weight * (band - distance to the nearest wall)^2 inside the band, 0 outside."""
     if coordinate < band:
         return -2.0 * weight * (band - coordinate)
@@ -191,8 +190,9 @@ def _barrier_gradient(
     return 0.0
 
 
-def _bounce(x: float, y: float, ux: float, uy: float, dt: float,
-            lengths: tuple[float, float]) -> tuple[float, float, bool, bool]:
+def _bounce(
+    x: float, y: float, ux: float, uy: float, dt: float, lengths: tuple[float, float]
+) -> tuple[float, float, bool, bool]:
     """A held velocity whose step would leave the workspace is mirrored at that wall.
 
     Returns (ux, uy, flipped_x, flipped_y). Mirroring keeps full speed; clipping would park
@@ -217,7 +217,11 @@ def _bounce(x: float, y: float, ux: float, uy: float, dt: float,
 
 
 def _brake_double_integrator(
-    model: DoubleIntegrator, state: FloatArray, ax: float, ay: float, dt: float,
+    model: DoubleIntegrator,
+    state: FloatArray,
+    ax: float,
+    ay: float,
+    dt: float,
     lengths: tuple[float, float],
 ) -> tuple[float, float]:
     """Keep a double integrator able to stop before every wall.
@@ -277,7 +281,11 @@ def _unicycle_arc(
 
 
 def _safe_unicycle(
-    model: Unicycle, state: FloatArray, v: float, omega: float, dt: float,
+    model: Unicycle,
+    state: FloatArray,
+    v: float,
+    omega: float,
+    dt: float,
     lengths: tuple[float, float],
 ) -> tuple[float, float]:
     """The fastest (v, omega) near the wanted one after which an escape circle still fits.
@@ -414,10 +422,14 @@ class _Forcing:
 
 _DEFAULTS: dict[str, dict[str, float]] = {
     # horizon: steps; barrier: weight in units of the normalized ergodic forcing.
-    SingleIntegrator.name: {"horizon": 3, "barrier_weight": 0.0, "R": 1.0,
-                            "peer_prediction": 1.6, "max_turn": 120.0},
-    DoubleIntegrator.name: {"horizon": 8, "barrier_weight": 30.0, "R": 1.0,
-                            "peer_prediction": 1.6},
+    SingleIntegrator.name: {
+        "horizon": 3,
+        "barrier_weight": 0.0,
+        "R": 1.0,
+        "peer_prediction": 1.6,
+        "max_turn": 120.0,
+    },
+    DoubleIntegrator.name: {"horizon": 8, "barrier_weight": 30.0, "R": 1.0, "peer_prediction": 1.6},
     Unicycle.name: {"horizon": 8, "barrier_weight": 30.0, "R": 0.003, "peer_prediction": 1.6},
 }
 _GENERIC_DEFAULTS = {"horizon": 8, "barrier_weight": 30.0, "R": 1.0, "peer_prediction": 1.6}
@@ -499,25 +511,28 @@ class ErgodicController:
     -df/dx^T rho and the wall barrier); set the plan to u = -R^-1 h(x)^T rho, saturated and
     at full speed; apply its first control, after the model's wall safety.
 
-    What was measured (single integrators |u| <= 1, dt = 0.1, K = 10, exact sharing; dev
-    seeds 5-24, scored by the geometric mean over seeds of ours/SMC, both on E at 60 s and on
-    the far less noisy time average of log(W^2 E) over 30-60 s, which is what separated the
-    variants; N = 6 unless said):
+    What was measured (single integrators |u| <= 1, dt = 0.1, K = 10, exact sharing), as the
+    geometric mean over seeds of per-seed ratios E_ours / E_SMC. Variants were told apart on
+    dev seeds 5-24 by the far less noisy time average of log(W^2 E) over 30-60 s (N = 6):
 
     - Others assumed to add at the target's rate (no peer prediction): horizon 1 is SMC;
-      H = 2 / 3 lose (1.25 / 1.5 on uniform), terminal cost and forcing only at the
-      predicted points lose more (the latter is the literal law that chatters). Others at
-      their long-run average rate: no better. This is the tie (or loss) the notes report.
-    - Others at their rate over the last tick (`peer_prediction` = gain 1): 0.51 / 0.15 /
-      0.37 (uniform / bimodal / ee-dd) at H = 3. The gain 1.6 (default): 0.35 / 0.09 / 0.28;
-      gains 1.3-2 are alike, 0.7 is worse. H = 3-4 is best; H = 8 is back to 1.1 on uniform.
-      N = 3: ~0.5 / 0.2 / 0.5. Alone (N = 1) the lookahead alone gives ~0.85 / 0.75 / 0.9.
-      With peers publishing at 2 Hz instead of every tick, and with a 20-60 s memory, the
-      gain holds (0.3-0.5).
-    - Damping the plan update (`blend` < 1) loses (x2 with blend 0.5); capping the turn of
-      the applied direction at 120 degrees per tick (`max_turn`, single integrator only)
-      costs nothing measurable and removes the > 150-degree reversals that otherwise come
-      with 0.1-wide bumps at 0.1 per tick (35 % of ticks on bimodal, for SMC too).
+      H = 2 / 3 lose (1.25 / 1.5 on uniform); a terminal cost, or the forcing only at the
+      predicted points (the literal law, which chatters), lose more. Others at their
+      long-run average rate: no better. This is the tie, or loss, that the notes report:
+      each agent plans against a deviation that five others are about to change.
+    - Others at their rate over the last tick (`_PeerNews`), gain 1: 0.51 / 0.15 / 0.37
+      (uniform / bimodal / ee-dd) at H = 3; gain 1.6: 0.36 / 0.06-0.09 / 0.28-0.30 (gains
+      1.3-2 alike, 0.7 worse); H = 3-4 best, H = 8 back to 1.1 on uniform. With peers
+      publishing at 2 Hz instead of every tick, and with a 20-60 s memory, it holds (N = 6:
+      0.35-0.6, N = 3: 0.6-0.8).
+    - Damping the plan update (`blend` < 1) loses (x2 at blend 0.5); capping the turn of the
+      applied direction at 120 degrees per tick (`max_turn`, single integrator only) costs
+      nothing measurable and removes the > 150-degree reversals that otherwise come with
+      0.1-wide bumps crossed at 0.1 per tick (35 % of the ticks on bimodal, for SMC too).
+
+    The defaults, on `tools.bench coverage` at 60 s (seeds 5-34; seeds 0-4 in the report):
+    N = 6: 0.40 [95% CI 0.34, 0.48] / 0.094 [0.07, 0.12] / 0.30 [0.23, 0.39]; N = 3: 0.56 /
+    0.26 / 0.55; N = 1 (no peers, the lookahead alone): 0.93 / 0.83 / 1.06, a tie.
 
     Scaling: the forcing is normalized each tick to a largest component of 1 (q chosen per
     tick), so R and the barrier weight mean the same thing at t = 1 s and at t = 1 h. For the
@@ -558,8 +573,9 @@ class ErgodicController:
         self.dynamics = dynamics
         self.dt = _check_positive("dt", dt)
         defaults = _DEFAULTS.get(dynamics.name, _GENERIC_DEFAULTS)
-        self.horizon = _check_count("horizon", defaults["horizon"] if horizon is None else horizon,
-                                    1)
+        self.horizon = _check_count(
+            "horizon", defaults["horizon"] if horizon is None else horizon, 1
+        )
         weight = defaults["barrier_weight"] if barrier_weight is None else barrier_weight
         self.barrier_weight = _check_nonnegative("barrier_weight", weight)
         self.barrier_band = _check_nonnegative("barrier_band", barrier_band)
@@ -599,8 +615,10 @@ class ErgodicController:
         agents: int,
         phik: FloatArray,
     ) -> ControlOutput:
-        inputs = _check_inputs(self.basis, self.n, state, own_ck, own_weight, swarm_ck,
-                               swarm_weight, agents, phik)
+        """One tick; see `Controller.step`. Called once per dt (the peers' rate assumes it)."""
+        inputs = _check_inputs(
+            self.basis, self.n, state, own_ck, own_weight, swarm_ck, swarm_weight, agents, phik
+        )
         forcing = self._forcing
         forcing.load(inputs)
         weight = inputs.weight
@@ -613,6 +631,7 @@ class ErgodicController:
             c = self.peer_prediction * n_others
             shares = (0.0, -(1.0 + c), c)
         return self._kernel.step(inputs, weights, shares)
+
 
 def _inverse_weight(R: object, m: int) -> FloatArray:
     array = np.asarray(R, dtype=np.float64)
@@ -755,36 +774,46 @@ class _SingleIntegratorKernel:
 
 
 class _DoubleIntegratorKernel:
-    """x = (px, py, vx, vy), u = acceleration; rollout and adjoint on plain floats."""
+    """x = (px, py, vx, vy), u = acceleration; rollout and adjoint on plain floats.
+
+    The plan and the rollout are flat lists of floats (2 and 4 per step): turning those into
+    arrays is what costs here, not the arithmetic.
+    """
 
     def __init__(self, owner: ErgodicController, model: DoubleIntegrator) -> None:
         self.o = owner
         self.model = model
-        self.u: list[list[float]] = []
+        self.u: list[float] = []
         self.fresh = True
         r = owner.R_inv
         self.r = (float(r[0, 0]), float(r[0, 1]), float(r[1, 0]), float(r[1, 1]))
         self.reset()
 
     def reset(self) -> None:
-        self.u = [[0.0, 0.0] for _ in range(self.o.horizon)]
+        self.u = [0.0] * (2 * self.o.horizon)
         self.fresh = True
 
-    def _rollout(self, state: FloatArray) -> list[tuple[float, float, float, float]]:
+    def _rollout(self, state: FloatArray) -> list[float]:
         # As DoubleIntegrator.step: velocity clipped to the top speed, trapezoid position.
         dt = self.o.dt
+        half = 0.5 * dt
         vmax = self.model.speed
-        px, py, vx, vy = (float(s) for s in state)
-        out = [(px, py, vx, vy)]
-        for ax, ay in self.u:
-            nvx, nvy = vx + dt * ax, vy + dt * ay
-            speed = math.hypot(nvx, nvy)
-            if speed > vmax:
-                nvx, nvy = nvx * (vmax / speed), nvy * (vmax / speed)
-            px += 0.5 * dt * (vx + nvx)
-            py += 0.5 * dt * (vy + nvy)
+        vmax_sq = vmax * vmax
+        px, py, vx, vy = float(state[0]), float(state[1]), float(state[2]), float(state[3])
+        out = [px, py, vx, vy]
+        u = self.u
+        for i in range(0, len(u), 2):
+            nvx = vx + dt * u[i]
+            nvy = vy + dt * u[i + 1]
+            speed_sq = nvx * nvx + nvy * nvy
+            if speed_sq > vmax_sq:
+                shrink = vmax / math.sqrt(speed_sq)
+                nvx *= shrink
+                nvy *= shrink
+            px += half * (vx + nvx)
+            py += half * (vy + nvy)
             vx, vy = nvx, nvy
-            out.append((px, py, vx, vy))
+            out += (px, py, vx, vy)
         return out
 
     def step(self, inputs: _Inputs, weights: _Terms, shares: _Terms) -> ControlOutput:
@@ -793,10 +822,11 @@ class _DoubleIntegratorKernel:
         accel = self.model.accel
         u = self.u
         if not self.fresh:
-            u.append(list(u[-1]))
-            del u[0]
+            u += u[-2:]
+            del u[:2]
         states = self._rollout(inputs.state)
-        g = o._forcing(np.array(states[:h])[:, :2], weights, shares).tolist()
+        points = np.array(states[: 4 * h]).reshape(h, 4)[:, :2]
+        g = o._forcing(points, weights, shares).tolist()
         w, band = o.barrier_weight, o.barrier_band
         high_x, high_y = o.lengths[0] - band, o.lengths[1] - band
         blend = o.blend if not self.fresh else 1.0
@@ -805,7 +835,7 @@ class _DoubleIntegratorKernel:
         rpx = rpy = rvx = rvy = 0.0
         for i in range(h - 1, -1, -1):
             fx, fy = g[i]
-            x, y = states[i][0], states[i][1]
+            x, y = states[4 * i], states[4 * i + 1]
             if w > 0.0 and not (band <= x <= high_x and band <= y <= high_y):
                 fx += _barrier_gradient(x, o.lengths[0], band, w)
                 fy += _barrier_gradient(y, o.lengths[1], band, w)
@@ -815,33 +845,33 @@ class _DoubleIntegratorKernel:
             rpy += dt * fy
             tx = -(r00 * rvx + r01 * rvy)
             ty = -(r10 * rvx + r11 * rvy)
-            row = u[i]
             if blend < 1.0:
-                tx = (1.0 - blend) * row[0] + blend * tx
-                ty = (1.0 - blend) * row[1] + blend * ty
+                tx = (1.0 - blend) * u[2 * i] + blend * tx
+                ty = (1.0 - blend) * u[2 * i + 1] + blend * ty
             norm = math.hypot(tx, ty)
             if norm > 1e-12:
-                row[0] = accel * tx / norm
-                row[1] = accel * ty / norm
-        if u[0][0] == 0.0 and u[0][1] == 0.0:
-            fx0, fy0 = _fallback_direction(states[0][0], states[0][1], o.lengths)
-            for row in u:
-                row[0], row[1] = accel * fx0, accel * fy0
-        safe = _brake_double_integrator(self.model, inputs.state, u[0][0], u[0][1], dt,
-                                        o.lengths)
-        u[0][0], u[0][1] = safe
+                u[2 * i] = accel * tx / norm
+                u[2 * i + 1] = accel * ty / norm
+        if u[0] == 0.0 and u[1] == 0.0:
+            fx0, fy0 = _fallback_direction(states[0], states[1], o.lengths)
+            u[:] = [accel * fx0, accel * fy0] * h
+        safe = _brake_double_integrator(self.model, inputs.state, u[0], u[1], dt, o.lengths)
+        u[0], u[1] = safe
         self.fresh = False
-        plan = np.array(self._rollout(inputs.state)[1:])
-        return ControlOutput(np.array(safe), plan, np.array(u))
+        plan = np.array(self._rollout(inputs.state)[4:]).reshape(h, 4)
+        return ControlOutput(np.array(safe), plan, np.array(u).reshape(h, 2))
 
 
 class _UnicycleKernel:
-    """x = (px, py, theta), u = (v, omega); rollout (exact arcs) and adjoint on plain floats."""
+    """x = (px, py, theta), u = (v, omega); rollout (exact arcs) and adjoint on plain floats.
+
+    The plan is a flat list (v, omega per step), the rollout one of (x, y, theta, cos, sin).
+    """
 
     def __init__(self, owner: ErgodicController, model: Unicycle) -> None:
         self.o = owner
         self.model = model
-        self.u: list[list[float]] = []
+        self.u: list[float] = []
         self.fresh = True
         # h(x)^T rho = (cos rho_x + sin rho_y, rho_theta); the v row is overruled by full speed.
         r = owner.R_inv
@@ -849,11 +879,11 @@ class _UnicycleKernel:
         self.reset()
 
     def reset(self) -> None:
-        self.u = [[self.model.speed, 0.0] for _ in range(self.o.horizon)]
+        self.u = [self.model.speed, 0.0] * self.o.horizon
         self.fresh = True
 
-    def _rollout(self, state: FloatArray) -> list[tuple[float, float, float, float, float]]:
-        """(x, y, theta, cos theta, sin theta) along the plan, exact arcs as `Unicycle.step`.
+    def _rollout(self, state: FloatArray) -> list[float]:
+        """(x, y, theta, cos theta, sin theta) per step, exact arcs as `Unicycle.step`.
 
         theta is left unwrapped and each step's sine and cosine are the next step's, so a
         step costs two trigonometric calls.
@@ -861,8 +891,10 @@ class _UnicycleKernel:
         dt = self.o.dt
         x, y, theta = float(state[0]), float(state[1]), float(state[2])
         c, s = math.cos(theta), math.sin(theta)
-        out = [(x, y, theta, c, s)]
-        for v, omega in self.u:
+        out = [x, y, theta, c, s]
+        u = self.u
+        for i in range(0, len(u), 2):
+            v, omega = u[i], u[i + 1]
             if abs(omega) < 1e-9:
                 x += v * dt * c
                 y += v * dt * s
@@ -873,7 +905,7 @@ class _UnicycleKernel:
                 x += radius * (s_next - s)
                 y += radius * (c - c_next)
                 c, s = c_next, s_next
-            out.append((x, y, theta, c, s))
+            out += (x, y, theta, c, s)
         return out
 
     def step(self, inputs: _Inputs, weights: _Terms, shares: _Terms) -> ControlOutput:
@@ -882,37 +914,41 @@ class _UnicycleKernel:
         model = self.model
         u = self.u
         if not self.fresh:
-            u.append(list(u[-1]))
-            del u[0]
+            u += u[-2:]
+            del u[:2]
         states = self._rollout(inputs.state)
-        g = o._forcing(np.array(states[:h])[:, :2], weights, shares).tolist()
+        points = np.array(states[: 5 * h]).reshape(h, 5)[:, :2]
+        g = o._forcing(points, weights, shares).tolist()
         w, band = o.barrier_weight, o.barrier_band
         high_x, high_y = o.lengths[0] - band, o.lengths[1] - band
-        rate = model.turn_rate
+        rate, speed = model.turn_rate, model.speed
+        r10, r11 = self.r10, self.r11
         blend = o.blend if not self.fresh else 1.0
         rx = ry = rt = 0.0
         for i in range(h - 1, -1, -1):
-            x, y, _, c, s = states[i]
-            row = u[i]
+            j = 5 * i
+            x, y, c, s = states[j], states[j + 1], states[j + 3], states[j + 4]
             # df/dtheta = v (-sin, cos): the heading feels the positional adjoint ahead of it.
-            rt += dt * row[0] * (-s * rx + c * ry)
+            rt += dt * u[2 * i] * (-s * rx + c * ry)
             fx, fy = g[i]
             if w > 0.0 and not (band <= x <= high_x and band <= y <= high_y):
                 fx += _barrier_gradient(x, o.lengths[0], band, w)
                 fy += _barrier_gradient(y, o.lengths[1], band, w)
             rx += dt * fx
             ry += dt * fy
-            omega = -(self.r10 * (c * rx + s * ry) + self.r11 * rt)
+            omega = -(r10 * (c * rx + s * ry) + r11 * rt)
             if blend < 1.0:
-                omega = (1.0 - blend) * row[1] + blend * omega
-            row[0] = model.speed
-            row[1] = min(max(omega, -rate), rate)
-        v0, w0 = _safe_unicycle(model, inputs.state, u[0][0], u[0][1], dt, o.lengths)
-        u[0][0], u[0][1] = v0, w0
+                omega = (1.0 - blend) * u[2 * i + 1] + blend * omega
+            u[2 * i] = speed
+            u[2 * i + 1] = rate if omega > rate else (-rate if omega < -rate else omega)
+        v0, w0 = _safe_unicycle(model, inputs.state, u[0], u[1], dt, o.lengths)
+        u[0], u[1] = v0, w0
         self.fresh = False
-        plan = np.array([(x, y, math.atan2(s, c)) for x, y, _, c, s in
-                         self._rollout(inputs.state)[1:]])
-        return ControlOutput(np.array((v0, w0)), plan, np.array(u))
+        rolled = np.array(self._rollout(inputs.state)[5:]).reshape(h, 5)
+        plan = rolled[:, :3].copy()
+        # As `Unicycle.step` reports it: the heading wrapped to (-pi, pi].
+        plan[:, 2] = np.arctan2(rolled[:, 4], rolled[:, 3])
+        return ControlOutput(np.array((v0, w0)), plan, np.array(u).reshape(h, 2))
 
 
 class _GenericKernel:
@@ -944,14 +980,15 @@ class _GenericKernel:
         """
         model, dt, (l1, l2) = self.o.dynamics, self.o.dt, self.o.lengths
         best, best_out = control, math.inf
-        signs = [np.array([1.0 if (mask >> j) & 1 == 0 else -1.0 for j in range(self.o.m)])
-                 for mask in range(2 ** self.o.m)]
+        signs = [
+            np.array([1.0 if (mask >> j) & 1 == 0 else -1.0 for j in range(self.o.m)])
+            for mask in range(2**self.o.m)
+        ]
         for scale in (1.0, 0.5, 0.25, 0.0):
             for sign in signs:
                 candidate = control * sign * scale
                 p = model.step(state, candidate, dt)
-                out = (max(0.0, -p[0]) + max(0.0, p[0] - l1) + max(0.0, -p[1])
-                       + max(0.0, p[1] - l2))
+                out = max(0.0, -p[0]) + max(0.0, p[0] - l1) + max(0.0, -p[1]) + max(0.0, p[1] - l2)
                 if out == 0.0:
                     return np.asarray(candidate, dtype=np.float64)
                 if out < best_out:
@@ -1046,19 +1083,32 @@ class SMCController:
         phik: FloatArray,
     ) -> ControlOutput:
         model = self.dynamics
-        inputs = _check_inputs(self.basis, model.state_dim, state, own_ck, own_weight, swarm_ck,
-                               swarm_weight, agents, phik)
+        inputs = _check_inputs(
+            self.basis,
+            model.state_dim,
+            state,
+            own_ck,
+            own_weight,
+            swarm_ck,
+            swarm_weight,
+            agents,
+            phik,
+        )
         s = inputs.state
         deviation = inputs.weight * (inputs.swarm - inputs.phik)
         dx, dy = self.direction(float(s[0]), float(s[1]), deviation)
         dt = self.dt
         if type(model) is SingleIntegrator:
-            ux, uy, _, _ = _bounce(float(s[0]), float(s[1]), model.speed * dx, model.speed * dy,
-                                   dt, self.lengths)
+            ux, uy, _, _ = _bounce(
+                float(s[0]), float(s[1]), model.speed * dx, model.speed * dy, dt, self.lengths
+            )
             control = np.array([ux, uy])
         elif type(model) is DoubleIntegrator:
-            control = np.array(_brake_double_integrator(model, s, model.accel * dx,
-                                                        model.accel * dy, dt, self.lengths))
+            control = np.array(
+                _brake_double_integrator(
+                    model, s, model.accel * dx, model.accel * dy, dt, self.lengths
+                )
+            )
         elif type(model) is Unicycle:
             error = math.atan2(dy, dx) - float(s[2])
             error = math.atan2(math.sin(error), math.cos(error))

@@ -25,9 +25,9 @@ Key                                          Zenoh use   Payload (``protocol.cod
                                                          after a human took over the vehicle
 ===========================================  ==========  ===========================================
 
-The two queryables over the event and command spaces let a peer that joins late (or restarts) catch up on
-state that was published before it subscribed; replies come on the item's own key so
-the same handler can process a reply and a live sample.
+The two queryables over the event and command spaces let a peer that joins late (or
+restarts) catch up on state that was published before it subscribed; replies come on the
+item's own key so the same handler can process a reply and a live sample.
 
 Identifiers (swarm, agent, operator, event id, role) are one key chunk each and must
 match ``^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$``. That rules out ``/`` (which would

@@ -66,8 +66,9 @@ def _merge(into: dict[str, Any], extra: dict[str, Any]) -> None:
             into[key] = value
 
 
-def open_session(config: ZenohConfig, swarm: str | None = None,
-                 extra: dict[str, Any] | None = None) -> zenoh.Session:
+def open_session(
+    config: ZenohConfig, swarm: str | None = None, extra: dict[str, Any] | None = None
+) -> zenoh.Session:
     if config.config_file is not None:
         zconfig = zenoh.Config.from_file(str(config.config_file))
     else:
@@ -76,8 +77,10 @@ def open_session(config: ZenohConfig, swarm: str | None = None,
             _merge(data, extra)
         zconfig = zenoh.Config.from_json5(json.dumps(data))
     if config.tls is None and config.config_file is None:
-        log.warning("PLAIN TCP: this swarm's traffic is neither encrypted nor authenticated; "
-                    "anyone on the network can join and command it. Use [zenoh.tls] outside a lab.")
+        log.warning(
+            "PLAIN TCP: this swarm's traffic is neither encrypted nor authenticated; "
+            "anyone on the network can join and command it. Use [zenoh.tls] outside a lab."
+        )
     return zenoh.open(zconfig)
 
 
@@ -122,8 +125,13 @@ class WakingInbox:
     def __call__(self, sample: zenoh.Sample) -> None:
         if len(self.queue) == self.queue.maxlen:
             self.overflowed += 1
-        self.queue.append(Inbound(str(sample.key_expr), sample.payload.to_bytes(),
-                                  deleted=sample.kind == zenoh.SampleKind.DELETE))
+        self.queue.append(
+            Inbound(
+                str(sample.key_expr),
+                sample.payload.to_bytes(),
+                deleted=sample.kind == zenoh.SampleKind.DELETE,
+            )
+        )
         self.wake.set()
 
     def try_recv(self) -> Inbound | None:
@@ -168,22 +176,37 @@ class SwarmBus:
             if isinstance(sample, Inbound):
                 yield sample
                 continue
-            yield Inbound(str(sample.key_expr), sample.payload.to_bytes(),
-                          deleted=sample.kind == zenoh.SampleKind.DELETE)
+            yield Inbound(
+                str(sample.key_expr),
+                sample.payload.to_bytes(),
+                deleted=sample.kind == zenoh.SampleKind.DELETE,
+            )
 
     def ask_peers(self, timeout: float = 2.0) -> None:
         """Ask every peer for the events and commands it knows; replies reach `replies`."""
         for selector in (keys.events_query(self.swarm), keys.commands_query(self.swarm)):
-            self.session.get(selector, self.replies, timeout=timeout,
-                             consolidation=zenoh.ConsolidationMode.NONE)
+            self.session.get(
+                selector, self.replies, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE
+            )
 
     def put_reliable(self, key: str, payload: bytes) -> None:
         # Events and commands must not be dropped under load: block rather than drop.
         self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def undeclare(self) -> None:
-        for name in ("token", "ck_sub", "state_sub", "event_sub", "cmd_sub", "alive_sub",
-                     "event_queryable", "cmd_queryable", "ctl_queryable", "ck_pub", "state_pub"):
+        for name in (
+            "token",
+            "ck_sub",
+            "state_sub",
+            "event_sub",
+            "cmd_sub",
+            "alive_sub",
+            "event_queryable",
+            "cmd_queryable",
+            "ctl_queryable",
+            "ck_pub",
+            "state_pub",
+        ):
             entity = getattr(self, name, None)
             if entity is not None:
                 try:

@@ -12,8 +12,13 @@ import typer
 
 EXIT_CONFIG = 78
 
-app = typer.Typer(name="swarmd", help="The swarm daemon: one per robot.", no_args_is_help=True,
-                  add_completion=False, pretty_exceptions_enable=False)
+app = typer.Typer(
+    name="swarmd",
+    help="The swarm daemon: one per robot.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
 
 
 @app.callback()
@@ -34,7 +39,8 @@ def run(
     logging.basicConfig(
         level=getattr(logging, log_level.upper(), logging.INFO),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-        if os.environ.get("INVOCATION_ID") is None else "%(levelname)s %(name)s: %(message)s",
+        if os.environ.get("INVOCATION_ID") is None
+        else "%(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
     try:

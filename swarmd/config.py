@@ -54,11 +54,18 @@ class DynamicsConfig(Section):
     def build(self, workspace: Workspace) -> Dynamics:
         speed = workspace.speed_to_units(self.max_speed_mps)
         if self.model == "unicycle":
-            return make_dynamics("unicycle", speed=speed, turn_rate=self.max_turn_rate,
-                                 min_speed=workspace.speed_to_units(self.min_speed_mps))
+            return make_dynamics(
+                "unicycle",
+                speed=speed,
+                turn_rate=self.max_turn_rate,
+                min_speed=workspace.speed_to_units(self.min_speed_mps),
+            )
         if self.model == "double_integrator":
-            return make_dynamics("double_integrator", speed=speed,
-                                 accel=workspace.speed_to_units(self.max_accel_mps2))
+            return make_dynamics(
+                "double_integrator",
+                speed=speed,
+                accel=workspace.speed_to_units(self.max_accel_mps2),
+            )
         return make_dynamics("single_integrator", speed=speed)
 
 
@@ -107,8 +114,9 @@ class WorkspaceConfig(Section):
         if self.is_geographic:
             assert self.sw_lat is not None and self.sw_lon is not None
             assert self.ne_lat is not None and self.ne_lon is not None
-            geo_frame, workspace = workspace_from_corners(self.sw_lat, self.sw_lon, self.ne_lat,
-                                                          self.ne_lon)
+            geo_frame, workspace = workspace_from_corners(
+                self.sw_lat, self.sw_lon, self.ne_lat, self.ne_lon
+            )
             return workspace, geo_frame
         local = Workspace(self.width_m or 20.0, self.height_m or 20.0)
         if self.origin_lat is not None and self.origin_lon is not None:
@@ -171,6 +179,9 @@ class RecordConfig(Section):
     enabled: bool = True
     max_bytes: int = Field(64 * 1024 * 1024, ge=1024 * 1024)
     keep: int = Field(8, ge=1)
+    # A Foxglove websocket on this port streams the recorder's channels live (needs the
+    # `live` extra: foxglove-sdk).
+    foxglove_port: int | None = Field(None, ge=1, le=65535)
 
 
 class DaemonConfig(Section):
@@ -215,7 +226,7 @@ def apply_env(data: dict[str, Any], environ: Mapping[str, str]) -> dict[str, Any
     for name in sorted(environ):
         if not name.startswith(ENV_PREFIX) or name in ("SWARMD_CONFIG",):
             continue
-        path = [p.lower() for p in name[len(ENV_PREFIX):].split("__") if p]
+        path = [p.lower() for p in name[len(ENV_PREFIX) :].split("__") if p]
         if not path:
             continue
         node = out
@@ -241,8 +252,9 @@ def _first_error(err: ValidationError) -> str:
     return f"{where}: {message}"
 
 
-def parse_config(data: dict[str, Any], environ: Mapping[str, str] | None = None,
-                 source: str = "config") -> DaemonConfig:
+def parse_config(
+    data: dict[str, Any], environ: Mapping[str, str] | None = None, source: str = "config"
+) -> DaemonConfig:
     merged = apply_env(data, os.environ if environ is None else environ)
     try:
         config = DaemonConfig.model_validate(merged)

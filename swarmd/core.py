@@ -13,9 +13,9 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
-from agents.controller import Controller, ErgodicController, SMCController
 
 from agents.basis import CosineBasis, FloatArray, ergodic_metric
+from agents.controller import Controller, ErgodicController, SMCController
 from agents.dynamics import Dynamics
 from agents.roles import EventSpec, RegionSpec, Role, compose_target
 from agents.stats import TimeAverage, combine
@@ -111,8 +111,9 @@ CoreInput = CkReceived | StateReceived | PeerLiveliness | EventReceived | Comman
 CoreResult = TickOutput | Outcome | str | None
 
 
-def make_controller(name: str, basis: CosineBasis, dynamics: Dynamics, dt: float,
-                    options: dict[str, float]) -> Controller:
+def make_controller(
+    name: str, basis: CosineBasis, dynamics: Dynamics, dt: float, options: dict[str, float]
+) -> Controller:
     if name == "ergodic":
         return ErgodicController(basis, dynamics, dt, **options)
     if name == "smc":
@@ -127,7 +128,10 @@ def region_seed(command_id: str, index: int) -> int:
 
 def event_spec(event: Event) -> EventSpec:
     return EventSpec(
-        id=event.id, kind=event.kind, position=event.position, sigma=event.sigma,
+        id=event.id,
+        kind=event.kind,
+        position=event.position,
+        sigma=event.sigma,
         weight=event.weight,
     )
 
@@ -157,11 +161,17 @@ class AgentCore:
         self.basis = CosineBasis(settings.k, settings.workspace.lengths)
         self.events = EventBook(events)
         self.commands = CommandBook(commands)
-        self.peers = PeerTable(settings.agent, settings.peer_timeout, settings.k,
-                               settings.use_liveliness)
+        self.peers = PeerTable(
+            settings.agent, settings.peer_timeout, settings.k, settings.use_liveliness
+        )
         self.stats = TimeAverage(self.basis, settings.memory)
-        self.controller = make_controller(settings.controller, self.basis, settings.dynamics,
-                                          settings.dt, settings.controller_options)
+        self.controller = make_controller(
+            settings.controller,
+            self.basis,
+            settings.dynamics,
+            settings.dt,
+            settings.controller_options,
+        )
         self.phik: FloatArray = np.zeros(self.basis.shape)
         self.phi_revision = 0
         self._phi_dirty = True
@@ -205,8 +215,9 @@ class AgentCore:
         if message.k != self.settings.k:
             reason: str | None = "k_mismatch"
         else:
-            reason = self.peers.accept_ck(message.agent, message.seq, message.time,
-                                          message.weight, message.as_array(), now)
+            reason = self.peers.accept_ck(
+                message.agent, message.seq, message.time, message.weight, message.as_array(), now
+            )
         if reason is not None:
             self.reject(f"ck:{reason}")
         return reason
@@ -242,8 +253,9 @@ class AgentCore:
         if not self._phi_dirty:
             return False
         regions = [spec for cmd in self.commands.active() for spec in region_specs(cmd)]
-        target = compose_target(self.settings.role, [event_spec(e) for e in self.events.active()],
-                                regions)
+        target = compose_target(
+            self.settings.role, [event_spec(e) for e in self.events.active()], regions
+        )
         self.phik = target.coefficients(self.basis)
         self.phi_revision += 1
         self._phi_dirty = False
@@ -251,7 +263,11 @@ class AgentCore:
         return True
 
     def _update_statistics(self, position: tuple[float, float], now: float) -> None:
-        if not self.stats.started or self._last_fresh is None or now - self._last_fresh > MAX_CREDITED_GAP_S:
+        if (
+            not self.stats.started
+            or self._last_fresh is None
+            or now - self._last_fresh > MAX_CREDITED_GAP_S
+        ):
             self.stats.start(position)
         else:
             self.stats.add(position, now - self._last_fresh)
@@ -266,8 +282,9 @@ class AgentCore:
         ck, weight = combine(parts)
         return ck, weight, tuple(p.agent for p in counting)
 
-    def tick(self, now: float, wall_time: float, vehicle: VehicleState,
-             loop: LoopStats) -> TickOutput:
+    def tick(
+        self, now: float, wall_time: float, vehicle: VehicleState, loop: LoopStats
+    ) -> TickOutput:
         """One control step at `now` (the shell's monotonic clock, seconds).
 
         `wall_time` stamps outgoing messages; `loop` is the shell's own timing record.
@@ -289,8 +306,13 @@ class AgentCore:
         state = settings.dynamics.state_from(position, velocity, vehicle.heading)
         if vehicle.fresh:
             output = self.controller.step(
-                state, self.stats.coefficients(), self.stats.weight, swarm_ck, swarm_weight,
-                1 + len(peer_ids), self.phik,
+                state,
+                self.stats.coefficients(),
+                self.stats.weight,
+                swarm_ck,
+                swarm_weight,
+                1 + len(peer_ids),
+                self.phik,
             )
             command = self._vehicle_command(state, output.control, output.plan)
         else:
@@ -319,9 +341,13 @@ class AgentCore:
             heading=float(math.atan2(math.sin(vehicle.heading), math.cos(vehicle.heading))),
             speed=speed,
             vehicle=VehicleInfo(
-                mode=vehicle.mode, armed=vehicle.armed, healthy=vehicle.healthy,
-                link=vehicle.link, commanding=vehicle.commanding,
-                human_override=vehicle.human_override, detail=vehicle.detail[:200],
+                mode=vehicle.mode,
+                armed=vehicle.armed,
+                healthy=vehicle.healthy,
+                link=vehicle.link,
+                commanding=vehicle.commanding,
+                human_override=vehicle.human_override,
+                detail=vehicle.detail[:200],
             ),
             loop=loop,
             peers=peer_ids,
@@ -343,13 +369,18 @@ class AgentCore:
         if self.last_state is None:
             return None
         active = self.commands.active()
-        return self.last_state.model_copy(update={
-            "time": wall_time, "phi_revision": self.phi_revision,
-            "events_known": len(self.events), "command_id": active[-1].id if active else None,
-        })
+        return self.last_state.model_copy(
+            update={
+                "time": wall_time,
+                "phi_revision": self.phi_revision,
+                "events_known": len(self.events),
+                "command_id": active[-1].id if active else None,
+            }
+        )
 
-    def _vehicle_command(self, state: FloatArray, control: FloatArray,
-                         plan: FloatArray) -> VehicleCommand:
+    def _vehicle_command(
+        self, state: FloatArray, control: FloatArray, plan: FloatArray
+    ) -> VehicleCommand:
         settings = self.settings
         dynamics = settings.dynamics
         workspace = settings.workspace
@@ -360,10 +391,14 @@ class AgentCore:
         # velocity-target driver never aims outside the workspace.
         vx = (ahead[0] - here[0]) / dt
         vy = (ahead[1] - here[1]) / dt
-        path = tuple(
-            workspace.to_metres(workspace.clamp((float(p[0]), float(p[1]))))
-            for p in dynamics.position(plan)
-        ) if len(plan) else ()
+        path = (
+            tuple(
+                workspace.to_metres(workspace.clamp((float(p[0]), float(p[1]))))
+                for p in dynamics.position(plan)
+            )
+            if len(plan)
+            else ()
+        )
         scale = workspace.scale
         return VehicleCommand(
             velocity_en=(vx / scale, vy / scale),

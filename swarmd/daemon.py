@@ -22,9 +22,9 @@ import numpy as np
 
 from protocol import codec, keys
 from protocol.models import AgentState, CkUpdate, ControlRequest, Event, LoopStats, OperatorCommand
+from swarmd.books import Outcome
 from swarmd.bus import Inbound, SwarmBus, open_session
 from swarmd.config import DaemonConfig
-from swarmd.books import Outcome
 from swarmd.core import (
     AgentCore,
     CkReceived,
@@ -38,8 +38,8 @@ from swarmd.core import (
     Tick,
     TickOutput,
 )
-from swarmd.recording import NullRecorder, Recorder
 from swarmd.notify import Notifier
+from swarmd.recording import NullRecorder, Recorder
 from swarmd.store import Store
 from swarmd.vehicle.base import Vehicle
 from swarmd.workspace import Workspace
@@ -65,9 +65,14 @@ class LoopTimer:
 
     def stats(self, rejected: int) -> LoopStats:
         jitter = float(np.percentile(self.lateness, 99)) * 1e3 if self.lateness else 0.0
-        return LoopStats(rate_hz=1.0 / self.period, ticks=self.ticks, overruns=self.overruns,
-                         jitter_ms_p99=max(0.0, jitter), last_tick_ms=self.last_work_s * 1e3,
-                         rejected=rejected)
+        return LoopStats(
+            rate_hz=1.0 / self.period,
+            ticks=self.ticks,
+            overruns=self.overruns,
+            jitter_ms_p99=max(0.0, jitter),
+            last_tick_ms=self.last_work_s * 1e3,
+            rejected=rejected,
+        )
 
 
 def build_vehicle(config: DaemonConfig, workspace: Workspace, frame: object) -> Vehicle:
@@ -83,10 +88,16 @@ def build_vehicle(config: DaemonConfig, workspace: Workspace, frame: object) -> 
     if start is None:
         # A deterministic start per agent id, so a fleet of sim daemons spreads out.
         rng = np.random.default_rng(sum(config.agent.encode()))
-        start = (float(rng.uniform(0.1, 0.9) * workspace.width),
-                 float(rng.uniform(0.1, 0.9) * workspace.height))
-    return SimVehicle(config.dynamics.build(workspace), workspace, workspace.to_units(start),
-                      config.vehicle.sim.heading)
+        start = (
+            float(rng.uniform(0.1, 0.9) * workspace.width),
+            float(rng.uniform(0.1, 0.9) * workspace.height),
+        )
+    return SimVehicle(
+        config.dynamics.build(workspace),
+        workspace,
+        workspace.to_units(start),
+        config.vehicle.sim.heading,
+    )
 
 
 def check_identity(config: DaemonConfig) -> None:
@@ -99,8 +110,7 @@ def check_identity(config: DaemonConfig) -> None:
         return
     from swarmd.security import check_certificate
 
-    check_certificate(tls.cert, tls.ca, key=tls.key, expect_name=config.agent,
-                      expect_kind="robot")
+    check_certificate(tls.cert, tls.ca, key=tls.key, expect_name=config.agent, expect_kind="robot")
 
 
 class Daemon:
@@ -115,15 +125,26 @@ class Daemon:
             log.warning("store: %d unreadable files quarantined", len(loaded.quarantined))
         roles = config.role_table()
         self.settings = CoreSettings(
-            swarm=config.swarm, agent=config.agent, role=roles[config.role],
-            dynamics=config.dynamics.build(self.workspace), workspace=self.workspace,
-            k=config.k, rate_hz=config.loop.rate_hz, ck_publish_hz=config.loop.ck_publish_hz,
-            peer_timeout=config.loop.peer_timeout_s, memory=config.memory_s,
-            controller=config.controller, use_liveliness=True,
+            swarm=config.swarm,
+            agent=config.agent,
+            role=roles[config.role],
+            dynamics=config.dynamics.build(self.workspace),
+            workspace=self.workspace,
+            k=config.k,
+            rate_hz=config.loop.rate_hz,
+            ck_publish_hz=config.loop.ck_publish_hz,
+            peer_timeout=config.loop.peer_timeout_s,
+            memory=config.memory_s,
+            controller=config.controller,
+            use_liveliness=True,
         )
         self.core = AgentCore(self.settings, loaded.events, loaded.commands)
-        log.info("store: restored %d events and %d commands from %s", len(loaded.events),
-                 len(loaded.commands), config.data_dir)
+        log.info(
+            "store: restored %d events and %d commands from %s",
+            len(loaded.events),
+            len(loaded.commands),
+            config.data_dir,
+        )
         self.vehicle = build_vehicle(config, self.workspace, self.frame)
         self.notifier = Notifier.from_env()
         self.timer = LoopTimer(1.0 / config.loop.rate_hz)
@@ -219,8 +240,15 @@ class Daemon:
             # Persist before the next tick acts on it; a failed write is logged and counted,
             # and the event is still obeyed (a DD must be avoided even on a full disk).
             self.store.save_event(message)
-            log.info("event %s %s: %s %s at (%.3f, %.3f) rev %d", message.id, outcome.value,
-                     message.kind, message.status, *message.position, message.revision)
+            log.info(
+                "event %s %s: %s %s at (%.3f, %.3f) rev %d",
+                message.id,
+                outcome.value,
+                message.kind,
+                message.status,
+                *message.position,
+                message.revision,
+            )
         elif previous is not None and outcome.value == "stale":
             self.core.reject("event:old_revision")
 
@@ -232,15 +260,21 @@ class Daemon:
         if not isinstance(message, OperatorCommand):
             return
         if message.operator != name:
-            self.reject("cmd:operator_mismatch",
-                        f"{inbound.key} carries operator {message.operator!r}")
+            self.reject(
+                "cmd:operator_mismatch", f"{inbound.key} carries operator {message.operator!r}"
+            )
             return
         outcome = self.feed(CommandReceived(message))
         assert isinstance(outcome, Outcome)
         if outcome.changed:
             self.store.save_command(message)
-            log.info("command %s from %s: %s (%d regions)", message.id, message.operator,
-                     message.action, len(message.regions))
+            log.info(
+                "command %s from %s: %s (%d regions)",
+                message.id,
+                message.operator,
+                message.action,
+                len(message.regions),
+            )
         elif outcome.value == "stale":
             self.core.reject("cmd:old_revision")
 
@@ -284,8 +318,9 @@ class Daemon:
                 break
             try:
                 for command in self.core.commands.latest():
-                    query.reply(keys.command_key(self.config.swarm, command.operator),
-                                codec.encode(command))
+                    query.reply(
+                        keys.command_key(self.config.swarm, command.operator), codec.encode(command)
+                    )
             except Exception as err:
                 log.debug("command query reply failed: %s", err)
             del query
@@ -318,8 +353,10 @@ class Daemon:
                     self.vehicle.stop(now)
                     answer = "ok: holding"
         try:
-            query.reply(keys.control_key(self.config.swarm, self.config.agent),  # type: ignore[attr-defined]
-                        answer.encode())
+            query.reply(
+                keys.control_key(self.config.swarm, self.config.agent),  # type: ignore[attr-defined]
+                answer.encode(),
+            )
         except Exception as err:
             log.debug("control reply failed: %s", err)
 
@@ -384,8 +421,12 @@ class Daemon:
             self.vehicle.start(time.monotonic())
             bus.ask_peers()
             self.notifier.ready(f"agent {self.config.agent} in swarm {self.config.swarm}")
-            log.info("swarmd %s/%s running at %.1f Hz", self.config.swarm, self.config.agent,
-                     self.config.loop.rate_hz)
+            log.info(
+                "swarmd %s/%s running at %.1f Hz",
+                self.config.swarm,
+                self.config.agent,
+                self.config.loop.rate_hz,
+            )
             self._loop(bus)
         finally:
             self.notifier.stopping()
@@ -399,8 +440,12 @@ class Daemon:
                 bus.undeclare()
             self.recorder.close()
             session.close()
-            log.info("swarmd %s stopped after %d ticks (%d overruns)", self.config.agent,
-                     self.timer.ticks, self.timer.overruns)
+            log.info(
+                "swarmd %s stopped after %d ticks (%d overruns)",
+                self.config.agent,
+                self.timer.ticks,
+                self.timer.overruns,
+            )
         return 0
 
     def _loop(self, bus: SwarmBus) -> None:

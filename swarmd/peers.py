@@ -55,7 +55,12 @@ class PeerTable:
         peer.alive = alive
 
     def accept_ck(
-        self, agent: str, seq: int, sent_time: float, weight: float, coefficients: FloatArray,
+        self,
+        agent: str,
+        seq: int,
+        sent_time: float,
+        weight: float,
+        coefficients: FloatArray,
         now: float,
     ) -> str | None:
         """Store a peer's c_k; return None if taken, else the reason it was not."""

@@ -23,7 +23,11 @@ that grows past ``max_bytes`` is closed and a new segment started; only the ``ke
 files of this agent are kept.
 
 The recorder runs on the daemon's loop thread and never stops the robot: any error while
-recording is logged once and recording stops.
+recording is logged once and recording stops. Rejections (not core inputs) are rate limited
+per reason, so a flood of bad messages does not become a flood of writes.
+
+Snapshots are pickles, loaded only through an allow-list of the project's classes and
+numpy's array rebuilders; still, replay only logs from robots you trust.
 """
 
 from __future__ import annotations

@@ -54,8 +54,9 @@ class Store:
                 os.fsync(f.fileno())
             probe.unlink()
         except OSError as err:
-            raise StoreError(f"data directory {self.root} is not usable: "
-                             f"{err.strerror or err}") from None
+            raise StoreError(
+                f"data directory {self.root} is not usable: {err.strerror or err}"
+            ) from None
         for folder in (self.events_dir, self.commands_dir):
             for stale in folder.glob("*.tmp"):
                 with contextlib.suppress(OSError):
@@ -73,8 +74,9 @@ class Store:
                 report.commands.append(message)
         return report
 
-    def _read(self, path: Path, kind: type[Event] | type[OperatorCommand],
-              report: LoadReport) -> Event | OperatorCommand | None:
+    def _read(
+        self, path: Path, kind: type[Event] | type[OperatorCommand], report: LoadReport
+    ) -> Event | OperatorCommand | None:
         try:
             return codec.decode(path.read_bytes(), kind)
         except (OSError, codec.DecodeError) as err:

@@ -22,7 +22,9 @@ class Workspace:
         for name in ("width", "height"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"workspace {name} must be a positive number of metres, got {value!r}")
+                raise ValueError(
+                    f"workspace {name} must be a positive number of metres, got {value!r}"
+                )
 
     @property
     def scale(self) -> float:

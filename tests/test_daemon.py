@@ -62,7 +62,7 @@ def connect_args(fleet: Fleet) -> list[str]:
 
 
 def test_ck_exchange_among_four(swarm: tuple[Fleet, Observer]) -> None:
-    fleet, observer = swarm
+    _, observer = swarm
     states = observer.fresh()
     for agent, state in states.items():
         assert sorted(state.peers) == sorted(a for a in AGENTS if a != agent)
@@ -108,8 +108,7 @@ def test_cli_mistakes_are_one_line(
     assert code == 2 and "no swarm 'nobody' reachable" in err
 
 
-def test_peers_and_watch(swarm: tuple[Fleet, Observer],
-                         capsys: pytest.CaptureFixture[str]) -> None:
+def test_peers_and_watch(swarm: tuple[Fleet, Observer], capsys: pytest.CaptureFixture[str]) -> None:
     fleet, _ = swarm
     code, out, err = run_swarmctl(["peers", *connect_args(fleet)], capsys)
     assert code == 0, err
@@ -199,7 +198,7 @@ def test_kill_and_restart(swarm: tuple[Fleet, Observer]) -> None:
 
 
 def test_hostile_bytes_on_every_key(swarm: tuple[Fleet, Observer]) -> None:
-    fleet, observer = swarm
+    _, observer = swarm
     base = {a: s for a, s in observer.fresh().items() if a in AGENTS}
     hostile = [
         b"",

@@ -319,7 +319,11 @@ def test_example_config_shape(path: Path) -> None:
     assert set(cfg["loop"]) == {"rate_hz", "ck_publish_hz", "peer_timeout_s"}
     assert cfg["dynamics"]["model"] == "unicycle"
     ws = set(cfg["workspace"])
-    assert ws in ({"width_m", "height_m"}, {"sw_lat", "sw_lon", "ne_lat", "ne_lon"})
+    assert ws in (
+        {"width_m", "height_m"},
+        {"width_m", "height_m", "origin_lat", "origin_lon"},
+        {"sw_lat", "sw_lon", "ne_lat", "ne_lon"},
+    )
     z = cfg["zenoh"]
     assert z["mode"] in ("peer", "client")
     # Peer loss must be noticed later than a link lease can flap.

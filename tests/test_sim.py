@@ -19,8 +19,15 @@ def small(name: str, **update: object) -> Scenario:
 
 
 def test_builtin_scenarios_load() -> None:
-    for name in ("paper-combined", "paper-hetero", "paper-tablet", "paper-ee-dd", "uniform",
-                 "bimodal", "ee-dd"):
+    for name in (
+        "paper-combined",
+        "paper-hetero",
+        "paper-tablet",
+        "paper-ee-dd",
+        "uniform",
+        "bimodal",
+        "ee-dd",
+    ):
         assert load_scenario(name).name == name
 
 
@@ -55,8 +62,13 @@ def test_agents_stay_inside_and_drop_out() -> None:
     assert max(n for t, n in peers.items() if t > 42.0 + 1.5 + 0.3) == 1
 
 
-def _share_near(record_rows: list[tuple[float, str, float, float]], agents: set[str],
-                center: tuple[float, float], radius: float, after: float) -> float:
+def _share_near(
+    record_rows: list[tuple[float, str, float, float]],
+    agents: set[str],
+    center: tuple[float, float],
+    radius: float,
+    after: float,
+) -> float:
     pts = np.array([(x, y) for t, a, x, y in record_rows if a in agents and t >= after])
     return float(np.mean(np.hypot(pts[:, 0] - center[0], pts[:, 1] - center[1]) < radius))
 

@@ -13,7 +13,7 @@ import json
 import math
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Annotated, Any
@@ -36,8 +36,9 @@ REPORT_TIMES = (10.0, 30.0, 60.0)
 # -- targets --------------------------------------------------------------------------------
 
 
-def _gaussian(x: FloatArray, y: FloatArray, centre: tuple[float, float],
-              sigma: float) -> FloatArray:
+def _gaussian(
+    x: FloatArray, y: FloatArray, centre: tuple[float, float], sigma: float
+) -> FloatArray:
     return np.asarray(
         np.exp(-((x - centre[0]) ** 2 + (y - centre[1]) ** 2) / (2.0 * sigma * sigma))
     )
@@ -80,8 +81,13 @@ def target_coefficients(name: str, basis: CosineBasis) -> tuple[FloatArray, str]
 # -- the swarm simulation -------------------------------------------------------------------
 
 
-def make_law(law: str, basis: CosineBasis, dynamics: Dynamics, dt: float,
-             options: dict[str, float] | None = None) -> Controller:
+def make_law(
+    law: str,
+    basis: CosineBasis,
+    dynamics: Dynamics,
+    dt: float,
+    options: dict[str, float] | None = None,
+) -> Controller:
     if law == "ergodic":
         return ErgodicController(basis, dynamics, dt, **(options or {}))
     if law == "smc":
@@ -138,8 +144,9 @@ def simulate(
         parts = [(stat.coefficients(), stat.weight) for stat in stats]
         swarm_ck, swarm_weight = combine(parts)
         for i, controller in enumerate(controllers):
-            out = controller.step(positions[i], parts[i][0], parts[i][1], swarm_ck, swarm_weight,
-                                  agents, phik)
+            out = controller.step(
+                positions[i], parts[i][0], parts[i][1], swarm_ck, swarm_weight, agents, phik
+            )
             ux, uy = float(out.control[0]), float(out.control[1])
             speed = math.hypot(ux, uy)
             speed_total += speed
@@ -165,8 +172,9 @@ def _coverage_job(job: tuple[str, str, int, int, float, dict[str, float] | None]
     return simulate(law, phik, agents, seed, duration, options=options)
 
 
-def geometric_ratio(ratios: Sequence[float], resamples: int = 4000,
-                    seed: int = 0) -> tuple[float, float, float]:
+def geometric_ratio(
+    ratios: Sequence[float], resamples: int = 4000, seed: int = 0
+) -> tuple[float, float, float]:
     """Geometric mean of per-seed ratios with a percentile-bootstrap 95% CI (over seeds)."""
     logs = np.log(np.asarray(ratios, dtype=np.float64))
     centre = float(np.exp(logs.mean()))
@@ -206,7 +214,10 @@ def run_coverage(
 ) -> dict[str, Any]:
     jobs = [
         (target, law, n, seed, duration, options if law == "ergodic" else None)
-        for target in targets for n in agent_counts for law in LAWS for seed in seeds
+        for target in targets
+        for n in agent_counts
+        for law in LAWS
+        for seed in seeds
     ]
     started = time.perf_counter()
     if processes > 1:
@@ -221,8 +232,13 @@ def run_coverage(
     rows = []
     for target in targets:
         for n in agent_counts:
-            row: dict[str, Any] = {"target": target, "agents": n, "median": {}, "reversals": {},
-                                   "mean_speed": {}}
+            row: dict[str, Any] = {
+                "target": target,
+                "agents": n,
+                "median": {},
+                "reversals": {},
+                "mean_speed": {},
+            }
             for law in LAWS:
                 runs = [by_key[(target, law, n, s)] for s in seeds]
                 row["median"][law] = {
@@ -236,8 +252,12 @@ def run_coverage(
                 for s in seeds
             ]
             centre, low, high = geometric_ratio(ratios)
-            row["ratio"] = {"time": final, "geomean": centre, "ci95": [low, high],
-                            "per_seed": ratios}
+            row["ratio"] = {
+                "time": final,
+                "geomean": centre,
+                "ci95": [low, high],
+                "per_seed": ratios,
+            }
             rows.append(row)
     _, source = target_coefficients(targets[0], CosineBasis(10))
     return {
@@ -254,21 +274,29 @@ def run_coverage(
 
 def _print_coverage(report: dict[str, Any]) -> None:
     times = report["times"]
-    typer.echo(f"swarm ergodic metric, median over seeds {report['seeds']} "
-               f"(targets from {report['targets_from']}, {report['elapsed_s']:.0f} s)")
+    typer.echo(
+        f"swarm ergodic metric, median over seeds {report['seeds']} "
+        f"(targets from {report['targets_from']}, {report['elapsed_s']:.0f} s)"
+    )
     for row in report["rows"]:
         typer.echo(f"\n{row['target']}  N={row['agents']}")
-        typer.echo("  law       " + "".join(f"{f'E({t:g}s)':>12}" for t in times)
-                   + f"{'reversals':>11}{'speed':>7}")
+        typer.echo(
+            "  law       "
+            + "".join(f"{f'E({t:g}s)':>12}" for t in times)
+            + f"{'reversals':>11}{'speed':>7}"
+        )
         for law in LAWS:
             values = "".join(f"{row['median'][law][str(t)]:>12.3e}" for t in times)
-            typer.echo(f"  {law:<8}{values}{row['reversals'][law]:>11.3f}"
-                       f"{row['mean_speed'][law]:>7.2f}")
+            typer.echo(
+                f"  {law:<8}{values}{row['reversals'][law]:>11.3f}{row['mean_speed'][law]:>7.2f}"
+            )
         ratio = row["ratio"]
         low, high = ratio["ci95"]
-        typer.echo(f"  ours/SMC at {ratio['time']:g} s: geometric mean {ratio['geomean']:.2f} "
-                   f"[95% CI {low:.2f}, {high:.2f}]  per seed "
-                   + " ".join(f"{r:.2f}" for r in ratio["per_seed"]))
+        typer.echo(
+            f"  ours/SMC at {ratio['time']:g} s: geometric mean {ratio['geomean']:.2f} "
+            f"[95% CI {low:.2f}, {high:.2f}]  per seed "
+            + " ".join(f"{r:.2f}" for r in ratio["per_seed"])
+        )
 
 
 @app.command()
@@ -303,8 +331,9 @@ def coverage(
 HistoryEntry = tuple[FloatArray, float, FloatArray, float, FloatArray]
 
 
-def _history_inputs(basis: CosineBasis, phik: FloatArray, seconds: float = 20.0,
-                    dt: float = 0.1) -> list[HistoryEntry]:
+def _history_inputs(
+    basis: CosineBasis, phik: FloatArray, seconds: float = 20.0, dt: float = 0.1
+) -> list[HistoryEntry]:
     """Realistic step inputs: c_k of a short 3-agent SMC run, one entry per tick."""
     model = SingleIntegrator()
     positions = initial_positions(7, 3, basis.lengths)
@@ -325,15 +354,32 @@ def _history_inputs(basis: CosineBasis, phik: FloatArray, seconds: float = 20.0,
     return history
 
 
-def _time_steps(step: Callable[[int], object], count: int, warmup: int = 200) -> FloatArray:
-    for i in range(warmup):
-        step(i)
+def _time_controller(
+    controller: Controller,
+    model: Dynamics,
+    history: Sequence[HistoryEntry],
+    phik: FloatArray,
+    count: int,
+    warmup: int = 200,
+    dt: float = 0.1,
+) -> FloatArray:
+    """Microseconds per `controller.step`, closed loop: the vehicle follows each control.
+
+    Only the call itself is timed; moving the vehicle is not part of the control step.
+    """
+    state = model.state_from((0.5, 0.5), (0.0, 0.0), 0.0)
     samples = np.empty(count)
     clock = time.perf_counter_ns
-    for i in range(count):
+    for i in range(warmup + count):
+        own, own_w, ck, w, _ = history[i % len(history)]
         start = clock()
-        step(warmup + i)
-        samples[i] = (clock() - start) / 1000.0
+        out = controller.step(state, own, own_w, ck, w, 3, phik)
+        elapsed = clock() - start
+        if i >= warmup:
+            samples[i - warmup] = elapsed / 1000.0
+        state = model.step(state, out.control, dt)
+        state[0] = min(max(float(state[0]), 0.0), 1.0)
+        state[1] = min(max(float(state[1]), 0.0), 1.0)
     return samples
 
 
@@ -343,46 +389,60 @@ def run_controller_timing(horizon: int = 15, steps: int = 2000) -> dict[str, Any
     history = _history_inputs(basis, phik)
     dt = 0.1
     models: list[Dynamics] = [SingleIntegrator(), DoubleIntegrator(), Unicycle()]
-    report: dict[str, Any] = {"k": basis.k, "horizon": horizon, "steps": steps, "models": {},
-                              "targets_from": source}
+    report: dict[str, Any] = {
+        "k": basis.k,
+        "horizon": horizon,
+        "steps": steps,
+        "models": {},
+        "targets_from": source,
+    }
     for model in models:
         entry: dict[str, Any] = {}
         for law in LAWS:
             options = {"horizon": float(horizon)} if law == "ergodic" else None
             controller = make_law(law, basis, model, dt, options)
-            state = model.state_from((0.5, 0.5), (0.0, 0.0), 0.0)
-
-            def one(i: int, controller: Controller = controller, model: Dynamics = model) -> None:
-                nonlocal state
-                own, own_w, ck, w, _ = history[i % len(history)]
-                out = controller.step(state, own, own_w, ck, w, 3, phik)
-                state = model.step(state, out.control, dt)
-                state[0] = min(max(float(state[0]), 0.0), 1.0)
-                state[1] = min(max(float(state[1]), 0.0), 1.0)
-
-            samples = _time_steps(one, steps)
-            entry[law] = {"median_us": float(np.median(samples)),
-                          "p99_us": float(np.percentile(samples, 99))}
+            samples = _time_controller(controller, model, history, phik, steps)
+            entry[law] = {
+                "median_us": float(np.median(samples)),
+                "p99_us": float(np.percentile(samples, 99)),
+            }
         report["models"][model.name] = entry
     report["phi_recompute_ms"] = _phi_recompute_ms(basis)
     return report
 
 
-def _phi_recompute_ms(basis: CosineBasis, repeats: int = 50) -> float | None:
-    """Median time to rebuild phi_k of a Target with EE + DD + existing terms after an event."""
+def _phi_recompute_ms(basis: CosineBasis, repeats: int = 200) -> dict[str, float] | None:
+    """Median ms to rebuild phi_k after a new event, from the terms an agent already holds.
+
+    `ee-dd` is the paper's EE + DD target; `ee-dd+existing` adds what a running swarm has by
+    then: an earlier EE and DD, an operator's region (two points and a triangle) and
+    plain coverage.
+    """
     try:
         from agents import targets
     except ImportError:
         return None
-    builder = getattr(targets, "ee_dd_target", None)
-    if builder is None:
-        return None
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter_ns()
-        builder().coefficients(basis)
-        samples.append((time.perf_counter_ns() - start) / 1e6)
-    return float(np.median(samples))
+    base = targets.ee_dd_target()
+    existing = (
+        targets.Attraction((0.2, 0.8)),
+        targets.Avoidance((0.85, 0.85)),
+        targets.Region(
+            points=((0.4, 0.4), (0.45, 0.5)),
+            polygons=(((0.1, 0.1), (0.3, 0.1), (0.2, 0.3)),),
+            seed=7,
+        ),
+        targets.Uniform(0.5),
+    )
+    cases = {"ee-dd": base, "ee-dd+existing": targets.Target(base.terms + existing)}
+    out: dict[str, float] = {}
+    for name, target in cases.items():
+        samples = []
+        for _ in range(repeats):
+            start = time.perf_counter_ns()
+            target.coefficients(basis)
+            samples.append((time.perf_counter_ns() - start) / 1e6)
+        out[name] = float(np.median(samples))
+    return out
 
 
 @app.command()
@@ -396,15 +456,22 @@ def controller(
     if json_output:
         typer.echo(json.dumps(report, indent=2))
         return
-    typer.echo(f"one control step, K={report['k']}, ergodic horizon {report['horizon']}, "
-               f"{report['steps']} steps after warm-up (microseconds)")
+    typer.echo(
+        f"one control step, K={report['k']}, ergodic horizon {report['horizon']}, "
+        f"{report['steps']} steps after warm-up (microseconds)"
+    )
     typer.echo(f"  {'model':<20}{'law':<9}{'median':>9}{'p99':>9}")
     for name, entry in report["models"].items():
         for law, t in entry.items():
             typer.echo(f"  {name:<20}{law:<9}{t['median_us']:>9.1f}{t['p99_us']:>9.1f}")
     phi = report["phi_recompute_ms"]
-    typer.echo("phi_k recompute for a new event: "
-               + (f"{phi:.2f} ms (median)" if phi is not None else "n/a (agents.targets missing)"))
+    if phi is None:
+        typer.echo("phi_k recompute for a new event: n/a (agents.targets missing)")
+    else:
+        typer.echo(
+            "phi_k recompute for a new event (median): "
+            + ", ".join(f"{name} {ms:.2f} ms" for name, ms in phi.items())
+        )
 
 
 if __name__ == "__main__":

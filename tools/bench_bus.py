@@ -93,9 +93,14 @@ class BenchFleet:
         for agent, port in self.ports.items():
             others = [p for a, p in self.ports.items() if a != agent]
             config = {
-                "swarm": SWARM, "agent": agent, "data_dir": str(self.data_dir(agent)),
-                "loop": {"rate_hz": self.rate_hz, "ck_publish_hz": self.ck_publish_hz,
-                         "state_publish_hz": self.state_publish_hz},
+                "swarm": SWARM,
+                "agent": agent,
+                "data_dir": str(self.data_dir(agent)),
+                "loop": {
+                    "rate_hz": self.rate_hz,
+                    "ck_publish_hz": self.ck_publish_hz,
+                    "state_publish_hz": self.state_publish_hz,
+                },
                 "zenoh": mesh_zenoh(port, others),
             }
             path = self.root / f"{agent}.toml"
@@ -121,8 +126,9 @@ class BenchFleet:
             if not daemon.running:
                 code = daemon.process.returncode if daemon.process is not None else None
                 tail = daemon.log_text()[-1500:]
-                raise UserError(f"daemon {daemon.agent} exited (code {code}); its log ends:\n"
-                                f"{tail}")
+                raise UserError(
+                    f"daemon {daemon.agent} exited (code {code}); its log ends:\n{tail}"
+                )
 
     def stop(self) -> None:
         # SIGTERM to all first so they shut down in parallel, then collect (SIGKILL after 5 s).
@@ -133,8 +139,12 @@ class BenchFleet:
             daemon.terminate()
 
 
-def wait_ready(fleet: BenchFleet, observer: SwarmObserver, timeout: float = READY_TIMEOUT_S,
-               sink: Callable[[list[Received]], None] | None = None) -> float:
+def wait_ready(
+    fleet: BenchFleet,
+    observer: SwarmObserver,
+    timeout: float = READY_TIMEOUT_S,
+    sink: Callable[[list[Received]], None] | None = None,
+) -> float:
     """Until every daemon publishes a state that counts all the others; returns seconds."""
     start = time.monotonic()
     want = fleet.count - 1
@@ -147,8 +157,10 @@ def wait_ready(fleet: BenchFleet, observer: SwarmObserver, timeout: float = READ
             return time.monotonic() - start
         if time.monotonic() - start > timeout:
             counts = {a: len(s.peers) for a, s in sorted(states.items())}
-            raise UserError(f"{fleet.count} daemons did not all count each other within "
-                            f"{timeout:.0f} s (peers counted: {counts})")
+            raise UserError(
+                f"{fleet.count} daemons did not all count each other within "
+                f"{timeout:.0f} s (peers counted: {counts})"
+            )
         fleet.check_running()
         time.sleep(0.05)
 
@@ -161,9 +173,13 @@ def summary(values: Sequence[float]) -> dict[str, float | int | None]:
     if not values:
         return {"count": 0, "p50": None, "p99": None, "max": None, "mean": None}
     arr = np.asarray(values, dtype=np.float64)
-    return {"count": len(values), "p50": round(float(np.percentile(arr, 50)), 3),
-            "p99": round(float(np.percentile(arr, 99)), 3),
-            "max": round(float(arr.max()), 3), "mean": round(float(arr.mean()), 3)}
+    return {
+        "count": len(values),
+        "p50": round(float(np.percentile(arr, 50)), 3),
+        "p99": round(float(np.percentile(arr, 99)), 3),
+        "max": round(float(arr.max()), 3),
+        "mean": round(float(arr.mean()), 3),
+    }
 
 
 @dataclass
@@ -199,8 +215,9 @@ class Traffic:
 # -- phase 1 and 2: events ------------------------------------------------------------------
 
 
-def run_events(root: Path, daemons: int, events: int, rate_hz: float,
-               rng: random.Random) -> dict[str, Any]:
+def run_events(
+    root: Path, daemons: int, events: int, rate_hz: float, rng: random.Random
+) -> dict[str, Any]:
     # The daemon's rate limiter compares tick start times with a 1 us tolerance, so at
     # state_publish_hz == rate_hz a tick that starts a little early after a late one skips
     # its state (measured: ~6.7 of 10 Hz). Twice the loop rate makes every tick publish.
@@ -235,16 +252,25 @@ def run_events(root: Path, daemons: int, events: int, rate_hz: float,
                 sink(observer.drain())  # the states from before the event
                 base = {a: observer.states[a] for a in agents}
                 event_id = f"bench-{int(rate_hz)}hz-{index}"
-                event = Event(id=event_id, kind=rng.choice(("ee", "dd")), status="active",
-                              position=(rng.uniform(0.1, 0.9), rng.uniform(0.1, 0.9)),
-                              origin="bench", time=time.time(), revision=0)
+                event = Event(
+                    id=event_id,
+                    kind=rng.choice(("ee", "dd")),
+                    status="active",
+                    position=(rng.uniform(0.1, 0.9), rng.uniform(0.1, 0.9)),
+                    origin="bench",
+                    time=time.time(),
+                    revision=0,
+                )
                 payload = codec.encode(event)
                 paths = {a: fleet.data_dir(a) / "events" / f"{event_id}.msg" for a in agents}
                 t_pub = time.time_ns()
                 observer.put(keys.event_key(SWARM, event_id), payload)
                 written, visible, phi = track_event(observer, paths, base, t_pub, sink)
-                tracked.append(Tracked(event_id, t_pub, {a: s.phi_revision for a, s in
-                                                         base.items()}, written, phi))
+                tracked.append(
+                    Tracked(
+                        event_id, t_pub, {a: s.phi_revision for a, s in base.items()}, written, phi
+                    )
+                )
                 missing += 3 * len(agents) - len(written) - len(visible) - len(phi)
                 write_each.extend(written.values())
                 visible_each.extend(visible.values())
@@ -265,22 +291,33 @@ def run_events(root: Path, daemons: int, events: int, rate_hz: float,
     ticks = sum(last[a].loop.ticks - first[a].loop.ticks for a in last)
     overruns = sum(last[a].loop.overruns - first[a].loop.overruns for a in last)
     return {
-        "daemons": daemons, "rate_hz": rate_hz, "state_publish_hz": state_hz,
+        "daemons": daemons,
+        "rate_hz": rate_hz,
+        "state_publish_hz": state_hz,
         "state_hz_measured_min": round(min(state_rates), 2),
-        "tick_period_ms": round(1e3 * period, 3), "events": events, "ready_s": round(ready_s, 2),
+        "tick_period_ms": round(1e3 * period, 3),
+        "events": events,
+        "ready_s": round(ready_s, 2),
         "missing": missing,
-        "all_daemons_ms": {"store_write": summary(write_all),
-                           "store_on_disk": summary(visible_all),
-                           "phi_state": summary(phi_all)},
+        "all_daemons_ms": {
+            "store_write": summary(write_all),
+            "store_on_disk": summary(visible_all),
+            "phi_state": summary(phi_all),
+        },
         # Per event, in publish order (events reaching every daemon only).
-        "all_daemons_samples_ms": {"store_write": [round(v, 2) for v in write_all],
-                                   "store_on_disk": [round(v, 2) for v in visible_all],
-                                   "phi_state": [round(v, 2) for v in phi_all]},
-        "per_daemon_ms": {"store_write": summary(write_each),
-                          "store_on_disk": summary(visible_each),
-                          "phi_state": summary(phi_each)},
-        "tick_work_ms_p50": round(float(np.median([s.loop.last_tick_ms for s in last.values()])),
-                                  3),
+        "all_daemons_samples_ms": {
+            "store_write": [round(v, 2) for v in write_all],
+            "store_on_disk": [round(v, 2) for v in visible_all],
+            "phi_state": [round(v, 2) for v in phi_all],
+        },
+        "per_daemon_ms": {
+            "store_write": summary(write_each),
+            "store_on_disk": summary(visible_each),
+            "phi_state": summary(phi_each),
+        },
+        "tick_work_ms_p50": round(
+            float(np.median([s.loop.last_tick_ms for s in last.values()])), 3
+        ),
         "overrun_pct": round(100.0 * overruns / ticks, 3) if ticks else None,
         "ck_latency_ms": summary(ck.samples_ms),
         "host": host_summary(cpu),
@@ -299,8 +336,10 @@ class Tracked:
     phi: dict[str, float]
 
 
-_LOG_LINE = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3}) INFO swarmd: "
-                       r"(?:event (\S+) (?:new|updated):|phi revision (\d+)$)")
+_LOG_LINE = re.compile(
+    r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3}) INFO swarmd: "
+    r"(?:event (\S+) (?:new|updated):|phi revision (\d+)$)"
+)
 
 
 def _log_times(text: str) -> tuple[dict[str, float], dict[int, float]]:
@@ -326,8 +365,12 @@ def breakdown(fleet: BenchFleet, tracked: list[Tracked]) -> dict[str, Any] | Non
     """Where an event's time goes in each daemon, from the daemons' own log lines (1 ms
     resolution): waiting for the tick + wire (to the store write), persisting (fsync, rename,
     fsync of the folder), recomposing phi + the control step, and publishing the state."""
-    stages: dict[str, list[float]] = {"tick_wait_and_wire": [], "persist": [],
-                                      "recompose_and_control": [], "state_publish": []}
+    stages: dict[str, list[float]] = {
+        "tick_wait_and_wire": [],
+        "persist": [],
+        "recompose_and_control": [],
+        "state_publish": [],
+    }
     for agent, daemon in fleet.daemons.items():
         events, revisions = _log_times(daemon.log_text())
         for item in tracked:
@@ -348,15 +391,23 @@ def breakdown(fleet: BenchFleet, tracked: list[Tracked]) -> dict[str, Any] | Non
 
 def host_summary(cpu: dict[str, Any]) -> dict[str, float]:
     """What the machine did over a phase, in % of one core (see tools.observe.CpuMeter)."""
-    return {"fleet_cpu_pct": round(cpu["fleet"], 1), "bench_cpu_pct": round(cpu["bench"], 1),
-            "other_cpu_pct": round(cpu["other"], 1), "host_cpu_pct": round(cpu["host"], 1),
-            "loadavg_1m_start": round(cpu["loadavg_1m_start"], 2),
-            "loadavg_1m_end": round(cpu["loadavg_1m_end"], 2)}
+    return {
+        "fleet_cpu_pct": round(cpu["fleet"], 1),
+        "bench_cpu_pct": round(cpu["bench"], 1),
+        "other_cpu_pct": round(cpu["other"], 1),
+        "host_cpu_pct": round(cpu["host"], 1),
+        "loadavg_1m_start": round(cpu["loadavg_1m_start"], 2),
+        "loadavg_1m_end": round(cpu["loadavg_1m_end"], 2),
+    }
 
 
-def track_event(observer: SwarmObserver, paths: dict[str, Path], base: dict[str, AgentState],
-                t_pub: int, sink: Callable[[list[Received]], None],
-                ) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
+def track_event(
+    observer: SwarmObserver,
+    paths: dict[str, Path],
+    base: dict[str, AgentState],
+    t_pub: int,
+    sink: Callable[[list[Received]], None],
+) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
     """Per daemon, ms from `t_pub` until: the event file's mtime, the first poll that sees the
     file, the first state showing the new phi. Daemons missing after the timeout are absent."""
     written: dict[str, float] = {}
@@ -381,8 +432,11 @@ def track_event(observer: SwarmObserver, paths: dict[str, Path], base: dict[str,
                 continue
             state = observer.decode_state(item)
             before = base[item.agent]
-            if (state is not None and state.phi_revision > before.phi_revision
-                    and state.events_known > before.events_known):
+            if (
+                state is not None
+                and state.phi_revision > before.phi_revision
+                and state.events_known > before.events_known
+            ):
                 phi[item.agent] = (item.wall_ns - t_pub) / 1e6
         time.sleep(POLL_S)
     return written, visible, phi
@@ -434,9 +488,11 @@ def run_load(root: Path, daemons: int, seconds: float) -> dict[str, Any]:
             "cpu_pct": round(cpu["per_pid"][pid], 2),
             "rss_mb": round(memory[agent].get("VmRSS", 0) / 2**20, 1),
             "peak_rss_mb": round(memory[agent].get("VmHWM", 0) / 2**20, 1),
-            "ticks": ticks, "overruns": overruns,
+            "ticks": ticks,
+            "overruns": overruns,
             "overrun_pct": round(100.0 * overruns / ticks, 3) if ticks else None,
-            "ticks_since_start": final.ticks, "overruns_since_start": final.overruns,
+            "ticks_since_start": final.ticks,
+            "overruns_since_start": final.overruns,
             "jitter_ms_p99": round(final.jitter_ms_p99, 3),
             "tick_work_ms": round(final.last_tick_ms, 3),
         }
@@ -447,8 +503,9 @@ def run_load(root: Path, daemons: int, seconds: float) -> dict[str, Any]:
             entry[f"{kind}_payload_bytes"] = round(size / count, 1) if count else None
             entry[f"{kind}_bytes_per_s"] = round(size / elapsed, 1)
         ck_size = entry["ck_payload_bytes"]
-        entry["ck_bytes_per_s_nominal"] = (round(ck_size * CK_PUBLISH_HZ, 1)
-                                           if ck_size is not None else None)
+        entry["ck_bytes_per_s_nominal"] = (
+            round(ck_size * CK_PUBLISH_HZ, 1) if ck_size is not None else None
+        )
         # In a peer mesh each sample goes once to every peer that subscribes (and here).
         entry["ck_bytes_per_s_to_peers"] = round(entry["ck_bytes_per_s"] * (daemons - 1), 1)
         if tcp0 is not None and tcp1 is not None:
@@ -458,19 +515,39 @@ def run_load(root: Path, daemons: int, seconds: float) -> dict[str, Any]:
     def column(name: str) -> list[float]:
         return [float(e[name]) for e in per_agent.values() if e.get(name) is not None]
 
-    totals = {name: {"mean": round(float(np.mean(column(name))), 3),
-                     "max": round(float(np.max(column(name))), 3)}
-              for name in ("cpu_pct", "rss_mb", "peak_rss_mb", "overrun_pct", "ck_bytes_per_s",
-                           "ck_payload_bytes", "ck_hz", "ck_bytes_per_s_nominal",
-                           "state_bytes_per_s",
-                           "state_payload_bytes", "state_hz", "tcp_sent_bytes_per_s")
-              if column(name)}
+    totals = {
+        name: {
+            "mean": round(float(np.mean(column(name))), 3),
+            "max": round(float(np.max(column(name))), 3),
+        }
+        for name in (
+            "cpu_pct",
+            "rss_mb",
+            "peak_rss_mb",
+            "overrun_pct",
+            "ck_bytes_per_s",
+            "ck_payload_bytes",
+            "ck_hz",
+            "ck_bytes_per_s_nominal",
+            "state_bytes_per_s",
+            "state_payload_bytes",
+            "state_hz",
+            "tcp_sent_bytes_per_s",
+        )
+        if column(name)
+    }
     return {
-        "daemons": daemons, "rate_hz": 10.0, "ck_publish_hz": CK_PUBLISH_HZ,
-        "state_publish_hz": 10.0, "seconds": round(elapsed, 2), "ready_s": round(ready_s, 2),
-        "cpus": os.cpu_count(), "host": host_summary(cpu),
+        "daemons": daemons,
+        "rate_hz": 10.0,
+        "ck_publish_hz": CK_PUBLISH_HZ,
+        "state_publish_hz": 10.0,
+        "seconds": round(elapsed, 2),
+        "ready_s": round(ready_s, 2),
+        "cpus": os.cpu_count(),
+        "host": host_summary(cpu),
         "ck_latency_ms": summary(ck.samples_ms),
-        "per_agent_summary": totals, "per_agent": per_agent,
+        "per_agent_summary": totals,
+        "per_agent": per_agent,
         "ticks": sum(int(e["ticks"]) for e in per_agent.values()),
         "overruns": sum(int(e["overruns"]) for e in per_agent.values()),
     }
@@ -479,11 +556,18 @@ def run_load(root: Path, daemons: int, seconds: float) -> dict[str, Any]:
 # -- the report -----------------------------------------------------------------------------
 
 
-def target(name: str, value: float | None, limit: float, unit: str, op: str = "<",
-           note: str = "") -> dict[str, Any]:
+def target(
+    name: str, value: float | None, limit: float, unit: str, op: str = "<", note: str = ""
+) -> dict[str, Any]:
     passed = value is not None and (value < limit if op == "<" else value <= limit)
-    out: dict[str, Any] = {"name": name, "value": value, "limit": limit, "op": op, "unit": unit,
-                           "pass": passed}
+    out: dict[str, Any] = {
+        "name": name,
+        "value": value,
+        "limit": limit,
+        "op": op,
+        "unit": unit,
+        "pass": passed,
+    }
     if note:
         out["note"] = note
     return out
@@ -494,25 +578,56 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
     for phase in report["event_propagation"]:
         rate = phase["rate_hz"]
         tick = f"loop period {phase['tick_period_ms']:g} ms (events are taken between ticks)"
-        out.append(target(f"event to every daemon's store, p99 @ {rate:g} Hz",
-                          phase["all_daemons_ms"]["store_write"]["p99"], TARGET_EVENT_P99_MS,
-                          "ms", note=tick))
-        out.append(target(f"event to every daemon's phi (state), p99 @ {rate:g} Hz",
-                          phase["all_daemons_ms"]["phi_state"]["p99"], TARGET_EVENT_P99_MS,
-                          "ms", note=tick))
+        out.append(
+            target(
+                f"event to every daemon's store, p99 @ {rate:g} Hz",
+                phase["all_daemons_ms"]["store_write"]["p99"],
+                TARGET_EVENT_P99_MS,
+                "ms",
+                note=tick,
+            )
+        )
+        out.append(
+            target(
+                f"event to every daemon's phi (state), p99 @ {rate:g} Hz",
+                phase["all_daemons_ms"]["phi_state"]["p99"],
+                TARGET_EVENT_P99_MS,
+                "ms",
+                note=tick,
+            )
+        )
     load = report["load"]
     if load is not None:
         totals = load["per_agent_summary"]
-        out.append(target(f"overrun ticks per daemon, worst of {load['daemons']} @ 10 Hz",
-                          totals["overrun_pct"]["max"], TARGET_OVERRUN_PCT, "%"))
-        out.append(target(f"RSS per daemon, worst of {load['daemons']}",
-                          totals["rss_mb"]["max"], TARGET_RSS_MB, "MB"))
+        out.append(
+            target(
+                f"overrun ticks per daemon, worst of {load['daemons']} @ 10 Hz",
+                totals["overrun_pct"]["max"],
+                TARGET_OVERRUN_PCT,
+                "%",
+            )
+        )
+        out.append(
+            target(
+                f"RSS per daemon, worst of {load['daemons']}",
+                totals["rss_mb"]["max"],
+                TARGET_RSS_MB,
+                "MB",
+            )
+        )
         # The worse of what arrived and payload x the configured rate (the daemons were
         # measured to publish c_k a little below the configured rate).
         ck_rate = max(totals["ck_bytes_per_s"]["max"], totals["ck_bytes_per_s_nominal"]["max"])
-        out.append(target(f"c_k payload per agent @ {CK_PUBLISH_HZ:g} Hz, worst",
-                          ck_rate, TARGET_CK_BYTES_PER_S, "B/s", "<=",
-                          note="max of measured and payload x configured rate"))
+        out.append(
+            target(
+                f"c_k payload per agent @ {CK_PUBLISH_HZ:g} Hz, worst",
+                ck_rate,
+                TARGET_CK_BYTES_PER_S,
+                "B/s",
+                "<=",
+                note="max of measured and payload x configured rate",
+            )
+        )
     return out
 
 
@@ -525,58 +640,82 @@ def _fmt(value: Any, digits: int = 1) -> str:
 
 
 def render(report: dict[str, Any]) -> str:
-    lines = [f"swarmctl bench bus: {report['machine']['cpus']} CPUs, zenoh "
-             f"{report['machine']['zenoh']}, {report['total_s']:.0f} s"]
+    lines = [
+        f"swarmctl bench bus: {report['machine']['cpus']} CPUs, zenoh "
+        f"{report['machine']['zenoh']}, {report['total_s']:.0f} s"
+    ]
     for phase in report["event_propagation"]:
         lines.append("")
-        lines.append(f"event propagation: {phase['daemons']} daemons @ {phase['rate_hz']:g} Hz "
-                     f"(state_publish_hz {phase['state_publish_hz']:g}: every tick, measured "
-                     f">= {phase['state_hz_measured_min']:g} Hz), {phase['events']} events, "
-                     f"ms from publish (missing: {phase['missing']})")
-        lines.append(f"  {'':<34}{'p50':>8}{'p99':>8}{'max':>8}   {'per daemon p50':>14}"
-                     f"{'p99':>8}")
-        names = {"store_write": "(a) written to the store (mtime)",
-                 "store_on_disk": "(a) on disk (fsync+rename, poll)",
-                 "phi_state": "(b) phi updated (first state)"}
+        lines.append(
+            f"event propagation: {phase['daemons']} daemons @ {phase['rate_hz']:g} Hz "
+            f"(state_publish_hz {phase['state_publish_hz']:g}: every tick, measured "
+            f">= {phase['state_hz_measured_min']:g} Hz), {phase['events']} events, "
+            f"ms from publish (missing: {phase['missing']})"
+        )
+        lines.append(f"  {'':<34}{'p50':>8}{'p99':>8}{'max':>8}   {'per daemon p50':>14}{'p99':>8}")
+        names = {
+            "store_write": "(a) written to the store (mtime)",
+            "store_on_disk": "(a) on disk (fsync+rename, poll)",
+            "phi_state": "(b) phi updated (first state)",
+        }
         for key, label in names.items():
             every, each = phase["all_daemons_ms"][key], phase["per_daemon_ms"][key]
-            lines.append(f"  {label:<34}{_fmt(every['p50']):>8}{_fmt(every['p99']):>8}"
-                         f"{_fmt(every['max']):>8}   {_fmt(each['p50']):>14}"
-                         f"{_fmt(each['p99']):>8}")
-        lines.append(f"  tick period {phase['tick_period_ms']:g} ms, tick work p50 "
-                     f"{_fmt(phase['tick_work_ms_p50'], 2)} ms, overruns "
-                     f"{_fmt(phase['overrun_pct'], 2)} %; c_k latency p50 "
-                     f"{_fmt(phase['ck_latency_ms']['p50'], 2)} / p99 "
-                     f"{_fmt(phase['ck_latency_ms']['p99'], 2)} ms")
+            lines.append(
+                f"  {label:<34}{_fmt(every['p50']):>8}{_fmt(every['p99']):>8}"
+                f"{_fmt(every['max']):>8}   {_fmt(each['p50']):>14}"
+                f"{_fmt(each['p99']):>8}"
+            )
+        lines.append(
+            f"  tick period {phase['tick_period_ms']:g} ms, tick work p50 "
+            f"{_fmt(phase['tick_work_ms_p50'], 2)} ms, overruns "
+            f"{_fmt(phase['overrun_pct'], 2)} %; c_k latency p50 "
+            f"{_fmt(phase['ck_latency_ms']['p50'], 2)} / p99 "
+            f"{_fmt(phase['ck_latency_ms']['p99'], 2)} ms"
+        )
         parts = phase["breakdown_ms"]
         if parts is not None:
-            names = {"tick_wait_and_wire": "tick wait + wire", "persist": "persist (fsync x2)",
-                     "recompose_and_control": "recompose phi + control",
-                     "state_publish": "state out"}
-            lines.append("  per daemon, from its log (p50/p99 ms): " + ", ".join(
-                f"{label} {_fmt(parts[key]['p50'])}/{_fmt(parts[key]['p99'])}"
-                for key, label in names.items()))
+            names = {
+                "tick_wait_and_wire": "tick wait + wire",
+                "persist": "persist (fsync x2)",
+                "recompose_and_control": "recompose phi + control",
+                "state_publish": "state out",
+            }
+            lines.append(
+                "  per daemon, from its log (p50/p99 ms): "
+                + ", ".join(
+                    f"{label} {_fmt(parts[key]['p50'])}/{_fmt(parts[key]['p99'])}"
+                    for key, label in names.items()
+                )
+            )
         host = phase["host"]
-        lines.append(f"  CPU (% of one core): fleet {host['fleet_cpu_pct']:.0f}, this process "
-                     f"{host['bench_cpu_pct']:.0f}, other processes {host['other_cpu_pct']:.0f}"
-                     f" (load avg {host['loadavg_1m_start']:.1f} at start)")
+        lines.append(
+            f"  CPU (% of one core): fleet {host['fleet_cpu_pct']:.0f}, this process "
+            f"{host['bench_cpu_pct']:.0f}, other processes {host['other_cpu_pct']:.0f}"
+            f" (load avg {host['loadavg_1m_start']:.1f} at start)"
+        )
     load = report["load"]
     if load is not None:
         lines.append("")
-        lines.append(f"load: {load['daemons']} daemons @ 10 Hz (c_k {CK_PUBLISH_HZ:g} Hz, state "
-                     f"10 Hz) for {load['seconds']:.0f} s on {load['cpus']} CPUs; fleet CPU "
-                     f"{load['host']['fleet_cpu_pct']:.0f} % of one core, this process "
-                     f"{load['host']['bench_cpu_pct']:.1f} %, other processes "
-                     f"{load['host']['other_cpu_pct']:.0f} % (load avg "
-                     f"{load['host']['loadavg_1m_start']:.1f} at start)")
+        lines.append(
+            f"load: {load['daemons']} daemons @ 10 Hz (c_k {CK_PUBLISH_HZ:g} Hz, state "
+            f"10 Hz) for {load['seconds']:.0f} s on {load['cpus']} CPUs; fleet CPU "
+            f"{load['host']['fleet_cpu_pct']:.0f} % of one core, this process "
+            f"{load['host']['bench_cpu_pct']:.1f} %, other processes "
+            f"{load['host']['other_cpu_pct']:.0f} % (load avg "
+            f"{load['host']['loadavg_1m_start']:.1f} at start)"
+        )
         lat = load["ck_latency_ms"]
-        lines.append(f"  c_k one-way latency (arrival - CkUpdate.time, {lat['count']} samples): "
-                     f"p50 {_fmt(lat['p50'], 2)} ms, p99 {_fmt(lat['p99'], 2)} ms, max "
-                     f"{_fmt(lat['max'], 2)} ms")
+        lines.append(
+            f"  c_k one-way latency (arrival - CkUpdate.time, {lat['count']} samples): "
+            f"p50 {_fmt(lat['p50'], 2)} ms, p99 {_fmt(lat['p99'], 2)} ms, max "
+            f"{_fmt(lat['max'], 2)} ms"
+        )
         has_tcp = any("tcp_sent_bytes_per_s" in e for e in load["per_agent"].values())
-        lines.append(f"  {'agent':<6}{'cpu%':>6}{'rss MB':>8}{'ticks':>7}{'overr':>6}"
-                     f"{'overr%':>7}{'ck B':>6}{'ck Hz':>6}{'ck B/s':>8}{'st B':>6}{'st Hz':>6}"
-                     f"{'st B/s':>8}" + (f"{'tcp B/s':>9}" if has_tcp else ""))
+        lines.append(
+            f"  {'agent':<6}{'cpu%':>6}{'rss MB':>8}{'ticks':>7}{'overr':>6}"
+            f"{'overr%':>7}{'ck B':>6}{'ck Hz':>6}{'ck B/s':>8}{'st B':>6}{'st Hz':>6}"
+            f"{'st B/s':>8}" + (f"{'tcp B/s':>9}" if has_tcp else "")
+        )
         for agent, e in load["per_agent"].items():
             lines.append(
                 f"  {agent:<6}{_fmt(e['cpu_pct']):>6}{_fmt(e['rss_mb']):>8}{e['ticks']:>7}"
@@ -590,51 +729,69 @@ def render(report: dict[str, Any]) -> str:
     lines.append("targets")
     for t in report["targets"]:
         verdict = "PASS" if t["pass"] else "FAIL"
-        lines.append(f"  {verdict}  {t['name']}: {_fmt(t['value'], 1)} {t['unit']} "
-                     f"({t['op']} {t['limit']:g})")
+        lines.append(
+            f"  {verdict}  {t['name']}: {_fmt(t['value'], 1)} {t['unit']} "
+            f"({t['op']} {t['limit']:g})"
+        )
     for note in report["notes"]:
         lines.append(f"note: {note}")
     return "\n".join(lines)
 
 
 def _notes(report: dict[str, Any]) -> list[str]:
-    notes = ["a daemon wakes for an event or command the moment Zenoh delivers it (it does "
-             "not wait for its next tick): it persists it, recomposes phi and publishes its "
-             "state at once. What is left is the wire, the GIL and two fsyncs per event; the "
-             "per-daemon breakdown comes from the daemons' log lines (1 ms resolution).",
-             "c_k latency counts from the sender's tick start (CkUpdate.time), so it includes "
-             "the sender's control step as well as the wire."]
-    slow = [p for p in report["event_propagation"]
-            if p["all_daemons_ms"]["phi_state"]["p99"] is not None
-            and p["all_daemons_ms"]["phi_state"]["p99"] >= TARGET_EVENT_P99_MS]
-    fast = [p for p in report["event_propagation"]
-            if p["all_daemons_ms"]["phi_state"]["p99"] is not None
-            and p["all_daemons_ms"]["phi_state"]["p99"] < TARGET_EVENT_P99_MS]
+    notes = [
+        "a daemon wakes for an event or command the moment Zenoh delivers it (it does "
+        "not wait for its next tick): it persists it, recomposes phi and publishes its "
+        "state at once. What is left is the wire, the GIL and two fsyncs per event; the "
+        "per-daemon breakdown comes from the daemons' log lines (1 ms resolution).",
+        "c_k latency counts from the sender's tick start (CkUpdate.time), so it includes "
+        "the sender's control step as well as the wire.",
+    ]
+    slow = [
+        p
+        for p in report["event_propagation"]
+        if p["all_daemons_ms"]["phi_state"]["p99"] is not None
+        and p["all_daemons_ms"]["phi_state"]["p99"] >= TARGET_EVENT_P99_MS
+    ]
+    fast = [
+        p
+        for p in report["event_propagation"]
+        if p["all_daemons_ms"]["phi_state"]["p99"] is not None
+        and p["all_daemons_ms"]["phi_state"]["p99"] < TARGET_EVENT_P99_MS
+    ]
     phases = [*report["event_propagation"], *([report["load"]] if report["load"] else [])]
     busy = [p for p in phases if p["host"]["other_cpu_pct"] > 20.0]
     if busy:
         worst = max(p["host"]["other_cpu_pct"] for p in busy)
-        notes.append(f"other processes on this machine used up to {worst:.0f} % of one core "
-                     "during the run: latencies and overruns are inflated by them.")
+        notes.append(
+            f"other processes on this machine used up to {worst:.0f} % of one core "
+            "during the run: latencies and overruns are inflated by them."
+        )
     for phase in report["event_propagation"]:
         if (phase["overrun_pct"] or 0.0) > TARGET_OVERRUN_PCT:
-            notes.append(f"at {phase['rate_hz']:g} Hz the {phase['daemons']} daemons overran "
-                         f"{phase['overrun_pct']:.1f} % of their ticks: this machine's "
-                         f"{report['machine']['cpus']} CPUs are saturated, so that phase "
-                         "measures CPU contention, not the bus.")
+            notes.append(
+                f"at {phase['rate_hz']:g} Hz the {phase['daemons']} daemons overran "
+                f"{phase['overrun_pct']:.1f} % of their ticks: this machine's "
+                f"{report['machine']['cpus']} CPUs are saturated, so that phase "
+                "measures CPU contention, not the bus."
+            )
     estimate = report.get("estimated_rate_for_target_hz")
     if estimate is not None and slow:
-        notes.append(f"estimate: beyond the tick wait, (b) costs p99 {estimate['fixed_ms_p99']:g} "
-                     f"ms at {estimate['from_rate_hz']:g} Hz (persist + recompose/control + "
-                     f"state out: the stages' p99s summed, a conservative bound measured "
-                     f"under this run's host load), so with a CPU per daemon a loop of >= "
-                     f"{estimate['rate_hz']:g} Hz would bring (b) p99 under "
-                     f"{TARGET_EVENT_P99_MS:g} ms.")
+        notes.append(
+            f"estimate: beyond the tick wait, (b) costs p99 {estimate['fixed_ms_p99']:g} "
+            f"ms at {estimate['from_rate_hz']:g} Hz (persist + recompose/control + "
+            f"state out: the stages' p99s summed, a conservative bound measured "
+            f"under this run's host load), so with a CPU per daemon a loop of >= "
+            f"{estimate['rate_hz']:g} Hz would bring (b) p99 under "
+            f"{TARGET_EVENT_P99_MS:g} ms."
+        )
     if slow and fast:
         slow_rates = ", ".join(f"{p['rate_hz']:g}" for p in slow)
         fast_rates = ", ".join(f"{p['rate_hz']:g}" for p in fast)
-        notes.append(f"the {TARGET_EVENT_P99_MS:g} ms p99 is out of reach at {slow_rates} Hz "
-                     f"by the tick alone; at {fast_rates} Hz it is met.")
+        notes.append(
+            f"the {TARGET_EVENT_P99_MS:g} ms p99 is out of reach at {slow_rates} Hz "
+            f"by the tick alone; at {fast_rates} Hz it is met."
+        )
     return notes
 
 
@@ -647,13 +804,22 @@ def estimate_rate(phases: list[dict[str, Any]]) -> dict[str, float] | None:
     fixed = sum(parts[k]["p99"] for k in ("persist", "recompose_and_control", "state_publish"))
     if fixed >= TARGET_EVENT_P99_MS:
         return None
-    return {"from_rate_hz": phases[0]["rate_hz"], "fixed_ms_p99": round(fixed, 1),
-            "rate_hz": math.ceil(1e3 / (TARGET_EVENT_P99_MS - fixed))}
+    return {
+        "from_rate_hz": phases[0]["rate_hz"],
+        "fixed_ms_p99": round(fixed, 1),
+        "rate_hz": math.ceil(1e3 / (TARGET_EVENT_P99_MS - fixed)),
+    }
 
 
-def run_bench(daemons: int, events: int, seconds: float, load_daemons: int,
-              fast_rates_hz: Sequence[float], seed: int = 1,
-              progress: bool = True) -> dict[str, Any]:
+def run_bench(
+    daemons: int,
+    events: int,
+    seconds: float,
+    load_daemons: int,
+    fast_rates_hz: Sequence[float],
+    seed: int = 1,
+    progress: bool = True,
+) -> dict[str, Any]:
     rng = random.Random(seed)
     started = time.monotonic()
 
@@ -664,12 +830,21 @@ def run_bench(daemons: int, events: int, seconds: float, load_daemons: int,
     root = Path(tempfile.mkdtemp(prefix="swarmd-bench-bus-"))
     report: dict[str, Any] = {
         "bench": "bus",
-        "machine": {"cpus": os.cpu_count(), "kernel": platform.release(),
-                    "python": platform.python_version(),
-                    "zenoh": importlib.metadata.version("eclipse-zenoh")},
-        "settings": {"daemons": daemons, "events": events, "seconds": seconds,
-                     "load_daemons": load_daemons, "fast_rates_hz": list(fast_rates_hz),
-                     "ck_publish_hz": CK_PUBLISH_HZ, "seed": seed},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "kernel": platform.release(),
+            "python": platform.python_version(),
+            "zenoh": importlib.metadata.version("eclipse-zenoh"),
+        },
+        "settings": {
+            "daemons": daemons,
+            "events": events,
+            "seconds": seconds,
+            "load_daemons": load_daemons,
+            "fast_rates_hz": list(fast_rates_hz),
+            "ck_publish_hz": CK_PUBLISH_HZ,
+            "seed": seed,
+        },
         "event_propagation": [],
         "load": None,
     }
@@ -678,7 +853,8 @@ def run_bench(daemons: int, events: int, seconds: float, load_daemons: int,
         for rate in rates:
             say(f"events: {daemons} daemons @ {rate:g} Hz, {events} events")
             report["event_propagation"].append(
-                run_events(root / f"events-{rate:g}hz", daemons, events, rate, rng))
+                run_events(root / f"events-{rate:g}hz", daemons, events, rate, rng)
+            )
         if seconds > 0 and load_daemons > 0:
             say(f"load: {load_daemons} daemons @ 10 Hz for {seconds:g} s")
             report["load"] = run_load(root / "load", load_daemons, seconds)
@@ -707,10 +883,15 @@ def bus(
     daemons: Annotated[int, typer.Option(help="Daemons for the event phases.")] = 8,
     events: Annotated[int, typer.Option(help="Events per event phase.")] = 100,
     seconds: Annotated[float, typer.Option(help="Length of the load window, s (0 skips).")] = 25.0,
-    load_daemons: Annotated[int | None, typer.Option(
-        help="Daemons for the load phase (default: twice --daemons).")] = None,
-    fast_rate_hz: Annotated[list[float] | None, typer.Option(
-        help="Loop rate of a further event phase (repeat; default 25 and 50; 0 skips).")] = None,
+    load_daemons: Annotated[
+        int | None, typer.Option(help="Daemons for the load phase (default: twice --daemons).")
+    ] = None,
+    fast_rate_hz: Annotated[
+        list[float] | None,
+        typer.Option(
+            help="Loop rate of a further event phase (repeat; default 25 and 50; 0 skips)."
+        ),
+    ] = None,
 ) -> None:
     """Event propagation, c_k latency, CPU/RSS/overruns and bytes/s with real daemons."""
     if not 2 <= daemons <= 64:

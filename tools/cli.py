@@ -33,8 +33,12 @@ def sim(
     seed: Annotated[int | None, typer.Option(help="Seed for starts and network loss.")] = None,
     out: Annotated[Path | None, typer.Option(help="Output folder.")] = None,
     controller: Annotated[str | None, typer.Option(help="ergodic or smc.")] = None,
-    daemons: Annotated[bool, typer.Option(
-        "--daemons", help="One real swarmd process per agent, over Zenoh on loopback.")] = False,
+    daemons: Annotated[
+        bool,
+        typer.Option(
+            "--daemons", help="One real swarmd process per agent, over Zenoh on loopback."
+        ),
+    ] = False,
     vehicle: Annotated[str, typer.Option(help="With --daemons: sim or mavlink.")] = "sim",
     figures: Annotated[bool, typer.Option(help="Write the PNG figures.")] = True,
 ) -> None:
@@ -98,9 +102,11 @@ def _mount() -> None:
     app.add_typer(keys.app, name="keys", help="Make the swarm's CA and certificates.")
     app.add_typer(mavsim.app, name="mavsim", help="A MAVLink ArduRover simulator.")
     operate.register(app)
+    from tools import replay
     from tools.console import register as register_console
 
     register_console(app)
+    replay.register(app)
 
 
 _mounted = False

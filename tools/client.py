@@ -35,10 +35,12 @@ class ClientSettings:
     frame: Any  # swarmd.geodesy.GeoFrame when the workspace is given in WGS84
 
 
-def client_settings(config: Path | None, swarm: str | None, connect: list[str] | None,
-                    operator: str | None) -> ClientSettings:
-    config = config or (Path(os.environ["SWARMCTL_CONFIG"]) if "SWARMCTL_CONFIG" in os.environ
-                        else None)
+def client_settings(
+    config: Path | None, swarm: str | None, connect: list[str] | None, operator: str | None
+) -> ClientSettings:
+    config = config or (
+        Path(os.environ["SWARMCTL_CONFIG"]) if "SWARMCTL_CONFIG" in os.environ else None
+    )
     data: dict[str, Any] = {}
     if config is not None:
         try:
@@ -72,8 +74,10 @@ def client_settings(config: Path | None, swarm: str | None, connect: list[str] |
     except ValueError as err:
         raise UserError(f"{config or 'settings'}: {err}".splitlines()[0]) from None
     if not zenoh_config.connect and not zenoh_config.multicast and zenoh_config.config_file is None:
-        raise UserError("no way to reach the swarm: give --connect ENDPOINT or a --config "
-                        "whose [zenoh] has connect or multicast")
+        raise UserError(
+            "no way to reach the swarm: give --connect ENDPOINT or a --config "
+            "whose [zenoh] has connect or multicast"
+        )
     return ClientSettings(swarm, operator, zenoh_config, workspace, frame)
 
 
@@ -113,8 +117,9 @@ def require_swarm(session: zenoh.Session, settings: ClientSettings) -> list[str]
 def fetch_events(session: zenoh.Session, swarm: str, timeout: float = 2.0) -> dict[str, Event]:
     """Every event the live agents know, the winning revision of each."""
     best: dict[str, Event] = {}
-    replies = session.get(keys.events_query(swarm), timeout=timeout,
-                          consolidation=zenoh.ConsolidationMode.NONE)
+    replies = session.get(
+        keys.events_query(swarm), timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE
+    )
     for reply in replies:
         if reply.ok is None:
             continue
@@ -128,11 +133,13 @@ def fetch_events(session: zenoh.Session, swarm: str, timeout: float = 2.0) -> di
     return best
 
 
-def fetch_commands(session: zenoh.Session, swarm: str,
-                   timeout: float = 2.0) -> dict[str, OperatorCommand]:
+def fetch_commands(
+    session: zenoh.Session, swarm: str, timeout: float = 2.0
+) -> dict[str, OperatorCommand]:
     best: dict[str, OperatorCommand] = {}
-    replies = session.get(keys.commands_query(swarm), timeout=timeout,
-                          consolidation=zenoh.ConsolidationMode.NONE)
+    replies = session.get(
+        keys.commands_query(swarm), timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE
+    )
     for reply in replies:
         if reply.ok is None:
             continue

@@ -48,8 +48,11 @@ def _toml_scalar(value: Any) -> str:
 
 def dump_toml(data: dict[str, Any], prefix: str = "") -> str:
     """A TOML document for nested dicts of scalars and lists (what our configs hold)."""
-    lines = [f"{k} = {_toml_scalar(v)}" for k, v in data.items()
-             if not isinstance(v, dict) and v is not None]
+    lines = [
+        f"{k} = {_toml_scalar(v)}"
+        for k, v in data.items()
+        if not isinstance(v, dict) and v is not None
+    ]
     for key, value in data.items():
         if isinstance(value, dict):
             name = f"{prefix}{key}"
@@ -58,8 +61,9 @@ def dump_toml(data: dict[str, Any], prefix: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def mesh_zenoh(port: int, peers: Sequence[int], host: str = "127.0.0.1",
-               lease_ms: int = 1000) -> dict[str, Any]:
+def mesh_zenoh(
+    port: int, peers: Sequence[int], host: str = "127.0.0.1", lease_ms: int = 1000
+) -> dict[str, Any]:
     """The [zenoh] table of a static loopback mesh: listen on one port, dial all the others."""
     return {
         "listen": [f"tcp/{host}:{port}"],
@@ -87,9 +91,18 @@ class DaemonProcess:
         env = dict(os.environ, PYTHONUNBUFFERED="1", **(extra_env or {}))
         with self.log_path.open("ab") as log_file:
             self.process = subprocess.Popen(
-                [*self.command_prefix, sys.executable, "-m", "swarmd.cli", "run", "--config",
-                 str(self.config)],
-                stdout=log_file, stderr=subprocess.STDOUT, env=env,
+                [
+                    *self.command_prefix,
+                    sys.executable,
+                    "-m",
+                    "swarmd.cli",
+                    "run",
+                    "--config",
+                    str(self.config),
+                ],
+                stdout=log_file,
+                stderr=subprocess.STDOUT,
+                env=env,
             )
 
     def kill(self) -> None:

@@ -53,9 +53,17 @@ def field_scale(scenario: Scenario, vehicle: str) -> float:
     return ROVER_SPEED_MPS / fastest_mps
 
 
-def daemon_config(scenario: Scenario, agent: ResolvedAgent, port: int, peers: list[int],
-                  data_dir: Path, swarm: str, vehicle: str,
-                  mavlink_port: int | None, stretch: float = 1.0) -> dict[str, Any]:
+def daemon_config(
+    scenario: Scenario,
+    agent: ResolvedAgent,
+    port: int,
+    peers: list[int],
+    data_dir: Path,
+    swarm: str,
+    vehicle: str,
+    mavlink_port: int | None,
+    stretch: float = 1.0,
+) -> dict[str, Any]:
     """The daemon config (as a TOML tree) that runs `agent` of `scenario` on loopback."""
     workspace = Workspace(scenario.workspace.width * stretch, scenario.workspace.height * stretch)
     to_m = 1.0 / workspace.scale
@@ -68,8 +76,12 @@ def daemon_config(scenario: Scenario, agent: ResolvedAgent, port: int, peers: li
     if dyn.min_speed is not None:
         dynamics["min_speed_mps"] = dyn.min_speed * to_m
     config: dict[str, Any] = {
-        "swarm": swarm, "agent": agent.id, "role": agent.role, "data_dir": str(data_dir),
-        "controller": scenario.controller, "k": scenario.k,
+        "swarm": swarm,
+        "agent": agent.id,
+        "role": agent.role,
+        "data_dir": str(data_dir),
+        "controller": scenario.controller,
+        "k": scenario.k,
         "loop": {
             "rate_hz": 1.0 / scenario.dt,
             "ck_publish_hz": min(scenario.network.ck_rate, 1.0 / scenario.dt),
@@ -79,22 +91,26 @@ def daemon_config(scenario: Scenario, agent: ResolvedAgent, port: int, peers: li
         "dynamics": dynamics,
         "workspace": {"width_m": workspace.width, "height_m": workspace.height},
         "zenoh": mesh_zenoh(port, peers),
-        "vehicle": {"backend": vehicle,
-                    "sim": {"start_m": list(workspace.to_metres(agent.start)),
-                            "heading": agent.heading}},
+        "vehicle": {
+            "backend": vehicle,
+            "sim": {"start_m": list(workspace.to_metres(agent.start)), "heading": agent.heading},
+        },
     }
     if scenario.memory is not None:
         config["memory_s"] = scenario.memory
     if vehicle == "mavlink":
         assert mavlink_port is not None
         config["workspace"].update(origin_lat=MAVSIM_ORIGIN[0], origin_lon=MAVSIM_ORIGIN[1])
-        config["vehicle"]["mavlink"] = {"connection": f"udpout:127.0.0.1:{mavlink_port}",
-                                        "allow_arm": True}
+        config["vehicle"]["mavlink"] = {
+            "connection": f"udpout:127.0.0.1:{mavlink_port}",
+            "allow_arm": True,
+        }
     return config
 
 
-def start_mavsims(agents: list[ResolvedAgent], scenario: Scenario, run_dir: Path,
-                  stretch: float) -> tuple[list[subprocess.Popen[bytes]], dict[str, int]]:
+def start_mavsims(
+    agents: list[ResolvedAgent], scenario: Scenario, run_dir: Path, stretch: float
+) -> tuple[list[subprocess.Popen[bytes]], dict[str, int]]:
     """One simulated ArduRover per agent, each on its own UDP port, at the agent's start."""
     workspace = Workspace(scenario.workspace.width * stretch, scenario.workspace.height * stretch)
     ports = free_ports(len(agents))
@@ -103,18 +119,33 @@ def start_mavsims(agents: list[ResolvedAgent], scenario: Scenario, run_dir: Path
         east, north = workspace.to_metres(agent.start)
         compass = (90.0 - math.degrees(agent.heading)) % 360.0
         command = [
-            sys.executable, "-m", "tools.mavsim", "run", "--udp-listen", f"127.0.0.1:{port}",
-            "--origin-lat", str(MAVSIM_ORIGIN[0]), "--origin-lon", str(MAVSIM_ORIGIN[1]),
-            "--start-east", str(east), "--start-north", str(north),
-            "--start-heading", str(compass), "--wp-speed", str(ROVER_SPEED_MPS + 1.0),
+            sys.executable,
+            "-m",
+            "tools.mavsim",
+            "run",
+            "--udp-listen",
+            f"127.0.0.1:{port}",
+            "--origin-lat",
+            str(MAVSIM_ORIGIN[0]),
+            "--origin-lon",
+            str(MAVSIM_ORIGIN[1]),
+            "--start-east",
+            str(east),
+            "--start-north",
+            str(north),
+            "--start-heading",
+            str(compass),
+            "--wp-speed",
+            str(ROVER_SPEED_MPS + 1.0),
         ]
         with (run_dir / f"{agent.id}-mavsim.log").open("ab") as out:
             sims.append(subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT))
     return sims, {a.id: p for a, p in zip(agents, ports, strict=True)}
 
 
-def run_with_daemons(scenario: Scenario, out_dir: Path,
-                     vehicle: str = "sim") -> tuple[RunRecord, dict[str, object]]:
+def run_with_daemons(
+    scenario: Scenario, out_dir: Path, vehicle: str = "sim"
+) -> tuple[RunRecord, dict[str, object]]:
     agents = resolve_agents(scenario)
     run_dir = out_dir / "daemons"
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -133,13 +164,26 @@ def run_with_daemons(scenario: Scenario, out_dir: Path,
 
             shutil.rmtree(data_dir)
         others = [p for a, p in ports.items() if a != agent.id]
-        config.write_text(dump_toml(daemon_config(scenario, agent, ports[agent.id], others,
-                                                  data_dir, SWARM_ID, vehicle,
-                                                  mav_ports.get(agent.id), stretch)))
+        config.write_text(
+            dump_toml(
+                daemon_config(
+                    scenario,
+                    agent,
+                    ports[agent.id],
+                    others,
+                    data_dir,
+                    SWARM_ID,
+                    vehicle,
+                    mav_ports.get(agent.id),
+                    stretch,
+                )
+            )
+        )
         daemons[agent.id] = DaemonProcess(agent.id, config, run_dir / f"{agent.id}.log")
     record = RunRecord.for_scenario(scenario, {a.id: a.role for a in agents})
     zconfig = {
-        "mode": "peer", "listen": {"endpoints": ["tcp/127.0.0.1:0"]},
+        "mode": "peer",
+        "listen": {"endpoints": ["tcp/127.0.0.1:0"]},
         "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in ports.values()]},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
         "transport": {"link": {"tx": {"lease": 1000, "keep_alive": 4}}},
@@ -167,22 +211,30 @@ def run_with_daemons(scenario: Scenario, out_dir: Path,
     return record, extra
 
 
-def _play(scenario: Scenario, session: zenoh.Session, daemons: dict[str, DaemonProcess],
-          record: RunRecord, agents: list[ResolvedAgent]) -> dict[str, object]:
-    states = session.declare_subscriber(keys.all_state(SWARM_ID),
-                                        zenoh.handlers.RingChannel(16384))
+def _play(
+    scenario: Scenario,
+    session: zenoh.Session,
+    daemons: dict[str, DaemonProcess],
+    record: RunRecord,
+    agents: list[ResolvedAgent],
+) -> dict[str, object]:
+    states = session.declare_subscriber(keys.all_state(SWARM_ID), zenoh.handlers.RingChannel(16384))
     initial = {a.id for a in agents if a.join_at <= 0}
     latest: dict[str, AgentState] = {}
     deadline = time.monotonic() + READY_TIMEOUT_S
     while set(latest) < initial:
         if time.monotonic() > deadline:
             missing = sorted(initial - set(latest))
-            raise UserError(f"daemons {', '.join(missing)} did not come up within "
-                            f"{READY_TIMEOUT_S:.0f} s; see {daemons[missing[0]].log_path}")
+            raise UserError(
+                f"daemons {', '.join(missing)} did not come up within "
+                f"{READY_TIMEOUT_S:.0f} s; see {daemons[missing[0]].log_path}"
+            )
         for daemon in daemons.values():
             if daemon.process is not None and daemon.process.poll() is not None:
-                raise UserError(f"daemon {daemon.agent} exited with "
-                                f"{daemon.process.returncode}; see {daemon.log_path}")
+                raise UserError(
+                    f"daemon {daemon.agent} exited with "
+                    f"{daemon.process.returncode}; see {daemon.log_path}"
+                )
         _drain_states(states, latest, None, record, scenario)
         time.sleep(0.05)
     # Everyone counts everyone before the clock starts, as in-process agents do at t = 0.
@@ -219,26 +271,41 @@ def _play(scenario: Scenario, session: zenoh.Session, daemons: dict[str, DaemonP
                 assert message is not None
                 # The truth timeline is the scenario's: scoring and figures use step.at.
                 record.apply(step.at, message)
-                key = (keys.event_key(SWARM_ID, message.id) if step.do in
-                       ("event", "convert", "clear")
-                       else keys.command_key(SWARM_ID, step.operator))
-                session.put(key, codec.encode(message),
-                            congestion_control=zenoh.CongestionControl.BLOCK)
+                key = (
+                    keys.event_key(SWARM_ID, message.id)
+                    if step.do in ("event", "convert", "clear")
+                    else keys.command_key(SWARM_ID, step.operator)
+                )
+                session.put(
+                    key, codec.encode(message), congestion_control=zenoh.CongestionControl.BLOCK
+                )
         _drain_states(states, latest, t0, record, scenario)
         time.sleep(min(0.02, scenario.dt / 4))
     states.undeclare()
     return {
         "mode": "daemons",
-        "final_states": {a: {"overruns": s.loop.overruns, "ticks": s.loop.ticks,
-                             "jitter_ms_p99": s.loop.jitter_ms_p99, "rejected": s.loop.rejected,
-                             "peers": list(s.peers), "phi_revision": s.phi_revision,
-                             "events_known": s.events_known}
-                         for a, s in sorted(latest.items())},
+        "final_states": {
+            a: {
+                "overruns": s.loop.overruns,
+                "ticks": s.loop.ticks,
+                "jitter_ms_p99": s.loop.jitter_ms_p99,
+                "rejected": s.loop.rejected,
+                "peers": list(s.peers),
+                "phi_revision": s.phi_revision,
+                "events_known": s.events_known,
+            }
+            for a, s in sorted(latest.items())
+        },
     }
 
 
-def _drain_states(subscriber: zenoh.Subscriber, latest: dict[str, AgentState], t0: float | None,
-                  record: RunRecord, scenario: Scenario) -> None:
+def _drain_states(
+    subscriber: zenoh.Subscriber,
+    latest: dict[str, AgentState],
+    t0: float | None,
+    record: RunRecord,
+    scenario: Scenario,
+) -> None:
     while True:
         sample = subscriber.try_recv()
         if sample is None:
@@ -255,5 +322,4 @@ def _drain_states(subscriber: zenoh.Subscriber, latest: dict[str, AgentState], t
         rows = record.own_metric[state.agent]
         if rows and abs(rows[-1][0] - t) < 1e-9:
             continue  # one row per agent per tick
-        record.sample(t, state.agent, state.position, state.peers, state.metric,
-                      state.phi_revision)
+        record.sample(t, state.agent, state.position, state.peers, state.metric, state.phi_revision)

@@ -61,14 +61,16 @@ class SwarmObserver:
     once its callback subscribers and session are closed.
     """
 
-    def __init__(self, swarm: str, endpoints: Sequence[str], *, ck: bool = True,
-                 lease_ms: int = 1000) -> None:
+    def __init__(
+        self, swarm: str, endpoints: Sequence[str], *, ck: bool = True, lease_ms: int = 1000
+    ) -> None:
         self.swarm = swarm
         self._inbox: collections.deque[Received] = collections.deque(maxlen=INBOX_LIMIT)
         config = observer_zenoh_config(endpoints, lease_ms)
         self.session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
-        self._subscribers = [self.session.declare_subscriber(keys.all_state(swarm),
-                                                             self._callback("state"))]
+        self._subscribers = [
+            self.session.declare_subscriber(keys.all_state(swarm), self._callback("state"))
+        ]
         if ck:
             self._subscribers.append(
                 self.session.declare_subscriber(keys.all_ck(swarm), self._callback("ck"))
@@ -143,7 +145,7 @@ def cpu_seconds(pid: int) -> float:
     with open(f"/proc/{pid}/stat") as f:
         text = f.read()
     # The command name (field 2) may hold spaces and parentheses: split after the last ')'.
-    fields = text[text.rindex(")") + 2:].split()
+    fields = text[text.rindex(")") + 2 :].split()
     utime, stime = int(fields[11]), int(fields[12])
     return (utime + stime) / CLOCK_TICKS
 
@@ -177,9 +179,16 @@ class CpuMeter:
         own = 100.0 * (cpu_seconds(os.getpid()) - self.own0) / elapsed
         host = 100.0 * (host_cpu_seconds() - self.host0) / elapsed
         fleet = sum(per_pid.values())
-        return {"seconds": elapsed, "per_pid": per_pid, "fleet": fleet, "bench": own,
-                "host": host, "other": max(0.0, host - fleet - own),
-                "loadavg_1m_start": self.loadavg_start, "loadavg_1m_end": os.getloadavg()[0]}
+        return {
+            "seconds": elapsed,
+            "per_pid": per_pid,
+            "fleet": fleet,
+            "bench": own,
+            "host": host,
+            "other": max(0.0, host - fleet - own),
+            "loadavg_1m_start": self.loadavg_start,
+            "loadavg_1m_end": os.getloadavg()[0],
+        }
 
 
 def memory_bytes(pid: int) -> dict[str, int]:
@@ -207,8 +216,13 @@ def tcp_bytes_sent(pids: Iterable[int]) -> dict[int, int] | None:
     if shutil.which("ss") is None:
         return None
     try:
-        text = subprocess.run(["ss", "-tinpH", "state", "established"], capture_output=True,
-                              text=True, timeout=10, check=True).stdout
+        text = subprocess.run(
+            ["ss", "-tinpH", "state", "established"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout
     except (OSError, subprocess.SubprocessError):
         return None
     totals = dict.fromkeys(wanted, 0)

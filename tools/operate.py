@@ -26,14 +26,21 @@ from tools.errors import UserError
 
 ConfigOpt = Annotated[Path | None, typer.Option("--config", help="A robot or operator TOML.")]
 SwarmOpt = Annotated[str | None, typer.Option("--swarm", help="The swarm id.")]
-ConnectOpt = Annotated[list[str] | None, typer.Option(
-    "--connect", help="A Zenoh endpoint of a swarm member, e.g. tcp/127.0.0.1:7700 (repeat).")]
+ConnectOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--connect", help="A Zenoh endpoint of a swarm member, e.g. tcp/127.0.0.1:7700 (repeat)."
+    ),
+]
 OperatorOpt = Annotated[str | None, typer.Option("--operator", help="Your operator name.")]
 
-event_app = typer.Typer(help="Report, convert or clear an easter egg (EE) or disabling device (DD).",
-                        no_args_is_help=True)
-command_app = typer.Typer(help="Send or clear the operator's coverage regions.",
-                          no_args_is_help=True)
+event_app = typer.Typer(
+    help="Report, convert or clear an easter egg (EE) or disabling device (DD).",
+    no_args_is_help=True,
+)
+command_app = typer.Typer(
+    help="Send or clear the operator's coverage regions.", no_args_is_help=True
+)
 
 
 def parse_point(text: str, what: str) -> tuple[float, float]:
@@ -59,14 +66,18 @@ def parse_points(text: str, what: str) -> list[tuple[float, float]]:
 def check_inside(settings: ClientSettings, point: tuple[float, float], what: str) -> None:
     if not settings.workspace.contains(point):
         l1, l2 = settings.workspace.lengths
-        raise UserError(f"{what} ({point[0]:g}, {point[1]:g}) lies outside the workspace "
-                        f"[0, {l1:g}] x [0, {l2:g}]")
+        raise UserError(
+            f"{what} ({point[0]:g}, {point[1]:g}) lies outside the workspace "
+            f"[0, {l1:g}] x [0, {l2:g}]"
+        )
 
 
 def from_wgs84(settings: ClientSettings, lat: float, lon: float, what: str) -> tuple[float, float]:
     if settings.frame is None:
-        raise UserError(f"{what}: latitude/longitude need a --config whose [workspace] gives "
-                        "sw_lat, sw_lon, ne_lat, ne_lon")
+        raise UserError(
+            f"{what}: latitude/longitude need a --config whose [workspace] gives "
+            "sw_lat, sw_lon, ne_lat, ne_lon"
+        )
     try:
         east, north = settings.frame.to_en(lat, lon)
     except ValueError as err:
@@ -76,15 +87,24 @@ def from_wgs84(settings: ClientSettings, lat: float, lon: float, what: str) -> t
     return point
 
 
-def _settings(config: Path | None, swarm: str | None, connect: list[str] | None,
-              operator: str | None = None) -> ClientSettings:
+def _settings(
+    config: Path | None, swarm: str | None, connect: list[str] | None, operator: str | None = None
+) -> ClientSettings:
     return client_settings(config, swarm, connect, operator)
 
 
 def _report(
-    kind: str, at: str | None, lat: float | None, lon: float | None, sigma: float,
-    weight: float, event_id: str | None, config: Path | None, swarm: str | None,
-    connect: list[str] | None, operator: str | None,
+    kind: str,
+    at: str | None,
+    lat: float | None,
+    lon: float | None,
+    sigma: float,
+    weight: float,
+    event_id: str | None,
+    config: Path | None,
+    swarm: str | None,
+    connect: list[str] | None,
+    operator: str | None,
 ) -> None:
     settings = _settings(config, swarm, connect, operator)
     if (at is None) == (lat is None or lon is None):
@@ -108,14 +128,25 @@ def _report(
         require_swarm(session, settings)
         known = fetch_events(session, settings.swarm)
         if event_id in known:
-            raise UserError(f"event {event_id!r} exists already; use 'event convert' or "
-                            "'event clear'")
-        event = Event(id=event_id, kind=kind, status="active", position=position,  # type: ignore[arg-type]
-                      sigma=(sigma, sigma), weight=weight, origin=settings.operator,
-                      time=time.time(), revision=0)
+            raise UserError(
+                f"event {event_id!r} exists already; use 'event convert' or 'event clear'"
+            )
+        event = Event(
+            id=event_id,
+            kind=kind,
+            status="active",
+            position=position,  # type: ignore[arg-type]
+            sigma=(sigma, sigma),
+            weight=weight,
+            origin=settings.operator,
+            time=time.time(),
+            revision=0,
+        )
         publish(session, keys.event_key(settings.swarm, event_id), codec.encode(event))
-    typer.echo(f"{kind} {event_id} at ({position[0]:.4f}, {position[1]:.4f}) sent to swarm "
-               f"{settings.swarm}")
+    typer.echo(
+        f"{kind} {event_id} at ({position[0]:.4f}, {position[1]:.4f}) sent to swarm "
+        f"{settings.swarm}"
+    )
 
 
 @event_app.command("ee")
@@ -126,7 +157,9 @@ def event_ee(
     sigma: Annotated[float, typer.Option(help="Variance of the Gaussian, units^2.")] = 0.01,
     weight: Annotated[float, typer.Option(help="Relative weight among EEs.")] = 1.0,
     event_id: Annotated[str | None, typer.Option("--id", help="The event id.")] = None,
-    config: ConfigOpt = None, swarm: SwarmOpt = None, connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+    swarm: SwarmOpt = None,
+    connect: ConnectOpt = None,
     operator: OperatorOpt = None,
 ) -> None:
     """Report an easter egg: the swarm is drawn to it."""
@@ -141,15 +174,23 @@ def event_dd(
     sigma: Annotated[float, typer.Option(help="Variance of the Gaussian, units^2.")] = 0.01,
     weight: Annotated[float, typer.Option(help="Relative weight among DDs.")] = 1.0,
     event_id: Annotated[str | None, typer.Option("--id", help="The event id.")] = None,
-    config: ConfigOpt = None, swarm: SwarmOpt = None, connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+    swarm: SwarmOpt = None,
+    connect: ConnectOpt = None,
     operator: OperatorOpt = None,
 ) -> None:
     """Report a disabling device: explorers avoid it, dd_blockers go to it."""
     _report("dd", at, lat, lon, sigma, weight, event_id, config, swarm, connect, operator)
 
 
-def _revise(event_id: str, config: Path | None, swarm: str | None, connect: list[str] | None,
-            operator: str | None, **update: Any) -> Event:
+def _revise(
+    event_id: str,
+    config: Path | None,
+    swarm: str | None,
+    connect: list[str] | None,
+    operator: str | None,
+    **update: Any,
+) -> Event:
     settings = _settings(config, swarm, connect, operator)
     with swarm_session(settings) as session:
         require_swarm(session, settings)
@@ -159,8 +200,9 @@ def _revise(event_id: str, config: Path | None, swarm: str | None, connect: list
             listing = ", ".join(sorted(known)) or "none"
             raise UserError(f"unknown event id {event_id!r} (known: {listing})")
         data = current.model_dump()
-        data.update(update, time=time.time(), revision=current.revision + 1,
-                    origin=settings.operator)
+        data.update(
+            update, time=time.time(), revision=current.revision + 1, origin=settings.operator
+        )
         revised = Event.model_validate(data)
         publish(session, keys.event_key(settings.swarm, event_id), codec.encode(revised))
     return revised
@@ -169,7 +211,9 @@ def _revise(event_id: str, config: Path | None, swarm: str | None, connect: list
 @event_app.command("clear")
 def event_clear(
     event_id: Annotated[str, typer.Argument(help="The event to clear.")],
-    config: ConfigOpt = None, swarm: SwarmOpt = None, connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+    swarm: SwarmOpt = None,
+    connect: ConnectOpt = None,
     operator: OperatorOpt = None,
 ) -> None:
     """Clear an event: it no longer shapes anyone's target."""
@@ -181,7 +225,9 @@ def event_clear(
 def event_convert(
     event_id: Annotated[str, typer.Argument(help="The event to convert.")],
     to: Annotated[str, typer.Option("--to", help="ee or dd.")],
-    config: ConfigOpt = None, swarm: SwarmOpt = None, connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+    swarm: SwarmOpt = None,
+    connect: ConnectOpt = None,
     operator: OperatorOpt = None,
 ) -> None:
     """Change an event's kind, e.g. an EE that turns out to be a DD."""
@@ -245,40 +291,55 @@ def regions_from_geojson(settings: ClientSettings, path: Path) -> list[Region]:
     return regions
 
 
-def _region(points: list[tuple[float, float]] | None = None,
-            polygon: list[tuple[float, float]] | None = None) -> Region:
+def _region(
+    points: list[tuple[float, float]] | None = None,
+    polygon: list[tuple[float, float]] | None = None,
+) -> Region:
     try:
-        return Region(points=tuple(points) if points else None,
-                      polygon=tuple(polygon) if polygon else None)
+        return Region(
+            points=tuple(points) if points else None, polygon=tuple(polygon) if polygon else None
+        )
     except ValueError as err:
         raise UserError(str(err).splitlines()[-1].strip()) from None
 
 
-def _send_command(settings: ClientSettings, action: str, regions: list[Region], weight: float,
-                  command_id: str | None) -> OperatorCommand:
+def _send_command(
+    settings: ClientSettings,
+    action: str,
+    regions: list[Region],
+    weight: float,
+    command_id: str | None,
+) -> OperatorCommand:
     with swarm_session(settings) as session:
         require_swarm(session, settings)
         latest = fetch_commands(session, settings.swarm).get(settings.operator)
         revision = 0 if latest is None else latest.revision + 1
         command = OperatorCommand(
-            id=command_id or f"{settings.operator}-{revision}", operator=settings.operator,
-            time=time.time(), action=action, regions=tuple(regions), weight=weight,  # type: ignore[arg-type]
+            id=command_id or f"{settings.operator}-{revision}",
+            operator=settings.operator,
+            time=time.time(),
+            action=action,
+            regions=tuple(regions),
+            weight=weight,  # type: ignore[arg-type]
             revision=revision,
         )
-        publish(session, keys.command_key(settings.swarm, settings.operator),
-                codec.encode(command))
+        publish(session, keys.command_key(settings.swarm, settings.operator), codec.encode(command))
     return command
 
 
 @command_app.command("region")
 def command_region(
     points: Annotated[str | None, typer.Option(help="'X,Y X,Y ...' in workspace units.")] = None,
-    polygon: Annotated[list[str] | None, typer.Option(
-        help="'X,Y X,Y X,Y ...' vertices in workspace units (repeat for several).")] = None,
+    polygon: Annotated[
+        list[str] | None,
+        typer.Option(help="'X,Y X,Y X,Y ...' vertices in workspace units (repeat for several)."),
+    ] = None,
     file: Annotated[Path | None, typer.Option("--file", help="A GeoJSON file (WGS84).")] = None,
     weight: Annotated[float, typer.Option(help="Weight of these regions.")] = 1.0,
     command_id: Annotated[str | None, typer.Option("--id", help="The command id.")] = None,
-    config: ConfigOpt = None, swarm: SwarmOpt = None, connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+    swarm: SwarmOpt = None,
+    connect: ConnectOpt = None,
     operator: OperatorOpt = None,
 ) -> None:
     """Ask the swarm to cover these regions (replaces your previous regions)."""
@@ -308,7 +369,9 @@ def command_region(
 
 @command_app.command("clear")
 def command_clear(
-    config: ConfigOpt = None, swarm: SwarmOpt = None, connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+    swarm: SwarmOpt = None,
+    connect: ConnectOpt = None,
     operator: OperatorOpt = None,
 ) -> None:
     """Clear your regions: the swarm returns to its events-only task."""
@@ -318,7 +381,9 @@ def command_clear(
 
 
 def peers(
-    config: ConfigOpt = None, swarm: SwarmOpt = None, connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+    swarm: SwarmOpt = None,
+    connect: ConnectOpt = None,
     listen_s: Annotated[float, typer.Option("--listen", help="Seconds to listen.")] = 1.5,
 ) -> None:
     """A table of the live agents: role, position, age of the last state, loop health."""
@@ -327,8 +392,10 @@ def peers(
         alive = require_swarm(session, settings)
         received = time.time()
         states = collect_states(session, settings.swarm, listen_s)
-    typer.echo(f"{'agent':<12} {'role':<11} {'x':>6} {'y':>6} {'age_s':>6} {'peers':>5} "
-               f"{'metric':>9} {'overruns':>8} {'mode':<8} health")
+    typer.echo(
+        f"{'agent':<12} {'role':<11} {'x':>6} {'y':>6} {'age_s':>6} {'peers':>5} "
+        f"{'metric':>9} {'overruns':>8} {'mode':<8} health"
+    )
     for agent in alive:
         state = states.get(agent)
         if state is None:
@@ -345,7 +412,9 @@ def peers(
 
 
 def watch(
-    config: ConfigOpt = None, swarm: SwarmOpt = None, connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+    swarm: SwarmOpt = None,
+    connect: ConnectOpt = None,
     count: Annotated[int, typer.Option(help="Refreshes before exiting (0 = until Ctrl-C).")] = 0,
     period: Annotated[float, typer.Option(help="Seconds between refreshes.")] = 1.0,
 ) -> None:
@@ -358,8 +427,7 @@ def watch(
             states = collect_states(session, settings.swarm, period)
             events = fetch_events(session, settings.swarm, timeout=1.0)
             commands = fetch_commands(session, settings.swarm, timeout=1.0)
-            lines = [time.strftime("%H:%M:%S") + f"  swarm {settings.swarm}: "
-                     f"{len(states)} agents"]
+            lines = [time.strftime("%H:%M:%S") + f"  swarm {settings.swarm}: {len(states)} agents"]
             for agent, state in sorted(states.items()):
                 lines.append(
                     f"  {agent:<10} {state.role:<10} ({state.position[0]:.2f}, "
@@ -367,12 +435,16 @@ def watch(
                     f"{state.metric:.3g}, phi rev {state.phi_revision}, {state.vehicle.mode}"
                 )
             for event in events.values():
-                lines.append(f"  event {event.id}: {event.kind} {event.status} at "
-                             f"({event.position[0]:.2f}, {event.position[1]:.2f}) "
-                             f"rev {event.revision}")
+                lines.append(
+                    f"  event {event.id}: {event.kind} {event.status} at "
+                    f"({event.position[0]:.2f}, {event.position[1]:.2f}) "
+                    f"rev {event.revision}"
+                )
             for command in commands.values():
-                lines.append(f"  command {command.id} from {command.operator}: {command.action}"
-                             f" ({len(command.regions)} regions)")
+                lines.append(
+                    f"  command {command.id} from {command.operator}: {command.action}"
+                    f" ({len(command.regions)} regions)"
+                )
             if states:
                 mean = sum(s.metric for s in states.values()) / len(states)
                 lines.append(f"  mean ergodic metric of the agents' views: {mean:.4g}")
@@ -382,7 +454,9 @@ def watch(
 
 def resume(
     agent: Annotated[str, typer.Argument(help="The agent whose vehicle may drive again.")],
-    config: ConfigOpt = None, swarm: SwarmOpt = None, connect: ConnectOpt = None,
+    config: ConfigOpt = None,
+    swarm: SwarmOpt = None,
+    connect: ConnectOpt = None,
     operator: OperatorOpt = None,
     hold: Annotated[bool, typer.Option("--hold", help="Ask it to hold instead.")] = False,
 ) -> None:
@@ -392,14 +466,21 @@ def resume(
         keys.validate_id("agent", agent)
     except ValueError as err:
         raise UserError(str(err)) from None
-    request = ControlRequest(agent=agent, operator=settings.operator, time=time.time(),
-                             action="hold" if hold else "resume")
+    request = ControlRequest(
+        agent=agent,
+        operator=settings.operator,
+        time=time.time(),
+        action="hold" if hold else "resume",
+    )
     with swarm_session(settings) as session:
         alive = require_swarm(session, settings)
         if agent not in alive:
             raise UserError(f"agent {agent!r} is not live (live: {', '.join(alive)})")
-        replies = list(session.get(keys.control_key(settings.swarm, agent),
-                                   payload=codec.encode(request), timeout=3.0))
+        replies = list(
+            session.get(
+                keys.control_key(settings.swarm, agent), payload=codec.encode(request), timeout=3.0
+            )
+        )
     answers = [r.ok.payload.to_bytes().decode(errors="replace") for r in replies if r.ok]
     if not answers:
         raise UserError(f"agent {agent!r} did not answer")
@@ -419,9 +500,12 @@ def router(
 
     from swarmd.bus import _merge
 
-    data: dict[str, Any] = {"mode": "router", "listen": {"endpoints": list(listen)},
-                            "scouting": {"multicast": {"enabled": False}},
-                            "transport": {"link": {"tx": {"lease": 1000, "keep_alive": 4}}}}
+    data: dict[str, Any] = {
+        "mode": "router",
+        "listen": {"endpoints": list(listen)},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"link": {"tx": {"lease": 1000, "keep_alive": 4}}},
+    }
     if tls_ca or tls_cert or tls_key:
         if not (tls_ca and tls_cert and tls_key):
             raise UserError("TLS needs --tls-ca, --tls-cert and --tls-key together")

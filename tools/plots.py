@@ -29,8 +29,9 @@ def _marks(record: RunRecord, t: float) -> tuple[tuple[Marker, ...], tuple[Regio
     return markers, regions
 
 
-def phase_figures(record: RunRecord, basis: CosineBasis,
-                  roles: dict[str, Role]) -> list[PhaseFigure]:
+def phase_figures(
+    record: RunRecord, basis: CosineBasis, roles: dict[str, Role]
+) -> list[PhaseFigure]:
     trajectories = record.trajectories()
     role_names = sorted(set(record.roles.values()))
     out = []
@@ -48,25 +49,40 @@ def phase_figures(record: RunRecord, basis: CosineBasis,
         target = target_for(record, basis, main_role, t_task)
         extra = {
             r: target_for(record, basis, roles[r], t_task)
-            for r in role_names if r != main_role.name and r in roles
+            for r in role_names
+            if r != main_role.name and r in roles
         }
         markers, regions = _marks(record, t_task)
-        out.append(PhaseFigure(
-            name=name, t0=t0, t1=t1, trajectories=in_phase, roles=dict(record.roles),
-            target=target, role_targets=extra, reconstruction=reconstruction,
-            markers=markers, regions=regions,
-        ))
+        out.append(
+            PhaseFigure(
+                name=name,
+                t0=t0,
+                t1=t1,
+                trajectories=in_phase,
+                roles=dict(record.roles),
+                target=target,
+                role_targets=extra,
+                reconstruction=reconstruction,
+                markers=markers,
+                regions=regions,
+            )
+        )
     return out
 
 
-def draw_run(record: RunRecord, basis: CosineBasis, roles: dict[str, Role],
-             series: dict[str, FloatArray], out_dir: Path) -> list[Path]:
+def draw_run(
+    record: RunRecord,
+    basis: CosineBasis,
+    roles: dict[str, Role],
+    series: dict[str, FloatArray],
+    out_dir: Path,
+) -> list[Path]:
     title = f"{record.scenario.name}: {record.scenario.description}"
     paths = write_phase_figures(out_dir, basis, phase_figures(record, basis, roles), title)
     starts = [(t0, name) for name, t0, _ in phases(record.scenario)]
-    paths.append(write_metric_figure(out_dir, series["t"], series["metric"],
-                                     series["agents"], starts, record.scenario.name))
+    paths.append(
+        write_metric_figure(
+            out_dir, series["t"], series["metric"], series["agents"], starts, record.scenario.name
+        )
+    )
     return paths
-
-
-

@@ -42,8 +42,15 @@ class RunRecord:
     def for_scenario(cls, scenario: Scenario, roles: dict[str, str]) -> RunRecord:
         return cls(scenario=scenario, roles=roles)
 
-    def sample(self, t: float, agent: str, position: tuple[float, float], peers: tuple[str, ...],
-               metric: float, phi_revision: int) -> None:
+    def sample(
+        self,
+        t: float,
+        agent: str,
+        position: tuple[float, float],
+        peers: tuple[str, ...],
+        metric: float,
+        phi_revision: int,
+    ) -> None:
         self.rows.append((t, agent, position[0], position[1]))
         self.own_metric[agent].append((t, metric, len(peers), phi_revision))
 
@@ -81,8 +88,9 @@ def target_for(record: RunRecord, basis: CosineBasis, role: Role, t: float) -> F
     )
 
 
-def swarm_metric_series(record: RunRecord, basis: CosineBasis,
-                        roles: dict[str, Role]) -> dict[str, FloatArray]:
+def swarm_metric_series(
+    record: RunRecord, basis: CosineBasis, roles: dict[str, Role]
+) -> dict[str, FloatArray]:
     """The pooled metric over time: all agents present at t, against the truth target.
 
     Returns arrays `t`, `metric` (against the explorer's target), `agents` (how many counted),
@@ -119,8 +127,11 @@ def swarm_metric_series(record: RunRecord, basis: CosineBasis,
         out["t"].append(t)
         out["agents"].append(len(present))
         for role in targets:
-            members = [a for a in present if record.roles.get(a) == role] if role != "explorer" \
+            members = (
+                [a for a in present if record.roles.get(a) == role]
+                if role != "explorer"
                 else present
+            )
             if role != "explorer" and not members:
                 continue
             ck, _ = combine([(averages[a].coefficients(), averages[a].weight) for a in members])
@@ -150,15 +161,26 @@ def summarize(record: RunRecord, series: dict[str, FloatArray], extra: dict[str,
     for name, t0, t1 in phases(record.scenario):
         mask = (times >= t0) & (times <= t1)
         values = metric[mask] if mask.any() else np.array([math.nan])
-        phase_rows.append({
-            "name": name, "t0": t0, "t1": t1,
-            "metric_start": float(values[0]), "metric_end": float(values[-1]),
-            "metric_mean": float(np.mean(values)),
-        })
-    checkpoints = {f"{int(c)}s": value_at(times, metric, c) for c in (10, 30, 60)
-                   if c <= record.scenario.duration}
-    own = {a: {"final_metric": v[-1][1], "final_peers": v[-1][2], "phi_revision": v[-1][3]}
-           for a, v in sorted(record.own_metric.items()) if v}
+        phase_rows.append(
+            {
+                "name": name,
+                "t0": t0,
+                "t1": t1,
+                "metric_start": float(values[0]),
+                "metric_end": float(values[-1]),
+                "metric_mean": float(np.mean(values)),
+            }
+        )
+    checkpoints = {
+        f"{int(c)}s": value_at(times, metric, c)
+        for c in (10, 30, 60)
+        if c <= record.scenario.duration
+    }
+    own = {
+        a: {"final_metric": v[-1][1], "final_peers": v[-1][2], "phi_revision": v[-1][3]}
+        for a, v in sorted(record.own_metric.items())
+        if v
+    }
     summary: dict[str, object] = {
         "scenario": record.scenario.name,
         "description": record.scenario.description,
@@ -174,8 +196,11 @@ def summarize(record: RunRecord, series: dict[str, FloatArray], extra: dict[str,
             "swarm": [float(v) for v in metric],
             "agents": [int(v) for v in series["agents"]],
         },
-        "metric_by_role": {k.removeprefix("metric_"): [float(v) for v in vals]
-                           for k, vals in series.items() if k.startswith("metric_")},
+        "metric_by_role": {
+            k.removeprefix("metric_"): [float(v) for v in vals]
+            for k, vals in series.items()
+            if k.startswith("metric_")
+        },
         "own_view": own,
         "events": [{"t": t, "message": m.model_dump(mode="json")} for t, m in record.injected],
         "notes": [{"t": t, "text": text} for t, text in record.notes],
@@ -184,9 +209,13 @@ def summarize(record: RunRecord, series: dict[str, FloatArray], extra: dict[str,
     return summary
 
 
-def write_outputs(record: RunRecord, out_dir: Path, figures: bool = True,
-                  extra: dict[str, object] | None = None,
-                  roles: dict[str, Role] | None = None) -> dict:
+def write_outputs(
+    record: RunRecord,
+    out_dir: Path,
+    figures: bool = True,
+    extra: dict[str, object] | None = None,
+    roles: dict[str, Role] | None = None,
+) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     roles = dict(DEFAULT_ROLES) if roles is None else roles
     scenario = record.scenario

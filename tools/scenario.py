@@ -125,9 +125,13 @@ class Step(Strict):
     def phase_name(self) -> str:
         if isinstance(self.phase, str):
             return self.phase
-        label = {"event": f"{self.kind} {self.id} found", "convert": f"{self.id} -> {self.to}",
-                 "clear": f"{self.id} cleared", "command": f"region {self.id}",
-                 "clear_command": f"{self.operator} clears"}
+        label = {
+            "event": f"{self.kind} {self.id} found",
+            "convert": f"{self.id} -> {self.to}",
+            "clear": f"{self.id} cleared",
+            "command": f"region {self.id}",
+            "clear_command": f"{self.operator} clears",
+        }
         return label.get(self.do, self.do)
 
 
@@ -163,8 +167,9 @@ class Scenario(Strict):
         """The same scenario with `count` generated agents (benchmark targets' --agents N)."""
         if count < 1:
             raise ValueError(f"--agents must be >= 1, got {count}")
-        return self.model_copy(update={"swarm": self.swarm.model_copy(update={"count": count}),
-                                       "agents": ()})
+        return self.model_copy(
+            update={"swarm": self.swarm.model_copy(update={"count": count}), "agents": ()}
+        )
 
 
 class ScenarioError(ValueError):
@@ -173,8 +178,9 @@ class ScenarioError(ValueError):
 
 def builtin_names() -> list[str]:
     folder = resources.files("tools") / "scenarios"
-    return sorted(p.name.removesuffix(".toml") for p in folder.iterdir()
-                  if p.name.endswith(".toml"))
+    return sorted(
+        p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml")
+    )
 
 
 def load_scenario(name_or_path: str) -> Scenario:

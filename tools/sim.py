@@ -57,31 +57,42 @@ def resolve_agents(scenario: Scenario) -> list[ResolvedAgent]:
         # Draw for every agent, used or not, so adding a start to one keeps the others'.
         drawn = (float(rng.uniform(0.05, 0.95) * l1), float(rng.uniform(0.05, 0.95) * l2))
         heading = float(rng.uniform(-np.pi, np.pi))
-        out.append(ResolvedAgent(
-            id=spec.id,
-            role=spec.role or scenario.swarm.role,
-            dynamics=spec.dynamics or scenario.swarm.dynamics,
-            start=spec.start if spec.start is not None else drawn,
-            heading=spec.heading if spec.start is not None else heading,
-            join_at=spec.join_at,
-        ))
+        out.append(
+            ResolvedAgent(
+                id=spec.id,
+                role=spec.role or scenario.swarm.role,
+                dynamics=spec.dynamics or scenario.swarm.dynamics,
+                start=spec.start if spec.start is not None else drawn,
+                heading=spec.heading if spec.start is not None else heading,
+                join_at=spec.join_at,
+            )
+        )
     ids = [a.id for a in out]
     if len(set(ids)) != len(ids):
         raise ValueError(f"agent ids must be unique, got {ids}")
     return out
 
 
-def core_settings(scenario: Scenario, agent: ResolvedAgent, roles: dict[str, Role],
-                  use_liveliness: bool = False) -> CoreSettings:
+def core_settings(
+    scenario: Scenario, agent: ResolvedAgent, roles: dict[str, Role], use_liveliness: bool = False
+) -> CoreSettings:
     workspace = Workspace(scenario.workspace.width, scenario.workspace.height)
     if agent.role not in roles:
         raise ValueError(f"agent {agent.id}: unknown role {agent.role!r}; known: {sorted(roles)}")
     dynamics = make_dynamics(agent.dynamics.model, **agent.dynamics.limits())
     return CoreSettings(
-        swarm="sim", agent=agent.id, role=roles[agent.role], dynamics=dynamics,
-        workspace=workspace, k=scenario.k, rate_hz=1.0 / scenario.dt,
-        ck_publish_hz=scenario.network.ck_rate, peer_timeout=scenario.network.timeout,
-        memory=scenario.memory, controller=scenario.controller, use_liveliness=use_liveliness,
+        swarm="sim",
+        agent=agent.id,
+        role=roles[agent.role],
+        dynamics=dynamics,
+        workspace=workspace,
+        k=scenario.k,
+        rate_hz=1.0 / scenario.dt,
+        ck_publish_hz=scenario.network.ck_rate,
+        peer_timeout=scenario.network.timeout,
+        memory=scenario.memory,
+        controller=scenario.controller,
+        use_liveliness=use_liveliness,
     )
 
 
@@ -101,8 +112,12 @@ class InProcessSwarm:
         self.workspace = Workspace(scenario.workspace.width, scenario.workspace.height)
         self.cores = {a.id: AgentCore(core_settings(scenario, a, self.roles)) for a in self.agents}
         self.vehicles = {
-            a.id: SimVehicle(make_dynamics(a.dynamics.model, **a.dynamics.limits()),
-                             self.workspace, self.workspace.to_metres(a.start), a.heading)
+            a.id: SimVehicle(
+                make_dynamics(a.dynamics.model, **a.dynamics.limits()),
+                self.workspace,
+                self.workspace.to_metres(a.start),
+                a.heading,
+            )
             for a in self.agents
         }
         self.online: set[str] = set()
@@ -112,13 +127,15 @@ class InProcessSwarm:
         self._order = itertools.count()
         self.record = RunRecord.for_scenario(scenario, {a.id: a.role for a in self.agents})
 
-    def _send(self, receiver: str, message: CkUpdate | Event | OperatorCommand,
-              now: float) -> None:
-        heapq.heappush(self._queue, _Delivery(now + self.scenario.network.delay,
-                                              next(self._order), receiver, message))
+    def _send(self, receiver: str, message: CkUpdate | Event | OperatorCommand, now: float) -> None:
+        heapq.heappush(
+            self._queue,
+            _Delivery(now + self.scenario.network.delay, next(self._order), receiver, message),
+        )
 
-    def _deliver(self, receiver: str, message: CkUpdate | Event | OperatorCommand,
-                 now: float) -> None:
+    def _deliver(
+        self, receiver: str, message: CkUpdate | Event | OperatorCommand, now: float
+    ) -> None:
         core = self.cores[receiver]
         if isinstance(message, CkUpdate):
             core.feed(CkReceived(message, now))
@@ -176,15 +193,27 @@ class InProcessSwarm:
                 delivery = heapq.heappop(self._queue)
                 if delivery.receiver in self.online:
                     self._deliver(delivery.receiver, delivery.message, now)
-            loop = LoopStats(rate_hz=1.0 / scenario.dt, ticks=n, overruns=0, jitter_ms_p99=0.0,
-                             last_tick_ms=0.0, rejected=0)
+            loop = LoopStats(
+                rate_hz=1.0 / scenario.dt,
+                ticks=n,
+                overruns=0,
+                jitter_ms_p99=0.0,
+                last_tick_ms=0.0,
+                rejected=0,
+            )
             for agent in sorted(self.online):
                 vehicle = self.vehicles[agent]
                 state = vehicle.read(now)
                 output = self.cores[agent].feed(Tick(now, now, state, loop))
                 assert isinstance(output, TickOutput)
-                self.record.sample(now, agent, output.state.position, output.peers,
-                                   output.metric, output.state.phi_revision)
+                self.record.sample(
+                    now,
+                    agent,
+                    output.state.position,
+                    output.peers,
+                    output.metric,
+                    output.state.phi_revision,
+                )
                 if n < steps:
                     vehicle.send(output.command, now)
                 if output.ck is not None:

@@ -25,8 +25,14 @@ class OperatorLog:
             assert step.id is not None and step.kind is not None and step.position is not None
             previous = self.events.get(step.id)
             event = Event(
-                id=step.id, kind=step.kind, status="active", position=step.position,
-                sigma=step.sigma, weight=step.weight, origin=step.operator, time=time,
+                id=step.id,
+                kind=step.kind,
+                status="active",
+                position=step.position,
+                sigma=step.sigma,
+                weight=step.weight,
+                origin=step.operator,
+                time=time,
                 revision=0 if previous is None else previous.revision + 1,
             )
         elif step.do in ("convert", "clear"):
@@ -44,13 +50,19 @@ class OperatorLog:
         elif step.do in ("command", "clear_command"):
             revision = self._command_revision.get(step.operator, -1) + 1
             self._command_revision[step.operator] = revision
-            regions = tuple(
-                Region(points=r.points, polygon=r.polygon) for r in step.regions
-            ) if step.do == "command" else ()
+            regions = (
+                tuple(Region(points=r.points, polygon=r.polygon) for r in step.regions)
+                if step.do == "command"
+                else ()
+            )
             command = OperatorCommand(
-                id=step.id or f"{step.operator}-clear-{revision}", operator=step.operator,
-                time=time, action="set" if step.do == "command" else "clear",
-                regions=regions, weight=step.weight, revision=revision,
+                id=step.id or f"{step.operator}-clear-{revision}",
+                operator=step.operator,
+                time=time,
+                action="set" if step.do == "command" else "clear",
+                regions=regions,
+                weight=step.weight,
+                revision=revision,
             )
             self.commands[step.operator] = command
             return command

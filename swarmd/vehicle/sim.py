@@ -58,8 +58,10 @@ class SimVehicle:
         self._advance(now)
         position = self.dynamics.position(self.state)[0]
         vx, vy = self.dynamics.velocity(self.state, self.control)
-        heading = float(self.state[2]) if self.dynamics.name == "unicycle" else (
-            math.atan2(vy, vx) if (vx or vy) else 0.0
+        heading = (
+            float(self.state[2])
+            if self.dynamics.name == "unicycle"
+            else (math.atan2(vy, vx) if (vx or vy) else 0.0)
         )
         return VehicleState(
             stamp=now,

@@ -55,8 +55,9 @@ def simulate(
         ck, weight = combine(parts)
         row = []
         for i, controller in enumerate(controllers):
-            out = controller.step(states[i], parts[i][0], parts[i][1], ck, weight, len(starts),
-                                  phik)
+            out = controller.step(
+                states[i], parts[i][0], parts[i][1], ck, weight, len(starts), phik
+            )
             if i == 0:
                 outputs.append(out)
             row.append(out.control)
@@ -92,8 +93,12 @@ def reversal_fraction(controls: FloatArray) -> float:
     return flips / total
 
 
-CORNER_STARTS = [(0.0, 0.0, math.pi * 1.25), (1.0, 1.0, 0.25 * math.pi), (0.02, 0.5, math.pi),
-                 (0.5, 0.99, 0.5 * math.pi)]
+CORNER_STARTS = [
+    (0.0, 0.0, math.pi * 1.25),
+    (1.0, 1.0, 0.25 * math.pi),
+    (0.02, 0.5, math.pi),
+    (0.5, 0.99, 0.5 * math.pi),
+]
 
 
 @pytest.mark.parametrize("model", MODELS, ids=IDS)
@@ -120,10 +125,12 @@ def test_single_integrator_matches_smc_or_better_alone() -> None:
     model = SingleIntegrator()
     ours, base = [], []
     for start in [(0.2, 0.3, 0.0), (0.8, 0.6, 0.0), (0.5, 0.1, 0.0)]:
-        ours.append(np.mean(np.log(simulate(ergodic(model), model, UNIFORM, [start], 300)
-                                   .metrics[150:])))
-        base.append(np.mean(np.log(simulate(smc(model), model, UNIFORM, [start], 300)
-                                   .metrics[150:])))
+        ours.append(
+            np.mean(np.log(simulate(ergodic(model), model, UNIFORM, [start], 300).metrics[150:]))
+        )
+        base.append(
+            np.mean(np.log(simulate(smc(model), model, UNIFORM, [start], 300).metrics[150:]))
+        )
     assert np.mean(ours) < np.mean(base) + math.log(1.5)
 
 
@@ -228,8 +235,7 @@ def test_generic_kernel_covers(model: Dynamics) -> None:
 def test_output_shapes(model: Dynamics) -> None:
     ck = BASIS.values(np.array([[0.5, 0.5]]))[0]
     state = model.state_from((0.5, 0.5), (0.0, 0.0), 0.0)
-    out = ErgodicController(BASIS, model, DT, horizon=15).step(state, ck, 2.0, ck, 6.0, 3,
-                                                               UNIFORM)
+    out = ErgodicController(BASIS, model, DT, horizon=15).step(state, ck, 2.0, ck, 6.0, 3, UNIFORM)
     assert out.control.shape == (model.control_dim,)
     assert out.plan.shape == (15, model.state_dim)
     assert out.plan_controls.shape == (15, model.control_dim)
@@ -263,8 +269,15 @@ def test_first_tick_with_no_history_moves() -> None:
 
 def _good_inputs() -> dict[str, object]:
     ck = BASIS.values(np.array([[0.5, 0.5]]))[0]
-    return {"state": np.array([0.5, 0.5]), "own_ck": ck, "own_weight": 1.0, "swarm_ck": ck,
-            "swarm_weight": 2.0, "agents": 2, "phik": UNIFORM}
+    return {
+        "state": np.array([0.5, 0.5]),
+        "own_ck": ck,
+        "own_weight": 1.0,
+        "swarm_ck": ck,
+        "swarm_weight": 2.0,
+        "agents": 2,
+        "phik": UNIFORM,
+    }
 
 
 @pytest.mark.parametrize(
@@ -285,8 +298,9 @@ def _good_inputs() -> dict[str, object]:
 @pytest.mark.parametrize("law", ["ergodic", "smc"])
 def test_bad_step_arguments(name: str, value: object, message: str, law: str) -> None:
     model = SingleIntegrator()
-    controller = (ErgodicController(BASIS, model, DT) if law == "ergodic"
-                  else SMCController(BASIS, model, DT))
+    controller = (
+        ErgodicController(BASIS, model, DT) if law == "ergodic" else SMCController(BASIS, model, DT)
+    )
     inputs = _good_inputs()
     inputs[name] = value
     with pytest.raises(ValueError, match=message):
@@ -322,3 +336,17 @@ def test_bad_dt(dt: float) -> None:
 
 def test_integral_float_horizon_from_a_config_table() -> None:
     assert ErgodicController(BASIS, SingleIntegrator(), DT, horizon=15.0).horizon == 15
+
+
+def test_horizon_one_is_smc() -> None:
+    # With the forcing sampled where each step starts, rho(t0) is SMC's B: same direction.
+    model = SingleIntegrator()
+    rng = np.random.default_rng(3)
+    ours = ErgodicController(BASIS, model, DT, horizon=1, max_turn=180.0)
+    base = SMCController(BASIS, model, DT)
+    for _ in range(20):
+        state = rng.uniform(0.2, 0.8, size=2)
+        ck = BASIS.values(rng.uniform(0, 1, size=(1, 2)))[0]
+        a = ours.step(state, ck, 3.0, ck, 9.0, 3, EE_DD).control
+        b = base.step(state, ck, 3.0, ck, 9.0, 3, EE_DD).control
+        assert np.allclose(a, b, atol=1e-9)

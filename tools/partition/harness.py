@@ -160,8 +160,7 @@ class Harness:
                 # An explicit address: a listener on [::] inside a namespace advertises
                 # addresses the peers cannot use.
                 "listen": [f"tcp/{address}:{PORT}"],
-                "connect": [f"tcp/{self.network.addresses[o]}:{PORT}" for o in self.agents
-                            if o != agent],
+                "connect": [f"tcp/{self.network.addresses[o]}:{PORT}" for o in self._dials(agent)],
                 "lease_ms": s.lease_ms,
             },
         }
@@ -172,6 +171,12 @@ class Harness:
         daemon = DaemonProcess(agent, path, self.workdir / f"{agent}.log",
                                command_prefix=self.network.exec_prefix(agent))
         return daemon
+
+    def _dials(self, agent: str) -> list[str]:
+        others = [o for o in self.agents if o != agent]
+        if self.scenario.dial == "ordered":
+            return others[self.agents.index(agent):]
+        return others
 
     def _zenoh_file(self, agent: str, table: dict[str, Any]) -> Path:
         """The daemon's own Zenoh config with the scenario's overrides merged in."""

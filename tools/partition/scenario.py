@@ -143,6 +143,9 @@ class Scenario(Strict):
     settle_timeout_s: float = Field(30.0, gt=0)
     final_settle_s: float = Field(10.0, ge=0)
     half_connected_limit_s: float | None = Field(None, gt=0)
+    dial: Literal["all", "ordered"] = "all"
+    """Whom each daemon dials: every other agent, or only those after it in a1..aN (so
+    each pair has exactly one dialling side)."""
     zenoh: dict[str, Any] = Field(default_factory=dict)
     """Zenoh settings merged over the daemons' own (and the harness's sessions'), to try a
     transport setting without changing the daemon; empty runs the daemon as shipped."""

@@ -1,0 +1,162 @@
+"""The data directory on a full or read-only disk: a small tmpfs the test mounts (as root).
+
+At start the daemon must refuse with one line and exit 78; at runtime a failed write is
+logged and the daemon keeps running and obeying events; the next start finds an intact
+store either way. Without root (or mount) the tests skip, except under CI=true.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from fleet_support import Fleet, Observer
+
+from protocol import codec, keys
+from protocol.models import Event, OperatorCommand
+
+pytestmark = pytest.mark.slow
+SWARM = "df"
+AGENT = "disk"
+
+
+def _unavailable(reason: str) -> None:
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"CI must run the disk-fault tests: {reason}")
+    pytest.skip(reason)
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path) -> Iterator[Path]:
+    """A 1 MiB tmpfs, unmounted afterwards whatever happens."""
+    if os.geteuid() != 0:
+        _unavailable("mounting a tmpfs needs root")
+    # The daemon's data directory itself (Fleet puts it at <root>/<agent>-data).
+    mount_point = tmp_path / f"{AGENT}-data"
+    mount_point.mkdir()
+    result = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m,mode=0755", "swarmd-test",
+                             str(mount_point)], capture_output=True, text=True)
+    if result.returncode != 0:
+        _unavailable(f"cannot mount a tmpfs: {result.stderr.strip()}")
+    try:
+        yield mount_point
+    finally:
+        subprocess.run(["umount", "-l", str(mount_point)], capture_output=True)
+
+
+def remount(mount_point: Path, mode: str) -> None:
+    subprocess.run(["mount", "-o", f"remount,{mode}", str(mount_point)], check=True)
+
+
+def fill(mount_point: Path) -> Path:
+    """Fill the disk to the last byte; returns the filler to delete."""
+    filler = mount_point / "filler"
+    with filler.open("wb") as f, contextlib.suppress(OSError):
+        chunk = b"\0" * 65536
+        while True:
+            f.write(chunk)
+            f.flush()
+    with filler.open("ab") as f, contextlib.suppress(OSError):
+        while True:
+            f.write(b"\0")
+            f.flush()
+    return filler
+
+
+def run_once(config: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "swarmd.cli", "run", "--config", str(config)],
+                          capture_output=True, text=True, timeout=60)
+
+
+def fleet_on(mount_point: Path, root: Path) -> Fleet:
+    assert mount_point == root / f"{AGENT}-data"
+    return Fleet(root, SWARM, [AGENT])
+
+
+def event(event_id: str, x: float) -> Event:
+    return Event(id=event_id, kind="dd", status="active", position=(x, 0.5), origin="op",
+                 time=time.time(), revision=0)
+
+
+def check_store(data: Path, expect_events: set[str]) -> None:
+    found = {codec.decode(p.read_bytes(), Event).id for p in (data / "events").glob("*.msg")}
+    assert found == expect_events
+    for path in (data / "commands").glob("*.msg"):
+        codec.decode(path.read_bytes(), OperatorCommand)
+    assert not list(data.rglob("*.tmp")), "a torn temporary file was left behind"
+    assert not (data / "quarantine").exists()
+
+
+def test_full_disk_at_start_refuses_with_one_line(small_disk: Path, tmp_path: Path) -> None:
+    fleet = fleet_on(small_disk, tmp_path)
+    fill(small_disk)
+    result = run_once(fleet.daemons[AGENT].config)
+    assert result.returncode == 78, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "No space left on device" in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_read_only_disk_at_start_refuses_with_one_line(small_disk: Path, tmp_path: Path) -> None:
+    fleet = fleet_on(small_disk, tmp_path)
+    remount(small_disk, "ro")
+    result = run_once(fleet.daemons[AGENT].config)
+    assert result.returncode == 78, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Read-only file system" in lines[0], result.stderr
+
+
+@pytest.mark.parametrize("fault", ["full", "read-only"])
+def test_runtime_disk_fault_is_logged_and_obeyed(
+    small_disk: Path, tmp_path: Path, fault: str
+) -> None:
+    fleet = fleet_on(small_disk, tmp_path)
+    daemon = fleet.daemons[AGENT]
+    data = small_disk
+    fleet.start()
+    observer = Observer(SWARM, fleet.endpoints)
+    try:
+        observer.wait_for(lambda s: AGENT in s, 30.0, "the daemon to run", fleet)
+        observer.put(keys.event_key(SWARM, "dd-ok"), codec.encode(event("dd-ok", 0.3)))
+        observer.wait_for(lambda s: s[AGENT].events_known == 1, 5.0, "the first event", fleet)
+        before = observer.fresh()[AGENT]
+        filler = fill(small_disk) if fault == "full" else None
+        if fault == "read-only":
+            remount(small_disk, "ro")
+        observer.put(keys.event_key(SWARM, "dd-late"), codec.encode(event("dd-late", 0.7)))
+        # Obeyed although it cannot be stored: a DD must be avoided even on a broken disk.
+        observer.wait_for(
+            lambda s: s[AGENT].events_known == 2 and s[AGENT].phi_revision > before.phi_revision,
+            5.0, "the daemon to obey the event it cannot store", fleet)
+        time.sleep(1.0)
+        assert daemon.running, daemon.log_text()
+        after = observer.fresh()[AGENT]
+        assert after.loop.ticks > before.loop.ticks + 5
+        reason = "No space left on device" if fault == "full" else "Read-only file system"
+        assert f"cannot write {data / 'events' / 'dd-late.msg'}: {reason}" in daemon.log_text()
+        if filler is not None:
+            filler.unlink()
+        else:
+            remount(small_disk, "rw")
+        assert daemon.terminate() == 0, daemon.log_text()
+    finally:
+        observer.close()
+        fleet.stop_all()
+    # The next start finds an intact store: the first event, and no torn file of the second.
+    check_store(data, {"dd-ok"})
+    daemon.start()
+    observer = Observer(SWARM, fleet.endpoints)
+    try:
+        observer.wait_for(lambda s: AGENT in s and s[AGENT].events_known == 1, 30.0,
+                          "the daemon to restart on its store", fleet)
+        assert "restored 1 events" in daemon.log_text()
+        assert "quarantined" not in daemon.log_text()
+    finally:
+        observer.close()
+        fleet.stop_all()
