@@ -18,7 +18,7 @@ the whole trajectory). Phi is the paper's metric times W^2 / 2, i.e. a time-vary
 keeps the cost's scale stationary while E falls by orders of magnitude. Along the horizon S_k
 is predicted for the whole swarm: this agent's planned contribution plus the others', who are
 assumed to keep adding at the rate they added over the last tick (estimated from the shared
-statistics alone, see `ErgodicController.step`). The adjoint is the paper's equation with the
+statistics alone, see `_PeerNews`). The adjoint is the paper's equation with the
 horizon-integrated deviation M_k(t) = int_t^T S_k in place of the constant (c_k - phi_k):
 
     rho' = -sum_k Lambda_k M_k(t) dF_k/dx - df/dx^T rho,   rho(T) = 0,

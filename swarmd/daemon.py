@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from types import FrameType
 
 import numpy as np
+import zenoh
 
 from protocol import codec, keys
 from protocol.models import AgentState, CkUpdate, ControlRequest, Event, LoopStats, OperatorCommand
@@ -331,8 +332,8 @@ class Daemon:
             self.on_control(query)
             del query
 
-    def on_control(self, query: object) -> None:
-        payload = getattr(query, "payload", None)
+    def on_control(self, query: zenoh.Query) -> None:
+        payload = query.payload
         answer = "error: no request"
         if payload is not None:
             try:
@@ -354,7 +355,7 @@ class Daemon:
                     answer = "ok: holding"
         try:
             query.reply(
-                keys.control_key(self.config.swarm, self.config.agent),  # type: ignore[attr-defined]
+                keys.control_key(self.config.swarm, self.config.agent),
                 answer.encode(),
             )
         except Exception as err:

@@ -40,38 +40,57 @@ def small_disk(tmp_path: Path) -> Iterator[Path]:
     # The daemon's data directory itself (Fleet puts it at <root>/<agent>-data).
     mount_point = tmp_path / f"{AGENT}-data"
     mount_point.mkdir()
-    result = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m,mode=0755", "swarmd-test",
-                             str(mount_point)], capture_output=True, text=True)
+    result = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=1m,mode=0755", "swarmd-test", str(mount_point)],
+        capture_output=True,
+        text=True,
+    )
     if result.returncode != 0:
         _unavailable(f"cannot mount a tmpfs: {result.stderr.strip()}")
     try:
         yield mount_point
     finally:
-        subprocess.run(["umount", "-l", str(mount_point)], capture_output=True)
+        # A read-only bind mount may sit on top of the tmpfs; take both off.
+        for _ in range(2):
+            subprocess.run(["umount", "-l", str(mount_point)], capture_output=True)
 
 
-def remount(mount_point: Path, mode: str) -> None:
-    subprocess.run(["mount", "-o", f"remount,{mode}", str(mount_point)], check=True)
+def read_only(mount_point: Path) -> None:
+    """Make the directory read-only under a running daemon.
+
+    A read-only bind mount on top: remounting the tmpfs itself is refused (EBUSY) while a
+    file on it is open for writing, and the daemon may hold one (its recording).
+    """
+    subprocess.run(["mount", "--bind", str(mount_point), str(mount_point)], check=True)
+    subprocess.run(["mount", "-o", "remount,bind,ro", str(mount_point)], check=True)
+
+
+def writable(mount_point: Path) -> None:
+    subprocess.run(["umount", str(mount_point)], check=True)
 
 
 def fill(mount_point: Path) -> Path:
     """Fill the disk to the last byte; returns the filler to delete."""
     filler = mount_point / "filler"
-    with filler.open("wb") as f, contextlib.suppress(OSError):
-        chunk = b"\0" * 65536
-        while True:
-            f.write(chunk)
-            f.flush()
-    with filler.open("ab") as f, contextlib.suppress(OSError):
-        while True:
-            f.write(b"\0")
-            f.flush()
+    fd = os.open(filler, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+    try:
+        for size in (65536, 1):
+            with contextlib.suppress(OSError):
+                while True:
+                    os.write(fd, b"\0" * size)
+    finally:
+        with contextlib.suppress(OSError):
+            os.close(fd)
     return filler
 
 
 def run_once(config: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "swarmd.cli", "run", "--config", str(config)],
-                          capture_output=True, text=True, timeout=60)
+    return subprocess.run(
+        [sys.executable, "-m", "swarmd.cli", "run", "--config", str(config)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
 
 
 def fleet_on(mount_point: Path, root: Path) -> Fleet:
@@ -80,8 +99,15 @@ def fleet_on(mount_point: Path, root: Path) -> Fleet:
 
 
 def event(event_id: str, x: float) -> Event:
-    return Event(id=event_id, kind="dd", status="active", position=(x, 0.5), origin="op",
-                 time=time.time(), revision=0)
+    return Event(
+        id=event_id,
+        kind="dd",
+        status="active",
+        position=(x, 0.5),
+        origin="op",
+        time=time.time(),
+        revision=0,
+    )
 
 
 def check_store(data: Path, expect_events: set[str]) -> None:
@@ -105,7 +131,7 @@ def test_full_disk_at_start_refuses_with_one_line(small_disk: Path, tmp_path: Pa
 
 def test_read_only_disk_at_start_refuses_with_one_line(small_disk: Path, tmp_path: Path) -> None:
     fleet = fleet_on(small_disk, tmp_path)
-    remount(small_disk, "ro")
+    read_only(small_disk)
     result = run_once(fleet.daemons[AGENT].config)
     assert result.returncode == 78, result.stderr
     lines = result.stderr.strip().splitlines()
@@ -128,12 +154,15 @@ def test_runtime_disk_fault_is_logged_and_obeyed(
         before = observer.fresh()[AGENT]
         filler = fill(small_disk) if fault == "full" else None
         if fault == "read-only":
-            remount(small_disk, "ro")
+            read_only(small_disk)
         observer.put(keys.event_key(SWARM, "dd-late"), codec.encode(event("dd-late", 0.7)))
         # Obeyed although it cannot be stored: a DD must be avoided even on a broken disk.
         observer.wait_for(
             lambda s: s[AGENT].events_known == 2 and s[AGENT].phi_revision > before.phi_revision,
-            5.0, "the daemon to obey the event it cannot store", fleet)
+            5.0,
+            "the daemon to obey the event it cannot store",
+            fleet,
+        )
         time.sleep(1.0)
         assert daemon.running, daemon.log_text()
         after = observer.fresh()[AGENT]
@@ -143,7 +172,7 @@ def test_runtime_disk_fault_is_logged_and_obeyed(
         if filler is not None:
             filler.unlink()
         else:
-            remount(small_disk, "rw")
+            writable(small_disk)
         assert daemon.terminate() == 0, daemon.log_text()
     finally:
         observer.close()
@@ -153,8 +182,12 @@ def test_runtime_disk_fault_is_logged_and_obeyed(
     daemon.start()
     observer = Observer(SWARM, fleet.endpoints)
     try:
-        observer.wait_for(lambda s: AGENT in s and s[AGENT].events_known == 1, 30.0,
-                          "the daemon to restart on its store", fleet)
+        observer.wait_for(
+            lambda s: AGENT in s and s[AGENT].events_known == 1,
+            30.0,
+            "the daemon to restart on its store",
+            fleet,
+        )
         assert "restored 1 events" in daemon.log_text()
         assert "quarantined" not in daemon.log_text()
     finally:

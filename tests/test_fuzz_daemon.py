@@ -30,6 +30,7 @@ from protocol.models import (
     CkUpdate,
     Event,
     LoopStats,
+    Message,
     OperatorCommand,
     Region,
     VehicleInfo,
@@ -43,25 +44,60 @@ GHOST = "ghost"
 
 def valid_state(agent: str = GHOST) -> AgentState:
     return AgentState(
-        agent=agent, seq=1, time=1.0, role="explorer", position=(0.5, 0.5), lat=None, lon=None,
-        heading=0.0, speed=0.0,
-        vehicle=VehicleInfo(mode="SIM", armed=True, healthy=True, link=True, commanding=True,
-                            human_override=False, detail=""),
-        loop=LoopStats(rate_hz=10.0, ticks=1, overruns=0, jitter_ms_p99=0.0, last_tick_ms=1.0,
-                       rejected=0),
-        peers=(), metric=0.1, phi_revision=1, events_known=0, command_id=None)
+        agent=agent,
+        seq=1,
+        time=1.0,
+        role="explorer",
+        position=(0.5, 0.5),
+        lat=None,
+        lon=None,
+        heading=0.0,
+        speed=0.0,
+        vehicle=VehicleInfo(
+            mode="SIM",
+            armed=True,
+            healthy=True,
+            link=True,
+            commanding=True,
+            human_override=False,
+            detail="",
+        ),
+        loop=LoopStats(
+            rate_hz=10.0, ticks=1, overruns=0, jitter_ms_p99=0.0, last_tick_ms=1.0, rejected=0
+        ),
+        peers=(),
+        metric=0.1,
+        phi_revision=1,
+        events_known=0,
+        command_id=None,
+    )
 
 
-def valid_event(event_id: str = "ev-a", revision: int = 3, position: tuple[float, float] = (0.4, 0.4),
-                ) -> Event:
-    return Event(id=event_id, kind="ee", status="active", position=position, origin="op",
-                 time=10.0 + revision, revision=revision)
+def valid_event(
+    event_id: str = "ev-a",
+    revision: int = 3,
+    position: tuple[float, float] = (0.4, 0.4),
+) -> Event:
+    return Event(
+        id=event_id,
+        kind="ee",
+        status="active",
+        position=position,
+        origin="op",
+        time=10.0 + revision,
+        revision=revision,
+    )
 
 
 def valid_command(revision: int = 2) -> OperatorCommand:
-    return OperatorCommand(id=f"cmd-{revision}", operator="op", time=20.0 + revision,
-                           action="set", regions=(Region(points=((0.2, 0.2),)),),
-                           revision=revision)
+    return OperatorCommand(
+        id=f"cmd-{revision}",
+        operator="op",
+        time=20.0 + revision,
+        action="set",
+        regions=(Region(points=((0.2, 0.2),)),),
+        revision=revision,
+    )
 
 
 def valid_ck(agent: str = GHOST, k: int = 10) -> CkUpdate:
@@ -104,8 +140,11 @@ def hostile(draw: st.DrawFn) -> tuple[str, bytes, str]:
     """(key, payload, what) for a payload that no daemon may accept."""
     kind = draw(st.sampled_from(sorted(KEYS)))
     key = KEYS[kind]
-    how = draw(st.sampled_from(["bytes", "truncated", "field", "version", "huge", "tag",
-                                "outside", "mismatch"]))
+    how = draw(
+        st.sampled_from(
+            ["bytes", "truncated", "field", "version", "huge", "tag", "outside", "mismatch"]
+        )
+    )
     if how == "bytes":
         payload = draw(st.binary(max_size=3000))
     elif how == "truncated":
@@ -139,8 +178,13 @@ def hostile(draw: st.DrawFn) -> tuple[str, bytes, str]:
             payload = draw(st.binary(min_size=1, max_size=64))
     else:
         # A valid message on another item's key: the key and the body disagree.
-        other = {"ck": valid_ck("someone"), "state": valid_state("someone"),
-                 "event": valid_event("ev-other", 0), "cmd": valid_command(9)}[kind]
+        others: dict[str, Message] = {
+            "ck": valid_ck("someone"),
+            "state": valid_state("someone"),
+            "event": valid_event("ev-other", 0),
+            "cmd": valid_command(9),
+        }
+        other = others[kind]
         if kind == "cmd":
             key = keys.command_key(SWARM, "not-op")
         payload = codec.encode(other)
@@ -150,17 +194,27 @@ def hostile(draw: st.DrawFn) -> tuple[str, bytes, str]:
 @pytest.fixture(scope="module")
 def victim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Fleet, Observer]]:
     root = tmp_path_factory.mktemp("fuzz")
-    fleet = Fleet(root, SWARM, [VICTIM],
-                  overrides={VICTIM: {"loop": {"sync_period_s": 1.0, "state_publish_hz": 10.0}}})
+    fleet = Fleet(
+        root,
+        SWARM,
+        [VICTIM],
+        overrides={VICTIM: {"loop": {"sync_period_s": 1.0, "state_publish_hz": 10.0}}},
+    )
     fleet.start()
     observer = Observer(SWARM, fleet.endpoints)
     try:
         observer.wait_for(lambda s: VICTIM in s, 30.0, "the victim to run", fleet)
         observer.put(keys.event_key(SWARM, "ev-a"), codec.encode(valid_event("ev-a", 3)))
-        observer.put(keys.event_key(SWARM, "ev-b"), codec.encode(valid_event("ev-b", 0, (0.7, 0.2))))
+        observer.put(
+            keys.event_key(SWARM, "ev-b"), codec.encode(valid_event("ev-b", 0, (0.7, 0.2)))
+        )
         observer.put(keys.command_key(SWARM, "op"), codec.encode(valid_command(2)))
-        observer.wait_for(lambda s: s[VICTIM].events_known == 2 and s[VICTIM].command_id == "cmd-2",
-                          10.0, "the victim to store two events and a command", fleet)
+        observer.wait_for(
+            lambda s: s[VICTIM].events_known == 2 and s[VICTIM].command_id == "cmd-2",
+            10.0,
+            "the victim to store two events and a command",
+            fleet,
+        )
         yield fleet, observer
     finally:
         observer.close()
@@ -174,16 +228,19 @@ def current(observer: Observer) -> AgentState:
 
 def settled(observer: Observer, rejected: int, timeout: float = 5.0) -> AgentState:
     """The victim's state once its rejection counter reached `rejected` (and stayed)."""
-    observer.wait_for(lambda s: s[VICTIM].loop.rejected >= rejected, timeout,
-                      f"{rejected} rejections")
+    observer.wait_for(
+        lambda s: s[VICTIM].loop.rejected >= rejected, timeout, f"{rejected} rejections"
+    )
     time.sleep(0.3)
     return current(observer)
 
 
 def store_intact(fleet: Fleet) -> None:
     root = fleet.root / f"{VICTIM}-data"
-    events = {codec.decode(p.read_bytes(), Event).id: codec.decode(p.read_bytes(), Event)
-              for p in (root / "events").glob("*.msg")}
+    events = {
+        codec.decode(p.read_bytes(), Event).id: codec.decode(p.read_bytes(), Event)
+        for p in (root / "events").glob("*.msg")
+    }
     assert sorted(events) == ["ev-a", "ev-b"]
     assert events["ev-a"].revision == 3
     command = codec.decode((root / "commands" / "op.msg").read_bytes(), OperatorCommand)
@@ -213,7 +270,9 @@ def test_every_hostile_message_is_rejected_and_counted(
     after = settled(observer, before.loop.rejected + len(batch))
     # Exactly one counted rejection per message: none taken, none counted twice.
     assert after.loop.rejected == before.loop.rejected + len(batch), (
-        [what for _, _, what in batch], fleet.logs())
+        [what for _, _, what in batch],
+        fleet.logs(),
+    )
     check_healthy(fleet, observer, before)
 
 
@@ -231,8 +290,11 @@ def test_replayed_old_revisions_are_counted_and_change_nothing(
     check_healthy(fleet, observer, before)
 
 
-@pytest.mark.xfail(reason="swarmd.daemon counts old revisions with core.reject(), which does "
-                   "not log; Daemon.reject() would name them", strict=False)
+@pytest.mark.xfail(
+    reason="swarmd.daemon counts old revisions with core.reject(), which does "
+    "not log; Daemon.reject() would name them",
+    strict=False,
+)
 def test_log_names_replayed_revisions(victim: tuple[Fleet, Observer]) -> None:
     fleet, observer = victim
     before = current(observer)
@@ -256,20 +318,32 @@ def test_log_names_the_reasons(victim: tuple[Fleet, Observer]) -> None:
         observer.put(key, payload)
     settled(observer, before.loop.rejected + len(samples))
     log = fleet.daemons[VICTIM].log_text()
-    for reason in ("ck:msgpack", "state:envelope", "event:version", "cmd:", "event:bounds",
-                   "ck:key"):
+    for reason in (
+        "ck:msgpack",
+        "state:envelope",
+        "event:version",
+        "cmd:",
+        "event:bounds",
+        "ck:key",
+    ):
         assert f"rejected ({reason}" in log, f"{reason} not named\n{log[-3000:]}"
 
 
 def test_control_queries_with_garbage_are_rejected(victim: tuple[Fleet, Observer]) -> None:
     fleet, observer = victim
     before = current(observer)
-    payloads = [b"", b"\x00", os.urandom(500), pack({"v": 1, "t": "ctl", "b": {"agent": 3}}),
-                pack({"v": 9, "t": "ctl", "b": {}})]
+    payloads = [
+        b"",
+        b"\x00",
+        os.urandom(500),
+        pack({"v": 1, "t": "ctl", "b": {"agent": 3}}),
+        pack({"v": 9, "t": "ctl", "b": {}}),
+    ]
     answers = []
     for payload in payloads:
-        for reply in observer.session.get(keys.control_key(SWARM, VICTIM), payload=payload,
-                                          timeout=3.0):
+        for reply in observer.session.get(
+            keys.control_key(SWARM, VICTIM), payload=payload, timeout=3.0
+        ):
             if reply.ok is not None:
                 answers.append(reply.ok.payload.to_bytes().decode())
     assert len(answers) == len(payloads) and all(a.startswith("error") for a in answers), answers
@@ -283,8 +357,10 @@ def test_bogus_liveliness_tokens(victim: tuple[Fleet, Observer]) -> None:
     fleet, observer = victim
     before = current(observer)
     liveliness = observer.session.liveliness()
-    bad = [liveliness.declare_token(f"swarm/{SWARM}/alive/{name}")
-           for name in ("-bad", "x" * 80, "a.b-c_" * 12)]
+    bad = [
+        liveliness.declare_token(f"swarm/{SWARM}/alive/{name}")
+        for name in ("-bad", "x" * 80, "a.b-c_" * 12)
+    ]
     churn = []
     for i in range(30):
         churn.append(liveliness.declare_token(f"swarm/{SWARM}/alive/ghost{i}"))
@@ -318,8 +394,10 @@ def test_fake_queryable_answers_with_garbage(victim: tuple[Fleet, Observer]) -> 
         for i in range(500):  # a reply flood
             query.reply(base + f"ev-f{i}", b"\x93" * 10)
 
-    queryables = [observer.session.declare_queryable(keys.events_query(SWARM), answer),
-                  observer.session.declare_queryable(keys.commands_query(SWARM), answer)]
+    queryables = [
+        observer.session.declare_queryable(keys.events_query(SWARM), answer),
+        observer.session.declare_queryable(keys.commands_query(SWARM), answer),
+    ]
     try:
         # The victim asks every sync_period_s (1 s here).
         observer.wait_for(lambda s: served["count"] >= 4, 10.0, "the victim to query us")
@@ -358,11 +436,16 @@ def test_flood_keeps_the_rate(victim: tuple[Fleet, Observer]) -> None:
 def test_data_dir_still_decodes_after_a_restart(victim: tuple[Fleet, Observer]) -> None:
     fleet, observer = victim
     daemon = fleet.daemons[VICTIM]
+    ticks = current(observer).loop.ticks
     assert daemon.terminate() == 0, fleet.logs()
     store_intact(fleet)
     daemon.start()
-    observer.wait_for(lambda s: VICTIM in s and s[VICTIM].events_known == 2, 20.0,
-                      "the victim to restore its store", fleet)
+    observer.wait_for(
+        lambda s: VICTIM in s and s[VICTIM].loop.ticks < ticks and s[VICTIM].events_known == 2,
+        20.0,
+        "the restarted victim to restore its store",
+        fleet,
+    )
     assert "restored 2 events and 1 commands" in daemon.log_text()
 
 
@@ -373,8 +456,12 @@ def test_hostile_strategy_never_makes_a_valid_message() -> None:
     @given(hostile())
     def check(item: tuple[str, bytes, str]) -> None:
         key, payload, what = item
-        expected = {"ck": CkUpdate, "state": AgentState, "event": Event,
-                    "cmd": OperatorCommand}[keys.parse_key(key).kind]
+        expected: type[Any] = {
+            "ck": CkUpdate,
+            "state": AgentState,
+            "event": Event,
+            "cmd": OperatorCommand,
+        }[keys.parse_key(key).kind]
         try:
             message = codec.decode(payload, expected, bounds=(1.0, 1.0))
         except codec.DecodeError:
@@ -386,4 +473,3 @@ def test_hostile_strategy_never_makes_a_valid_message() -> None:
         assert ident != name, f"{what} produced a valid message for its key"
 
     check()
-

@@ -66,8 +66,34 @@ def common_promises(result: dict[str, Any], harness: Harness) -> None:
     assert half["over_limit"] == [] and half["stuck"] == [], why
 
 
-def test_split_each_side_covers_and_heals(tmp_path: Path) -> None:
+# What was measured to work with zenoh 1.10 (see the report of issue #5): the lowlatency
+# unicast transport and one dialling side per pair. The shipped universal transport with
+# every daemon dialling every other lost the operator's messages sent during a black-hole
+# split and stalled sessions on both sides for 5-10 s.
+RECOMMENDED = {
+    "dial": "ordered",
+    "zenoh": {"transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}}},
+}
+
+
+@pytest.mark.parametrize(
+    "variant",
+    [
+        pytest.param(
+            "shipped",
+            marks=pytest.mark.xfail(
+                reason="zenoh 1.10 universal transport + mutual dialling: a black-holed peer "
+                "stalls the session; messages put during the split were lost",
+                strict=False,
+            ),
+        ),
+        "recommended",
+    ],
+)
+def test_split_each_side_covers_and_heals(tmp_path: Path, variant: str) -> None:
     scenario = load_scenario("split-heal")
+    if variant == "recommended":
+        scenario = scenario.model_copy(update=RECOMMENDED)
     result, harness = play(scenario, tmp_path)
     why = explain(result, harness)
     split = step(result, "split")
@@ -94,10 +120,13 @@ def test_split_each_side_covers_and_heals(tmp_path: Path) -> None:
 
 def test_one_way_loss_and_flapping_link_leave_no_half_connection(tmp_path: Path) -> None:
     scenario = load_scenario("oneway").model_copy(update={"duration": 24.0})
-    scenario = scenario.with_steps([
-        Step(at=15.0, do="flap", agent="a1", period_s=2.0, down_s=1.0),
-        Step(at=21.0, do="heal"),
-    ], duration=24.0)
+    scenario = scenario.with_steps(
+        [
+            Step(at=15.0, do="flap", agent="a1", period_s=2.0, down_s=1.0),
+            Step(at=21.0, do="heal"),
+        ],
+        duration=24.0,
+    )
     result, harness = play(scenario, tmp_path)
     why = explain(result, harness)
     for index in range(2):

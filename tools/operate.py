@@ -6,7 +6,7 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
 
@@ -94,7 +94,7 @@ def _settings(
 
 
 def _report(
-    kind: str,
+    kind: Literal["ee", "dd"],
     at: str | None,
     lat: float | None,
     lon: float | None,
@@ -135,7 +135,7 @@ def _report(
             id=event_id,
             kind=kind,
             status="active",
-            position=position,  # type: ignore[arg-type]
+            position=position,
             sigma=(sigma, sigma),
             weight=weight,
             origin=settings.operator,
@@ -305,7 +305,7 @@ def _region(
 
 def _send_command(
     settings: ClientSettings,
-    action: str,
+    action: Literal["set", "clear"],
     regions: list[Region],
     weight: float,
     command_id: str | None,
@@ -320,7 +320,7 @@ def _send_command(
             time=time.time(),
             action=action,
             regions=tuple(regions),
-            weight=weight,  # type: ignore[arg-type]
+            weight=weight,
             revision=revision,
         )
         publish(session, keys.command_key(settings.swarm, settings.operator), codec.encode(command))

@@ -14,8 +14,12 @@ import typer
 
 from tools.errors import UserError
 
-app = typer.Typer(help="Partition real daemons in network namespaces and report what held.",
-                  no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
+app = typer.Typer(
+    help="Partition real daemons in network namespaces and report what held.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
 
 
 def _interrupt(signum: int, frame: FrameType | None) -> None:
@@ -27,8 +31,10 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
 def run(
     scenario: Annotated[str, typer.Argument(help="A built-in scenario name or a TOML file.")],
     agents: Annotated[int | None, typer.Option(help="Number of daemons (a1..aN).")] = None,
-    step: Annotated[list[str] | None, typer.Option(
-        "--step", help="An extra timeline step, e.g. '3 split a1,a2/a3,a4' (repeat).")] = None,
+    step: Annotated[
+        list[str] | None,
+        typer.Option("--step", help="An extra timeline step, e.g. '3 split a1,a2/a3,a4' (repeat)."),
+    ] = None,
     duration: Annotated[float | None, typer.Option(help="Seconds of timeline.")] = None,
     report: Annotated[Path | None, typer.Option(help="Write the full report as JSON here.")] = None,
     workdir: Annotated[Path | None, typer.Option(help="Configs, logs and stores go here.")] = None,
@@ -86,14 +92,18 @@ def check() -> None:
     problem = missing_requirements()
     if problem is not None:
         raise UserError(problem)
-    typer.echo(f"ok: root, iproute2, network namespaces, packet filter {firewall_tool()}; "
-               f"tc {'found' if shutil.which('tc') else 'missing (no loss/delay/jitter)'}")
+    typer.echo(
+        f"ok: root, iproute2, network namespaces, packet filter {firewall_tool()}; "
+        f"tc {'found' if shutil.which('tc') else 'missing (no loss/delay/jitter)'}"
+    )
 
 
 @app.command()
 def cleanup(
-    all_runs: Annotated[bool, typer.Option(
-        "--all", help="Also remove namespaces of runs whose process is still alive.")] = False,
+    all_runs: Annotated[
+        bool,
+        typer.Option("--all", help="Also remove namespaces of runs whose process is still alive."),
+    ] = False,
 ) -> None:
     """Delete namespaces (and kill their processes) left behind by crashed runs."""
     from tools.partition.netns import cleanup_leftovers, missing_requirements
@@ -102,7 +112,9 @@ def cleanup(
     if problem is not None:
         raise UserError(problem)
     removed = cleanup_leftovers(include_live=all_runs)
-    typer.echo(f"removed {len(removed)} namespaces" + (f": {', '.join(removed)}" if removed else ""))
+    typer.echo(
+        f"removed {len(removed)} namespaces" + (f": {', '.join(removed)}" if removed else "")
+    )
 
 
 @app.command("list")

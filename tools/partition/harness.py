@@ -27,7 +27,7 @@ from typing import Any
 from protocol import codec, keys
 from protocol.models import Event, OperatorCommand, Region
 from tools.fleet import DaemonProcess, dump_toml
-from tools.partition.netns import HUB_ADDRESS, Network, NetnsError, missing_requirements
+from tools.partition.netns import HUB_ADDRESS, NetnsError, Network, missing_requirements
 from tools.partition.scenario import NETWORK_ACTIONS, Scenario, Step
 
 log = logging.getLogger("swarmd.partition")
@@ -87,8 +87,14 @@ def _connected(members: Iterable[str], hears: dict[str, set[str]], start: str) -
 
 
 class Harness:
-    def __init__(self, scenario: Scenario, workdir: Path, *, python: str = sys.executable,
-                 echo: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        workdir: Path,
+        *,
+        python: str = sys.executable,
+        echo: Callable[[str], None] | None = None,
+    ) -> None:
         self.scenario = scenario
         self.workdir = workdir
         self.python = python
@@ -130,16 +136,20 @@ class Harness:
             self.network.setup()
         except NetnsError as err:
             raise HarnessError(str(err)) from None
-        self.echo(f"run {self.network.run_id}: {len(self.agents)} agents in namespaces, "
-                  f"workdir {self.workdir}")
+        self.echo(
+            f"run {self.network.run_id}: {len(self.agents)} agents in namespaces, "
+            f"workdir {self.workdir}"
+        )
         for agent in self.agents:
             self.daemons[agent] = self._daemon(agent)
             self.daemons[agent].start()
         self._start_observer()
         took = self.wait_until(self.full_mesh, self.scenario.settle_timeout_s)
         if took is None:
-            raise HarnessError(f"the mesh did not form within {self.scenario.settle_timeout_s:g} s"
-                               f"; logs in {self.workdir}")
+            raise HarnessError(
+                f"the mesh did not form within {self.scenario.settle_timeout_s:g} s"
+                f"; logs in {self.workdir}"
+            )
         self.t0 = time.monotonic()
         self.echo(f"mesh formed after {took:.1f} s")
 
@@ -147,35 +157,44 @@ class Harness:
         assert self.network is not None
         s = self.scenario
         address = self.network.addresses[agent]
-        config = {
+        zenoh_table: dict[str, Any] = {
+            # An explicit address: a listener on [::] inside a namespace advertises
+            # addresses the peers cannot use.
+            "listen": [f"tcp/{address}:{PORT}"],
+            "connect": [f"tcp/{self.network.addresses[o]}:{PORT}" for o in self._dials(agent)],
+            "lease_ms": s.lease_ms,
+        }
+        if s.zenoh:
+            zenoh_table = {"config_file": str(self._zenoh_file(agent, zenoh_table))}
+        config: dict[str, Any] = {
             "swarm": s.swarm,
             "agent": agent,
             "data_dir": str(self.workdir / f"{agent}-data"),
-            "loop": {"rate_hz": s.rate_hz, "ck_publish_hz": s.ck_publish_hz,
-                     "state_publish_hz": s.state_publish_hz, "peer_timeout_s": s.peer_timeout_s,
-                     "sync_period_s": s.sync_period_s},
+            "loop": {
+                "rate_hz": s.rate_hz,
+                "ck_publish_hz": s.ck_publish_hz,
+                "state_publish_hz": s.state_publish_hz,
+                "peer_timeout_s": s.peer_timeout_s,
+                "sync_period_s": s.sync_period_s,
+            },
             "dynamics": {"model": "single_integrator", "max_speed_mps": 2.0},
             "workspace": {"width_m": 20.0, "height_m": 20.0},
-            "zenoh": {
-                # An explicit address: a listener on [::] inside a namespace advertises
-                # addresses the peers cannot use.
-                "listen": [f"tcp/{address}:{PORT}"],
-                "connect": [f"tcp/{self.network.addresses[o]}:{PORT}" for o in self._dials(agent)],
-                "lease_ms": s.lease_ms,
-            },
+            "zenoh": zenoh_table,
         }
-        if s.zenoh:
-            config["zenoh"] = {"config_file": str(self._zenoh_file(agent, config["zenoh"]))}
         path = self.workdir / f"{agent}.toml"
         path.write_text(dump_toml(config))
-        daemon = DaemonProcess(agent, path, self.workdir / f"{agent}.log",
-                               command_prefix=self.network.exec_prefix(agent))
+        daemon = DaemonProcess(
+            agent,
+            path,
+            self.workdir / f"{agent}.log",
+            command_prefix=self.network.exec_prefix(agent),
+        )
         return daemon
 
     def _dials(self, agent: str) -> list[str]:
         others = [o for o in self.agents if o != agent]
         if self.scenario.dial == "ordered":
-            return others[self.agents.index(agent):]
+            return others[self.agents.index(agent) :]
         return others
 
     def _zenoh_file(self, agent: str, table: dict[str, Any]) -> Path:
@@ -197,9 +216,17 @@ class Harness:
 
     def _start_observer(self) -> None:
         assert self.network is not None
-        args = [*self.network.exec_prefix(None), self.python, "-m", "tools.partition.observer",
-                "--swarm", self.scenario.swarm, "--listen", f"tcp/{HUB_ADDRESS}:{PORT}",
-                *self._session_args()]
+        args = [
+            *self.network.exec_prefix(None),
+            self.python,
+            "-m",
+            "tools.partition.observer",
+            "--swarm",
+            self.scenario.swarm,
+            "--listen",
+            f"tcp/{HUB_ADDRESS}:{PORT}",
+            *self._session_args(),
+        ]
         for agent in self.agents:
             args += ["--connect", f"tcp/{self.network.addresses[agent]}:{PORT}"]
         with (self.workdir / "observer.log").open("ab") as errors:
@@ -282,9 +309,7 @@ class Harness:
     def full_mesh(self) -> bool:
         running = self.running()
         states = self.latest()
-        return all(
-            a in states and set(states[a]["peers"]) >= set(running) - {a} for a in running
-        )
+        return all(a in states and set(states[a]["peers"]) >= set(running) - {a} for a in running)
 
     def wait_until(self, condition: Callable[[], bool], timeout: float) -> float | None:
         start = time.monotonic()
@@ -308,8 +333,9 @@ class Harness:
             try:
                 self.apply(step)
             except (NetnsError, HarnessError) as err:
-                self.marks.append(Mark(time.monotonic(), step.at, step.do, step.describe(),
-                                       error=str(err)))
+                self.marks.append(
+                    Mark(time.monotonic(), step.at, step.do, step.describe(), error=str(err))
+                )
                 self.echo(f"t={step.at:6.2f}  {step.describe()}: FAILED: {err}")
         self._sleep_until(self.t0 + self.scenario.duration)
         for thread in self._injections:
@@ -329,8 +355,11 @@ class Harness:
 
     def _check_crashes(self) -> None:
         for agent, daemon in self.daemons.items():
-            if daemon.process is not None and daemon.process.poll() is not None \
-                    and agent not in self.crashes:
+            if (
+                daemon.process is not None
+                and daemon.process.poll() is not None
+                and agent not in self.crashes
+            ):
                 self.crashes[agent] = daemon.process.returncode
                 self.echo(f"{agent} exited on its own with code {daemon.process.returncode}")
 
@@ -340,16 +369,19 @@ class Harness:
         states = self.latest()
         total = len(self._events)
         command = self._newest_command_id()
-        return all(states[a]["events_known"] >= total
-                   and (command is None or states[a]["command_id"] == command)
-                   for a in self.running())
+        return all(
+            states[a]["events_known"] >= total
+            and (command is None or states[a]["command_id"] == command)
+            for a in self.running()
+        )
 
     def _newest_command_id(self) -> str | None:
         active = [c for c in self._commands.values() if c.action == "set"]
         return active[-1].id if active else None
 
-    def _mark(self, step: Step, expect: dict[str, Any], t: float | None = None,
-              detail: str | None = None) -> Mark:
+    def _mark(
+        self, step: Step, expect: dict[str, Any], t: float | None = None, detail: str | None = None
+    ) -> Mark:
         assert self.t0 is not None
         now = time.monotonic() if t is None else t
         mark = Mark(now, now - self.t0, step.do, detail or step.describe(), expect)
@@ -363,26 +395,37 @@ class Harness:
         assert net is not None
         others = {a: set(self.agents) - {a} for a in self.agents}
         if step.do in ("split", "isolate"):
-            groups = step.resolved_groups(self.agents) if step.do == "split" else \
-                [[step.agent], [a for a in self.agents if a != step.agent]]
+            if step.do == "split":
+                groups = step.resolved_groups(self.agents)
+            else:
+                assert step.agent is not None
+                groups = [[step.agent], [a for a in self.agents if a != step.agent]]
             net.split(groups, reject=step.mode == "reject")
             group_of = {a: i for i, g in enumerate(groups) for a in g}
             for a in self.agents:
                 self._hears[a] = {o for o in self._hears[a] if group_of.get(o) == group_of.get(a)}
-            separated = [[a, b] for a in self.agents for b in self.agents
-                         if a != b and group_of.get(a) != group_of.get(b)]
+            separated = [
+                [a, b]
+                for a in self.agents
+                for b in self.agents
+                if a != b and group_of.get(a) != group_of.get(b)
+            ]
             self._mark(step, {"separated": separated, "groups": groups})
         elif step.do == "oneway":
             assert step.src is not None and step.dst is not None
             net.one_way(step.src, step.dst, reject=step.mode == "reject")
             self._hears[step.dst].discard(step.src)
-            self._mark(step, {"separated": [[step.dst, step.src]],
-                              "reverse": [[step.src, step.dst]]})
+            self._mark(
+                step, {"separated": [[step.dst, step.src]], "reverse": [[step.src, step.dst]]}
+            )
         elif step.do == "shape":
             assert step.agent is not None
             self.netem_backend = net.shape(step.agent, step.loss, step.delay_ms, step.jitter_ms)
-            self._mark(step, {"watch": [step.agent]},
-                       detail=f"{step.describe()} (via {self.netem_backend})")
+            self._mark(
+                step,
+                {"watch": [step.agent]},
+                detail=f"{step.describe()} (via {self.netem_backend})",
+            )
         elif step.do == "flap":
             assert step.agent is not None
             self._start_flap(step)
@@ -412,16 +455,25 @@ class Harness:
                 daemon.kill()
             else:
                 daemon.terminate()
-            self._mark(step, {"separated": [[a, step.agent] for a in self.agents
-                                            if a != step.agent and self.daemons[a].running]})
+            self._mark(
+                step,
+                {
+                    "separated": [
+                        [a, step.agent]
+                        for a in self.agents
+                        if a != step.agent and self.daemons[a].running
+                    ]
+                },
+            )
         elif step.do == "restart":
             assert step.agent is not None
             self.daemons[step.agent].start()
             reach = _connected(self.running(), self._hears, step.agent) - {step.agent}
-            expect = {"joined": [p for o in sorted(reach)
-                                 for p in ([step.agent, o], [o, step.agent])],
-                      "events": {step.agent: len(self._expected_events[step.agent])},
-                      "fresh_from": time.monotonic()}
+            expect = {
+                "joined": [p for o in sorted(reach) for p in ([step.agent, o], [o, step.agent])],
+                "events": {step.agent: len(self._expected_events[step.agent])},
+                "fresh_from": time.monotonic(),
+            }
             self._mark(step, expect)
         elif step.do in ("event", "command"):
             self._inject(step)
@@ -460,23 +512,45 @@ class Harness:
             assert step.position is not None
             self._event_counter += 1
             event_id = step.id or f"{step.kind}-{self._event_counter}"
-            message = Event(id=event_id, kind=step.kind, status="active",
-                            position=step.position, origin=operator, time=time.time(),
-                            revision=0)
+            message = Event(
+                id=event_id,
+                kind=step.kind,
+                status="active",
+                position=step.position,
+                origin=operator,
+                time=time.time(),
+                revision=0,
+            )
             key = keys.event_key(swarm, event_id)
         else:
             assert step.polygon is not None
             previous = self._commands.get(operator)
             revision = 0 if previous is None else previous.revision + 1
             message = OperatorCommand(
-                id=step.id or f"{operator}-{revision}", operator=operator, time=time.time(),
-                action="set", regions=(Region(polygon=step.polygon),), revision=revision)
+                id=step.id or f"{operator}-{revision}",
+                operator=operator,
+                time=time.time(),
+                action="set",
+                regions=(Region(polygon=step.polygon),),
+                revision=revision,
+            )
             key = keys.command_key(swarm, operator)
         group = sorted(_connected(self.running(), self._hears, step.agent))
-        args = [*self.network.exec_prefix(step.agent), self.python, "-m",
-                "tools.partition.inject", "--swarm", swarm, "--key", key,
-                "--payload", codec.encode(message).hex(), "--expect", ",".join(group),
-                *self._session_args()]
+        args = [
+            *self.network.exec_prefix(step.agent),
+            self.python,
+            "-m",
+            "tools.partition.inject",
+            "--swarm",
+            swarm,
+            "--key",
+            key,
+            "--payload",
+            codec.encode(message).hex(),
+            "--expect",
+            ",".join(group),
+            *self._session_args(),
+        ]
         # Only the agents it can reach: a session dialling black-holed addresses was measured
         # to deliver nothing at all until they answered (zenoh 1.10).
         for agent in group:
@@ -501,8 +575,14 @@ class Harness:
             put_at = info.get("t")
             detail = f"{step.describe()}: {message.id} reached {','.join(info.get('reached', []))}"
             if result.returncode != 0 or put_at is None:
-                mark = Mark(time.monotonic(), 0.0, step.do, detail, error=(
-                    f"injector exit {result.returncode}: {result.stderr.strip()[-300:]}"))
+                now = time.monotonic()
+                mark = Mark(
+                    now,
+                    now - (self.t0 or now),
+                    step.do,
+                    detail,
+                    error=(f"injector exit {result.returncode}: {result.stderr.strip()[-300:]}"),
+                )
                 with self._lock:
                     self.marks.append(mark)
                 return

@@ -65,8 +65,7 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(3):
             session.put(args.key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
             time.sleep(0.3)
-    print(json.dumps({"t": sent, "reached": sorted(seen & expect) or sorted(seen)}),
-          flush=True)
+    print(json.dumps({"t": sent, "reached": sorted(seen & expect) or sorted(seen)}), flush=True)
     return 0
 
 

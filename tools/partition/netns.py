@@ -46,7 +46,9 @@ def _run(args: Sequence[str], check: bool = True) -> subprocess.CompletedProcess
     result = subprocess.run(list(args), capture_output=True, text=True, timeout=30)
     if check and result.returncode != 0:
         detail = (result.stderr or result.stdout).strip().splitlines()
-        raise NetnsError(f"`{' '.join(args)}` failed: {detail[-1] if detail else result.returncode}")
+        raise NetnsError(
+            f"`{' '.join(args)}` failed: {detail[-1] if detail else result.returncode}"
+        )
     return result
 
 
@@ -71,8 +73,10 @@ def missing_requirements() -> str | None:
     if result.returncode != 0:
         return f"network namespaces are unavailable: {result.stderr.strip() or 'ip netns add'}"
     try:
-        veth = _run(["ip", "-n", probe, "link", "add", "p0", "type", "veth", "peer", "name", "p1"],
-                    check=False)
+        veth = _run(
+            ["ip", "-n", probe, "link", "add", "p0", "type", "veth", "peer", "name", "p1"],
+            check=False,
+        )
         if veth.returncode != 0:
             return f"veth pairs are unavailable: {veth.stderr.strip()}"
     finally:
@@ -84,8 +88,24 @@ def netem_available(namespace: str) -> bool:
     """Whether the kernel has sch_netem (many CI kernels do; some minimal ones do not)."""
     if shutil.which("tc") is None:
         return False
-    added = _run(["ip", "netns", "exec", namespace, "tc", "qdisc", "add", "dev", "lo", "root",
-                  "netem", "delay", "0ms"], check=False)
+    added = _run(
+        [
+            "ip",
+            "netns",
+            "exec",
+            namespace,
+            "tc",
+            "qdisc",
+            "add",
+            "dev",
+            "lo",
+            "root",
+            "netem",
+            "delay",
+            "0ms",
+        ],
+        check=False,
+    )
     if added.returncode != 0:
         return False
     _run(["ip", "netns", "exec", namespace, "tc", "qdisc", "del", "dev", "lo", "root"], check=False)
@@ -149,10 +169,24 @@ class Firewall:
             self._active = True
             return
         self._exec("nft", "add", "table", "inet", "swp")
-        self._exec("nft", "add", "chain", "inet", "swp", "input",
-                   "{ type filter hook input priority 0 ; policy accept ; }")
-        self._exec("nft", "add", "chain", "inet", "swp", "output",
-                   "{ type filter hook output priority 0 ; policy accept ; }")
+        self._exec(
+            "nft",
+            "add",
+            "chain",
+            "inet",
+            "swp",
+            "input",
+            "{ type filter hook input priority 0 ; policy accept ; }",
+        )
+        self._exec(
+            "nft",
+            "add",
+            "chain",
+            "inet",
+            "swp",
+            "output",
+            "{ type filter hook output priority 0 ; policy accept ; }",
+        )
         self._active = True
 
     def _block(self, chain: str, address: str, reject: bool) -> None:
@@ -168,8 +202,19 @@ class Firewall:
             flag = "-s" if chain == "input" else "-d"
             name = chain.upper()
             if reject:
-                self._exec("iptables", "-A", name, flag, address, "-p", "tcp", "-j", "REJECT",
-                           "--reject-with", "tcp-reset")
+                self._exec(
+                    "iptables",
+                    "-A",
+                    name,
+                    flag,
+                    address,
+                    "-p",
+                    "tcp",
+                    "-j",
+                    "REJECT",
+                    "--reject-with",
+                    "tcp-reset",
+                )
             self._exec("iptables", "-A", name, flag, address, "-j", "DROP")
 
     def drop_from(self, address: str, reject: bool = False) -> None:
@@ -187,20 +232,51 @@ class Firewall:
             if self.tool == "nft":
                 threshold = max(1, round(percent * 100))
                 for chain, match in (("input", "saddr"), ("output", "daddr")):
-                    self._exec("nft", "add", "rule", "inet", "swp", chain, "ip", match, address,
-                               "numgen", "random", "mod", "10000", "<", str(threshold), "drop")
+                    self._exec(
+                        "nft",
+                        "add",
+                        "rule",
+                        "inet",
+                        "swp",
+                        chain,
+                        "ip",
+                        match,
+                        address,
+                        "numgen",
+                        "random",
+                        "mod",
+                        "10000",
+                        "<",
+                        str(threshold),
+                        "drop",
+                    )
             else:
                 probability = f"{percent / 100:.4f}"
                 for chain, flag in (("INPUT", "-s"), ("OUTPUT", "-d")):
-                    self._exec("iptables", "-A", chain, flag, address, "-m", "statistic",
-                               "--mode", "random", "--probability", probability, "-j", "DROP")
+                    self._exec(
+                        "iptables",
+                        "-A",
+                        chain,
+                        flag,
+                        address,
+                        "-m",
+                        "statistic",
+                        "--mode",
+                        "random",
+                        "--probability",
+                        probability,
+                        "-j",
+                        "DROP",
+                    )
 
     def clear(self) -> None:
         if not self._active:
             return
         if self.tool == "nft":
-            _run(["ip", "netns", "exec", self.namespace, "nft", "delete", "table", "inet", "swp"],
-                 check=False)
+            _run(
+                ["ip", "netns", "exec", self.namespace, "nft", "delete", "table", "inet", "swp"],
+                check=False,
+            )
         else:
             for chain in ("INPUT", "OUTPUT"):
                 _run(["ip", "netns", "exec", self.namespace, "iptables", "-F", chain], check=False)
@@ -212,7 +288,9 @@ class Network:
     """The namespaces, bridge and veths of one run, and the faults applied to them."""
 
     agents: list[str]
-    run_id: str = field(default_factory=lambda: f"{RUN_PREFIX}-{os.getpid()}-{secrets.token_hex(3)}")
+    run_id: str = field(
+        default_factory=lambda: f"{RUN_PREFIX}-{os.getpid()}-{secrets.token_hex(3)}"
+    )
     created: list[str] = field(default_factory=list)
     netem: bool = False
 
@@ -247,8 +325,23 @@ class Network:
             for agent in self.agents:
                 ns, port = self.namespaces[agent], self.hub_ports[agent]
                 self._add_namespace(ns)
-                _run(["ip", "-n", self.hub, "link", "add", port, "type", "veth", "peer", "name",
-                      "eth0", "netns", ns])
+                _run(
+                    [
+                        "ip",
+                        "-n",
+                        self.hub,
+                        "link",
+                        "add",
+                        port,
+                        "type",
+                        "veth",
+                        "peer",
+                        "name",
+                        "eth0",
+                        "netns",
+                        ns,
+                    ]
+                )
                 _run(["ip", "-n", self.hub, "link", "set", port, "master", "br0", "up"])
                 _run(["ip", "-n", ns, "addr", "add", f"{self.addresses[agent]}/24", "dev", "eth0"])
                 _run(["ip", "-n", ns, "link", "set", "eth0", "up"])
@@ -294,8 +387,9 @@ class Network:
         """`dst` stops hearing `src`; `src` still receives what `dst` sends."""
         self.firewalls[dst].drop_from(self.addresses[src], reject)
 
-    def shape(self, agent: str, loss: float = 0.0, delay_ms: float = 0.0,
-              jitter_ms: float = 0.0) -> str:
+    def shape(
+        self, agent: str, loss: float = 0.0, delay_ms: float = 0.0, jitter_ms: float = 0.0
+    ) -> str:
         """Loss/delay/jitter on both directions of an agent's link; returns the backend used."""
         if self.netem:
             spec = []
@@ -304,13 +398,29 @@ class Network:
             if loss:
                 spec += ["loss", f"{loss}%"]
             for ns, dev in ((self.namespaces[agent], "eth0"), (self.hub, self.hub_ports[agent])):
-                _run(["ip", "netns", "exec", ns, "tc", "qdisc", "replace", "dev", dev, "root",
-                      "netem", *spec])
+                _run(
+                    [
+                        "ip",
+                        "netns",
+                        "exec",
+                        ns,
+                        "tc",
+                        "qdisc",
+                        "replace",
+                        "dev",
+                        dev,
+                        "root",
+                        "netem",
+                        *spec,
+                    ]
+                )
             self._shaped.add(agent)
             return "netem"
         if delay_ms or jitter_ms:
-            raise NetnsError("delay/jitter need tc netem, which this kernel lacks "
-                             "(CONFIG_NET_SCH_NETEM); loss alone works without it")
+            raise NetnsError(
+                "delay/jitter need tc netem, which this kernel lacks "
+                "(CONFIG_NET_SCH_NETEM); loss alone works without it"
+            )
         others = [self.addresses[a] for a in self.agents if a != agent]
         self.firewalls[agent].random_loss(loss, others)
         return self.firewalls[agent].tool
@@ -325,6 +435,8 @@ class Network:
             self.link(agent, True)
         for agent in sorted(self._shaped):
             for ns, dev in ((self.namespaces[agent], "eth0"), (self.hub, self.hub_ports[agent])):
-                _run(["ip", "netns", "exec", ns, "tc", "qdisc", "del", "dev", dev, "root"],
-                     check=False)
+                _run(
+                    ["ip", "netns", "exec", ns, "tc", "qdisc", "del", "dev", dev, "root"],
+                    check=False,
+                )
         self._shaped.clear()

@@ -44,8 +44,9 @@ def state_record(state: AgentState, now: float) -> dict[str, Any]:
     }
 
 
-def session_config(listen: list[str], connect: list[str], lease_ms: int,
-                   extra: str | None = None) -> dict[str, Any]:
+def session_config(
+    listen: list[str], connect: list[str], lease_ms: int, extra: str | None = None
+) -> dict[str, Any]:
     """The harness's sessions: peers like the daemons, with the scenario's overrides."""
     config: dict[str, Any] = {
         "mode": "peer",
@@ -85,10 +86,12 @@ def main(argv: list[str] | None = None) -> int:
     config = session_config(args.listen, args.connect, args.lease_ms, args.zenoh)
     out = sys.stdout
     with zenoh.open(zenoh.Config.from_json5(json.dumps(config))) as session:
-        states = session.declare_subscriber(keys.all_state(args.swarm),
-                                            zenoh.handlers.RingChannel(8192))
+        states = session.declare_subscriber(
+            keys.all_state(args.swarm), zenoh.handlers.RingChannel(8192)
+        )
         alive = session.liveliness().declare_subscriber(
-            keys.all_alive(args.swarm), zenoh.handlers.RingChannel(1024), history=True)
+            keys.all_alive(args.swarm), zenoh.handlers.RingChannel(1024), history=True
+        )
         try:
             out.write(json.dumps({"ready": True}) + "\n")
             out.flush()
@@ -106,9 +109,16 @@ def main(argv: list[str] | None = None) -> int:
                         name = keys.parse_key(str(sample.key_expr), args.swarm).name
                     except ValueError:
                         continue
-                    lines.append(json.dumps({
-                        "t": time.monotonic(), "kind": "alive", "agent": name,
-                        "up": sample.kind != zenoh.SampleKind.DELETE}))
+                    lines.append(
+                        json.dumps(
+                            {
+                                "t": time.monotonic(),
+                                "kind": "alive",
+                                "agent": name,
+                                "up": sample.kind != zenoh.SampleKind.DELETE,
+                            }
+                        )
+                    )
                 if lines:
                     out.write("\n".join(lines) + "\n")
                     out.flush()

@@ -31,11 +31,9 @@ def _holds(key: str, spec: Any, mark: Mark, latest: dict[str, dict[str, Any]]) -
         s = latest.get(agent)
         return s if s is not None and s["t"] >= since else None
 
-    if key == "separated":
+    if key in ("separated", "reverse"):
         return all((s := state(a)) is not None and b not in s["peers"] for a, b in spec)
-    if key in ("joined", "reverse"):
-        if key == "reverse":
-            return all((s := state(a)) is not None and b not in s["peers"] for a, b in spec)
+    if key == "joined":
         return all((s := state(a)) is not None and b in s["peers"] for a, b in spec)
     if key == "events":
         return all((s := state(a)) is not None and s["events_known"] >= n for a, n in spec.items())
@@ -63,8 +61,9 @@ def mark_times(mark: Mark, samples: list[dict[str, Any]]) -> dict[str, float | N
     return took
 
 
-def half_connections(samples: list[dict[str, Any]], t0: float,
-                     end: float) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+def half_connections(
+    samples: list[dict[str, Any]], t0: float, end: float
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Intervals during which one agent counted another that did not count it back.
 
     Only judged while both agents' states are fresh (a silent agent is not half-connected,
@@ -78,10 +77,11 @@ def half_connections(samples: list[dict[str, Any]], t0: float,
         for pair in list(open_since):
             if not fresh >= set(pair):
                 start, who = open_since.pop(pair)
-                closed.append({"pair": list(pair), "from": start - t0, "seconds": t - start,
-                               "counting": who})
+                closed.append(
+                    {"pair": list(pair), "from": start - t0, "seconds": t - start, "counting": who}
+                )
         for i, a in enumerate(agents):
-            for b in agents[i + 1:]:
+            for b in agents[i + 1 :]:
                 ab = b in latest[a]["peers"]
                 ba = a in latest[b]["peers"]
                 pair = (a, b)
@@ -89,10 +89,13 @@ def half_connections(samples: list[dict[str, Any]], t0: float,
                     open_since.setdefault(pair, (t, a if ab else b))
                 elif pair in open_since:
                     start, who = open_since.pop(pair)
-                    closed.append({"pair": [a, b], "from": start - t0, "seconds": t - start,
-                                   "counting": who})
-    still = [{"pair": list(p), "from": s - t0, "seconds": end - s, "counting": who}
-             for p, (s, who) in open_since.items()]
+                    closed.append(
+                        {"pair": [a, b], "from": start - t0, "seconds": t - start, "counting": who}
+                    )
+    still = [
+        {"pair": list(p), "from": s - t0, "seconds": end - s, "counting": who}
+        for p, (s, who) in open_since.items()
+    ]
     return closed, still
 
 
@@ -102,8 +105,9 @@ def agent_health(samples: list[dict[str, Any]], rate_hz: float) -> dict[str, dic
     previous: dict[str, dict[str, Any]] = {}
     for sample in samples:
         agent = sample["agent"]
-        info = out.setdefault(agent, {"max_lag_s": 0.0, "overruns": 0, "samples": 0,
-                                      "restarts": 0, "max_rejected": 0})
+        info = out.setdefault(
+            agent, {"max_lag_s": 0.0, "overruns": 0, "samples": 0, "restarts": 0, "max_rejected": 0}
+        )
         info["samples"] += 1
         info["max_rejected"] = max(info["max_rejected"], sample["rejected"])
         before = previous.get(agent)
@@ -119,8 +123,9 @@ def agent_health(samples: list[dict[str, Any]], rate_hz: float) -> dict[str, dic
     return out
 
 
-def window_coverage(samples: list[dict[str, Any]], start: float, end: float,
-                    settle: float) -> dict[str, dict[str, Any]]:
+def window_coverage(
+    samples: list[dict[str, Any]], start: float, end: float, settle: float
+) -> dict[str, dict[str, Any]]:
     """Per agent, between `start + settle` and `end`: tick rate, metric, whom it counted."""
     per: dict[str, list[dict[str, Any]]] = {}
     for sample in samples:
@@ -133,21 +138,25 @@ def window_coverage(samples: list[dict[str, Any]], start: float, end: float,
         metrics = [s["metric"] for s in items]
         out[agent] = {
             "tick_rate_hz": (last["ticks"] - first["ticks"]) / dt if dt > 0 else 0.0,
-            "metric_first": first["metric"], "metric_last": last["metric"],
-            "metric_max": max(metrics), "finite": all(math.isfinite(m) for m in metrics),
+            "metric_first": first["metric"],
+            "metric_last": last["metric"],
+            "metric_max": max(metrics),
+            "finite": all(math.isfinite(m) for m in metrics),
             "counted": sorted({p for s in items for p in s["peers"]}),
             "counted_last": last["peers"],
         }
     return out
 
 
-def store_losses(stores: list[StoreCheck], running: set[str], events: set[str],
-                 commands: dict[str, str]) -> dict[str, Any]:
-    missing_events = {s.agent: sorted(events - set(s.events)) for s in stores
-                      if s.agent in running}
-    missing_commands = {s.agent: sorted(op for op, cid in commands.items()
-                                        if s.commands.get(op) != cid)
-                        for s in stores if s.agent in running}
+def store_losses(
+    stores: list[StoreCheck], running: set[str], events: set[str], commands: dict[str, str]
+) -> dict[str, Any]:
+    missing_events = {s.agent: sorted(events - set(s.events)) for s in stores if s.agent in running}
+    missing_commands = {
+        s.agent: sorted(op for op, cid in commands.items() if s.commands.get(op) != cid)
+        for s in stores
+        if s.agent in running
+    }
     return {
         "events_lost": sum(len(v) for v in missing_events.values()),
         "commands_lost": sum(len(v) for v in missing_commands.values()),
@@ -172,20 +181,23 @@ def analyze(harness: Harness) -> dict[str, Any]:
         else:
             took = mark_times(mark, samples)
             entry["took_s"] = {k: (None if v is None else round(v, 3)) for k, v in took.items()}
-            following = next((m for m in marks[index + 1:] if m.do in NETWORK_ACTIONS), None)
-            entry["next_step_after_s"] = None if following is None else round(
-                following.t - mark.t, 3)
+            following = next((m for m in marks[index + 1 :] if m.do in NETWORK_ACTIONS), None)
+            entry["next_step_after_s"] = (
+                None if following is None else round(following.t - mark.t, 3)
+            )
         if mark.do == "split":
-            heal = next((m for m in marks[index + 1:] if m.do == "heal"), None)
+            heal = next((m for m in marks[index + 1 :] if m.do == "heal"), None)
             entry["coverage"] = window_coverage(
-                samples, mark.t, heal.t if heal else end, settle=scenario.peer_timeout_s)
+                samples, mark.t, heal.t if heal else end, settle=scenario.peer_timeout_s
+            )
         steps.append(entry)
     closed, still = half_connections(samples, harness.t0, end)
     limit = scenario.half_limit
     running_end = {a for a, d in harness.daemons.items() if d.running}
     health = agent_health(samples, scenario.rate_hz)
-    losses = store_losses(harness.stores, running_end, harness.expected_events,
-                          harness.expected_commands)
+    losses = store_losses(
+        harness.stores, running_end, harness.expected_events, harness.expected_commands
+    )
     return {
         "scenario": scenario.name,
         "agents": harness.agents,
@@ -219,9 +231,11 @@ def failures(result: dict[str, Any]) -> list[str]:
                 out.append(f"t={step['t']:g} {step['detail']}: '{key}' never held")
     half = result["half_connected"]
     for item in half["over_limit"] + half["stuck"]:
-        out.append(f"{item['pair'][0]}-{item['pair'][1]} half-connected for "
-                   f"{item['seconds']:.1f} s from t={item['from']:.1f} (only "
-                   f"{item['counting']} counted the other)")
+        out.append(
+            f"{item['pair'][0]}-{item['pair'][1]} half-connected for "
+            f"{item['seconds']:.1f} s from t={item['from']:.1f} (only "
+            f"{item['counting']} counted the other)"
+        )
     for agent, code in result["crashes"].items():
         out.append(f"{agent} crashed (exit {code})")
     for agent, info in result["health"].items():
@@ -241,34 +255,48 @@ def _took_text(step: dict[str, Any]) -> str:
     if step.get("error"):
         return f"FAILED: {step['error']}"
     took = step.get("took_s", {})
-    names = {"separated": "detected", "joined": "joined", "events": "events",
-             "commands": "command", "reverse": "reverse dropped"}
+    names = {
+        "separated": "detected",
+        "joined": "joined",
+        "events": "events",
+        "commands": "command",
+        "reverse": "reverse dropped",
+    }
     parts = [f"{names[k]} {'never' if v is None else f'{v:.2f} s'}" for k, v in took.items()]
     return ", ".join(parts) or "-"
 
 
 def format_report(result: dict[str, Any]) -> str:
-    lines = [f"partition run {result['scenario']}: {len(result['agents'])} agents, "
-             f"{result['duration_s']:.1f} s, lease {result['lease_ms']} ms, peer timeout "
-             f"{result['peer_timeout_s']:g} s, netem {'yes' if result['netem'] else 'no'}"]
+    lines = [
+        f"partition run {result['scenario']}: {len(result['agents'])} agents, "
+        f"{result['duration_s']:.1f} s, lease {result['lease_ms']} ms, peer timeout "
+        f"{result['peer_timeout_s']:g} s, netem {'yes' if result['netem'] else 'no'}"
+    ]
     for step in result["steps"]:
         lines.append(f"  t={step['t']:6.2f}  {step['detail']:<46} {_took_text(step)}")
         for agent, cov in sorted(step.get("coverage", {}).items()):
-            lines.append(f"           {agent}: {cov['tick_rate_hz']:.1f} ticks/s, metric "
-                         f"{cov['metric_first']:.3g} -> {cov['metric_last']:.3g} (max "
-                         f"{cov['metric_max']:.3g}), counted {','.join(cov['counted']) or '-'}")
+            lines.append(
+                f"           {agent}: {cov['tick_rate_hz']:.1f} ticks/s, metric "
+                f"{cov['metric_first']:.3g} -> {cov['metric_last']:.3g} (max "
+                f"{cov['metric_max']:.3g}), counted {','.join(cov['counted']) or '-'}"
+            )
     half = result["half_connected"]
-    lines.append(f"  half-connected: longest {half['longest_s']:.2f} s; "
-                 f"{len(half['over_limit'])} over {half['limit_s']:.1f} s; "
-                 f"{len(half['stuck'])} stuck at the end")
+    lines.append(
+        f"  half-connected: longest {half['longest_s']:.2f} s; "
+        f"{len(half['over_limit'])} over {half['limit_s']:.1f} s; "
+        f"{len(half['stuck'])} stuck at the end"
+    )
     stores = result["stores"]
-    lines.append(f"  stores of {','.join(stores['agents_checked'])}: events lost "
-                 f"{stores['events_lost']}, commands lost {stores['commands_lost']}, "
-                 f"undecodable files {sum(len(v) for v in stores['undecodable'].values())}")
+    lines.append(
+        f"  stores of {','.join(stores['agents_checked'])}: events lost "
+        f"{stores['events_lost']}, commands lost {stores['commands_lost']}, "
+        f"undecodable files {sum(len(v) for v in stores['undecodable'].values())}"
+    )
     worst = max((i["max_lag_s"] for i in result["health"].values()), default=0.0)
     overruns = sum(i["overruns"] for i in result["health"].values())
-    lines.append(f"  crashes: {len(result['crashes'])}; worst tick lag {worst:.2f} s; "
-                 f"overruns {overruns}")
+    lines.append(
+        f"  crashes: {len(result['crashes'])}; worst tick lag {worst:.2f} s; overruns {overruns}"
+    )
     problems = failures(result)
     lines.append("  RESULT: ok" if not problems else "  RESULT: FAILED")
     lines.extend(f"    - {p}" for p in problems)

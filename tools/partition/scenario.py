@@ -40,8 +40,19 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 Identifier = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
-Action = Literal["split", "isolate", "oneway", "shape", "flap", "kill", "stop", "restart",
-                 "heal", "event", "command"]
+Action = Literal[
+    "split",
+    "isolate",
+    "oneway",
+    "shape",
+    "flap",
+    "kill",
+    "stop",
+    "restart",
+    "heal",
+    "event",
+    "command",
+]
 NETWORK_ACTIONS = frozenset({"split", "isolate", "oneway", "shape", "flap", "heal"})
 
 
@@ -76,9 +87,15 @@ class Step(Strict):
     @model_validator(mode="after")
     def _fields_for_action(self) -> Step:
         needs: dict[str, tuple[str, ...]] = {
-            "split": ("groups",), "isolate": ("agent",), "oneway": ("src", "dst"),
-            "shape": ("agent",), "flap": ("agent",), "kill": ("agent",), "stop": ("agent",),
-            "restart": ("agent",), "event": ("agent", "position"),
+            "split": ("groups",),
+            "isolate": ("agent",),
+            "oneway": ("src", "dst"),
+            "shape": ("agent",),
+            "flap": ("agent",),
+            "kill": ("agent",),
+            "stop": ("agent",),
+            "restart": ("agent",),
+            "event": ("agent", "position"),
             "command": ("agent", "polygon"),
         }
         missing = [f for f in needs.get(self.do, ()) if getattr(self, f) is None]
@@ -110,16 +127,21 @@ class Step(Strict):
     def describe(self) -> str:
         cut = " (reject)" if self.mode == "reject" else ""
         if self.do == "split":
-            groups = "halves" if not isinstance(self.groups, tuple) else " | ".join(
-                ",".join(g) for g in self.groups)
+            groups = (
+                "halves"
+                if not isinstance(self.groups, tuple)
+                else " | ".join(",".join(g) for g in self.groups)
+            )
             return f"split {groups}{cut}"
         if self.do == "isolate":
             return f"isolate {self.agent}{cut}"
         if self.do == "oneway":
             return f"oneway: {self.dst} stops hearing {self.src}{cut}"
         if self.do == "shape":
-            return (f"shape {self.agent} loss={self.loss:g}% delay={self.delay_ms:g}ms "
-                    f"jitter={self.jitter_ms:g}ms")
+            return (
+                f"shape {self.agent} loss={self.loss:g}% delay={self.delay_ms:g}ms "
+                f"jitter={self.jitter_ms:g}ms"
+            )
         if self.do == "flap":
             return f"flap {self.agent} down {self.down_s:g}s every {self.period_s:g}s"
         if self.do == "event":
@@ -169,11 +191,14 @@ class Scenario(Strict):
         for step in self.timeline:
             unknown = sorted(step.agents_named() - known)
             if unknown:
-                raise ValueError(f"'{step.do}' at t={step.at:g} names {', '.join(unknown)}, "
-                                 f"not among {self.agent_ids[0]}..{self.agent_ids[-1]}")
+                raise ValueError(
+                    f"'{step.do}' at t={step.at:g} names {', '.join(unknown)}, "
+                    f"not among {self.agent_ids[0]}..{self.agent_ids[-1]}"
+                )
             if step.at > self.duration:
-                raise ValueError(f"'{step.do}' at t={step.at:g} is after the duration "
-                                 f"{self.duration:g}")
+                raise ValueError(
+                    f"'{step.do}' at t={step.at:g} is after the duration {self.duration:g}"
+                )
         return self
 
     def with_agents(self, count: int) -> Scenario:
@@ -205,8 +230,9 @@ def _validate(data: object, source: str) -> Scenario:
 
 def builtin_names() -> list[str]:
     folder = resources.files("tools.partition") / "scenarios"
-    return sorted(p.name.removesuffix(".toml") for p in folder.iterdir()
-                  if p.name.endswith(".toml"))
+    return sorted(
+        p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml")
+    )
 
 
 def load_scenario(name_or_path: str) -> Scenario:
@@ -221,8 +247,9 @@ def load_scenario(name_or_path: str) -> Scenario:
     else:
         resource = resources.files("tools.partition") / "scenarios" / f"{name_or_path}.toml"
         if not resource.is_file():
-            raise ScenarioError(f"no scenario {name_or_path!r}; built-in: "
-                                f"{', '.join(builtin_names())}")
+            raise ScenarioError(
+                f"no scenario {name_or_path!r}; built-in: {', '.join(builtin_names())}"
+            )
         text = resource.read_text()
         source = name_or_path
     try:
@@ -259,8 +286,9 @@ def parse_step(text: str) -> Step:
         if do == "split":
             if not plain:
                 raise ScenarioError(f"step {text!r}: split needs groups like a1,a2/a3,a4")
-            data["groups"] = "halves" if plain[0] == "halves" else [
-                g.split(",") for g in plain[0].split("/")]
+            data["groups"] = (
+                "halves" if plain[0] == "halves" else [g.split(",") for g in plain[0].split("/")]
+            )
         elif do == "oneway":
             if not plain or ">" not in plain[0]:
                 raise ScenarioError(f"step {text!r}: oneway needs SRC>DST")
@@ -277,8 +305,16 @@ def parse_step(text: str) -> Step:
             data.update(agent=plain[0], polygon=[_point(p) for p in plain[1:]])
         elif plain:
             data["agent"] = plain[0]
-        names = {"mode": "mode", "loss": "loss", "delay": "delay_ms", "jitter": "jitter_ms",
-                 "period": "period_s", "down": "down_s", "id": "id", "operator": "operator"}
+        names = {
+            "mode": "mode",
+            "loss": "loss",
+            "delay": "delay_ms",
+            "jitter": "jitter_ms",
+            "period": "period_s",
+            "down": "down_s",
+            "id": "id",
+            "operator": "operator",
+        }
         for key, value in options.items():
             if key not in names:
                 raise ScenarioError(f"step {text!r}: unknown option {key!r}")
