@@ -66,34 +66,14 @@ def common_promises(result: dict[str, Any], harness: Harness) -> None:
     assert half["over_limit"] == [] and half["stuck"] == [], why
 
 
-# What was measured to work with zenoh 1.10 (see the report of issue #5): the lowlatency
-# unicast transport and one dialling side per pair. The shipped universal transport with
-# every daemon dialling every other lost the operator's messages sent during a black-hole
-# split and stalled sessions on both sides for 5-10 s.
-RECOMMENDED = {
-    "dial": "ordered",
-    "zenoh": {"transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}}},
-}
-
-
-@pytest.mark.parametrize(
-    "variant",
-    [
-        pytest.param(
-            "shipped",
-            marks=pytest.mark.xfail(
-                reason="zenoh 1.10 universal transport + mutual dialling: a black-holed peer "
-                "stalls the session; messages put during the split were lost",
-                strict=False,
-            ),
-        ),
-        "recommended",
-    ],
+@pytest.mark.xfail(
+    reason="zenoh 1.10 (universal transport, every daemon dialling every other): a black-holed "
+    "peer stalls the whole session for 5-10 s, so what an operator puts during the split is "
+    "lost and the heal takes ~4 s; see tools/partition/scenarios/split-heal-lowlatency.toml",
+    strict=False,
 )
-def test_split_each_side_covers_and_heals(tmp_path: Path, variant: str) -> None:
+def test_split_each_side_covers_and_heals(tmp_path: Path) -> None:
     scenario = load_scenario("split-heal")
-    if variant == "recommended":
-        scenario = scenario.model_copy(update=RECOMMENDED)
     result, harness = play(scenario, tmp_path)
     why = explain(result, harness)
     split = step(result, "split")

@@ -158,8 +158,11 @@ def value_at(times: FloatArray, values: FloatArray, t: float) -> float:
 def summarize(record: RunRecord, series: dict[str, FloatArray], extra: dict[str, object]) -> dict:
     times, metric = series["t"], series["metric"]
     phase_rows = []
-    for name, t0, t1 in phases(record.scenario):
-        mask = (times >= t0) & (times <= t1)
+    spans = phases(record.scenario)
+    for index, (name, t0, t1) in enumerate(spans):
+        # A phase ends just before the next begins: its last sample is under its own target.
+        last = index == len(spans) - 1
+        mask = (times >= t0) & ((times <= t1) if last else (times < t1 - 1e-9))
         values = metric[mask] if mask.any() else np.array([math.nan])
         phase_rows.append(
             {

@@ -55,7 +55,8 @@ def run(
     except ScenarioError as err:
         raise UserError(str(err)) from None
     root = workdir or Path(tempfile.mkdtemp(prefix="swarmd-partition-"))
-    previous = signal.signal(signal.SIGTERM, _interrupt)
+    # Also SIGINT: a shell that started us in the background may have set it to be ignored.
+    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGTERM, signal.SIGINT)}
     harness = Harness(spec, root, echo=typer.echo)
     problems: list[str] = []
     try:
@@ -75,7 +76,8 @@ def run(
         raise typer.Exit(130) from None
     finally:
         harness.close()
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         if problems or keep:
             typer.echo(f"logs, configs and stores kept in {root}")
         elif workdir is None:
