@@ -12,10 +12,10 @@ import contextlib
 import os
 import time
 import tomllib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import zenoh
 
@@ -24,6 +24,8 @@ from protocol.models import AgentState, Event, OperatorCommand
 from swarmd.config import WorkspaceConfig, ZenohConfig
 from swarmd.workspace import Workspace
 from tools.errors import UserError
+
+M = TypeVar("M", Event, OperatorCommand)
 
 
 @dataclass(frozen=True)
@@ -114,43 +116,37 @@ def require_swarm(session: zenoh.Session, settings: ClientSettings) -> list[str]
     return agents
 
 
-def fetch_events(session: zenoh.Session, swarm: str, timeout: float = 2.0) -> dict[str, Event]:
-    """Every event the live agents know, the winning revision of each."""
-    best: dict[str, Event] = {}
-    replies = session.get(
-        keys.events_query(swarm), timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE
-    )
+def _winners(
+    session: zenoh.Session, selector: str, model: type[M], name: Callable[[M], str], timeout: float
+) -> dict[str, M]:
+    """Ask every live agent; keep, per name, the message that supersedes the others."""
+    best: dict[str, M] = {}
+    replies = session.get(selector, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE)
     for reply in replies:
         if reply.ok is None:
             continue
         try:
-            event = codec.decode(reply.ok.payload.to_bytes(), Event)
+            message = codec.decode(reply.ok.payload.to_bytes(), model)
         except codec.DecodeError:
             continue
-        current = best.get(event.id)
-        if current is None or event.supersedes(current):
-            best[event.id] = event
+        current = best.get(name(message))
+        if current is None or message.supersedes(current):
+            best[name(message)] = message
     return best
+
+
+def fetch_events(session: zenoh.Session, swarm: str, timeout: float = 2.0) -> dict[str, Event]:
+    """Every event the live agents know, the winning revision of each."""
+    return _winners(session, keys.events_query(swarm), Event, lambda e: e.id, timeout)
 
 
 def fetch_commands(
     session: zenoh.Session, swarm: str, timeout: float = 2.0
 ) -> dict[str, OperatorCommand]:
-    best: dict[str, OperatorCommand] = {}
-    replies = session.get(
-        keys.commands_query(swarm), timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE
+    """Each operator's latest command, as the live agents hold them."""
+    return _winners(
+        session, keys.commands_query(swarm), OperatorCommand, lambda c: c.operator, timeout
     )
-    for reply in replies:
-        if reply.ok is None:
-            continue
-        try:
-            command = codec.decode(reply.ok.payload.to_bytes(), OperatorCommand)
-        except codec.DecodeError:
-            continue
-        current = best.get(command.operator)
-        if current is None or command.supersedes(current):
-            best[command.operator] = command
-    return best
 
 
 def collect_states(session: zenoh.Session, swarm: str, seconds: float) -> dict[str, AgentState]:

@@ -12,6 +12,7 @@ import typer
 
 from protocol import codec, keys
 from protocol.models import ControlRequest, Event, OperatorCommand, Region
+from tools import messages
 from tools.client import (
     ClientSettings,
     client_settings,
@@ -119,11 +120,13 @@ def _report(
         raise UserError(f"--sigma must be a variance in (0, 1], got {sigma}")
     if not (math.isfinite(weight) and weight > 0):
         raise UserError(f"--weight must be > 0, got {weight}")
-    event_id = event_id or f"{kind}-{time.time_ns() // 1_000_000 % 10**10:x}"
+    event_id = event_id or messages.default_event_id(kind, time.time_ns())
     try:
-        keys.validate_id("event", event_id)
+        event = messages.new_event(
+            event_id, kind, position, sigma, weight, settings.operator, time.time()
+        )
     except ValueError as err:
-        raise UserError(str(err)) from None
+        raise UserError(str(err).splitlines()[0]) from None
     with swarm_session(settings) as session:
         require_swarm(session, settings)
         known = fetch_events(session, settings.swarm)
@@ -131,17 +134,6 @@ def _report(
             raise UserError(
                 f"event {event_id!r} exists already; use 'event convert' or 'event clear'"
             )
-        event = Event(
-            id=event_id,
-            kind=kind,
-            status="active",
-            position=position,
-            sigma=(sigma, sigma),
-            weight=weight,
-            origin=settings.operator,
-            time=time.time(),
-            revision=0,
-        )
         publish(session, keys.event_key(settings.swarm, event_id), codec.encode(event))
     typer.echo(
         f"{kind} {event_id} at ({position[0]:.4f}, {position[1]:.4f}) sent to swarm "
@@ -199,11 +191,7 @@ def _revise(
         if current is None:
             listing = ", ".join(sorted(known)) or "none"
             raise UserError(f"unknown event id {event_id!r} (known: {listing})")
-        data = current.model_dump()
-        data.update(
-            update, time=time.time(), revision=current.revision + 1, origin=settings.operator
-        )
-        revised = Event.model_validate(data)
+        revised = messages.revised_event(current, settings.operator, time.time(), **update)
         publish(session, keys.event_key(settings.swarm, event_id), codec.encode(revised))
     return revised
 
@@ -313,15 +301,8 @@ def _send_command(
     with swarm_session(settings) as session:
         require_swarm(session, settings)
         latest = fetch_commands(session, settings.swarm).get(settings.operator)
-        revision = 0 if latest is None else latest.revision + 1
-        command = OperatorCommand(
-            id=command_id or f"{settings.operator}-{revision}",
-            operator=settings.operator,
-            time=time.time(),
-            action=action,
-            regions=tuple(regions),
-            weight=weight,
-            revision=revision,
+        command = messages.next_command(
+            settings.operator, latest, action, regions, weight, time.time(), command_id
         )
         publish(session, keys.command_key(settings.swarm, settings.operator), codec.encode(command))
     return command

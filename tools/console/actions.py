@@ -27,6 +27,7 @@ from typing import Any
 from protocol import codec, keys
 from protocol.keys import MAX_REGION_POINTS, MAX_REGIONS
 from protocol.models import Event, OperatorCommand, Region
+from tools import messages
 from tools.client import ClientSettings
 from tools.errors import UserError
 from tools.operate import _region, check_inside
@@ -133,7 +134,7 @@ def regions_of(settings: ClientSettings, body: dict[str, Any], required: bool) -
 
 
 def _event_id(body: dict[str, Any], kind: str) -> str:
-    event_id = body.get("id") or f"{kind}-{time.time_ns() // 1_000_000 % 10**10:x}"
+    event_id = body.get("id") or messages.default_event_id(kind, time.time_ns())
     try:
         return keys.validate_id("event", event_id)
     except ValueError as err:
@@ -155,16 +156,8 @@ def new_event(settings: ClientSettings, body: dict[str, Any], known: dict[str, E
     event_id = _event_id(body, kind)
     if event_id in known:
         raise RequestError(f"event {event_id!r} exists already; clear or convert it", 409)
-    return Event(
-        id=event_id,
-        kind=kind,
-        status="active",
-        position=position,
-        sigma=(sigma, sigma),
-        weight=weight,
-        origin=settings.operator,
-        time=time.time(),
-        revision=0,
+    return messages.new_event(
+        event_id, kind, position, sigma, weight, settings.operator, time.time()
     )
 
 
@@ -186,9 +179,7 @@ def revised_event(settings: ClientSettings, body: dict[str, Any], known: dict[st
         update = {"kind": to, "status": "active"}
     else:
         raise RequestError(f"action must be 'clear' or 'convert', got {action!r}"[:200])
-    data = current.model_dump()
-    data.update(update, time=time.time(), revision=current.revision + 1, origin=settings.operator)
-    return Event.model_validate(data)
+    return messages.revised_event(current, settings.operator, time.time(), **update)
 
 
 def command_action(body: dict[str, Any]) -> str:
