@@ -28,21 +28,30 @@ RING_SIZE = 1024
 REPLY_LIMIT = 20000
 
 
+def link_tx(lease_ms: int, keep_alive: int) -> dict[str, Any]:
+    """Link transmission settings every swarm session shares (one lease everywhere)."""
+    return {"lease": lease_ms, "keep_alive": keep_alive}
+
+
 def zenoh_config_dict(config: ZenohConfig, swarm: str | None = None) -> dict[str, Any]:
     """The Zenoh JSON config for our settings (a `config_file` replaces it entirely)."""
     multicast: dict[str, Any] = {"enabled": config.multicast}
     if config.multicast:
         multicast["interface"] = config.multicast_interface
+        multicast["address"] = config.multicast_address
     data: dict[str, Any] = {
         "mode": config.mode,
         "listen": {"endpoints": list(config.listen)},
         "connect": {
             "endpoints": list(config.connect),
             "retry": {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2},
+            # A robot that boots before its router (or its peers) keeps dialling instead of
+            # exiting: open() returns and the links come up when the others do.
+            "exit_on_failure": False,
         },
         "scouting": {"multicast": multicast, "gossip": {"enabled": config.gossip}},
         # One lease everywhere: asymmetric leases were measured to break recovery after heal.
-        "transport": {"link": {"tx": {"lease": config.lease_ms, "keep_alive": config.keep_alive}}},
+        "transport": {"link": {"tx": link_tx(config.lease_ms, config.keep_alive)}},
     }
     if config.tls is not None:
         from swarmd.security import tls_config
@@ -152,8 +161,14 @@ class SwarmBus:
         self.event_inbox = WakingInbox(self.wake, 4 * RING_SIZE)
         self.cmd_inbox = WakingInbox(self.wake, RING_SIZE)
         ring = zenoh.handlers.RingChannel
-        self.ck_sub = session.declare_subscriber(keys.all_ck(swarm), ring(RING_SIZE))
-        self.state_sub = session.declare_subscriber(keys.all_state(swarm), ring(RING_SIZE))
+        # Remote only: what we publish ourselves must not come back as a peer's message.
+        remote = zenoh.Locality.REMOTE
+        self.ck_sub = session.declare_subscriber(
+            keys.all_ck(swarm), ring(RING_SIZE), allowed_origin=remote
+        )
+        self.state_sub = session.declare_subscriber(
+            keys.all_state(swarm), ring(RING_SIZE), allowed_origin=remote
+        )
         self.event_sub = session.declare_subscriber(keys.all_events(swarm), self.event_inbox)
         self.cmd_sub = session.declare_subscriber(keys.all_commands(swarm), self.cmd_inbox)
         self.alive_sub = session.liveliness().declare_subscriber(

@@ -54,7 +54,15 @@ def run(
         print(f"swarmd: {err}", file=sys.stderr)
         raise SystemExit(EXIT_CONFIG) from None
     daemon.install_signal_handlers()
-    raise SystemExit(daemon.run())
+    import zenoh
+
+    try:
+        code = daemon.run()
+    except zenoh.ZError as err:
+        # E.g. a listen port in use: nothing a restart would fix without a config change.
+        print(f"swarmd: zenoh: {str(err).splitlines()[0]}", file=sys.stderr)
+        raise SystemExit(EXIT_CONFIG) from None
+    raise SystemExit(code)
 
 
 def main() -> None:

@@ -144,6 +144,7 @@ class ZenohConfig(Section):
     connect: tuple[str, ...] = ()
     multicast: bool = False
     multicast_interface: str = "auto"
+    multicast_address: str = "224.0.0.224:7446"
     gossip: bool = True
     lease_ms: int = Field(1000, ge=100, le=60000)
     keep_alive: int = Field(4, ge=1, le=16)

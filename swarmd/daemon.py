@@ -52,6 +52,7 @@ DRAIN_BUDGET = 0.4
 DRAIN_BATCH = 32
 JITTER_WINDOW = 600
 RESYNC_DEBOUNCE_S = 0.5
+RECONNECT_S = 3.0
 
 
 @dataclass
@@ -152,6 +153,10 @@ class Daemon:
         self.stop_requested = threading.Event()
         self.recorder: Recorder = NullRecorder()
         self.bus: SwarmBus | None = None
+        self.session: zenoh.Session | None = None
+        self._next_connect = 0.0
+        self._offline_logged = False
+        self._counted: set[str] = set()
         if config.record.enabled:
             from swarmd.recorder import recorder_for_daemon
 
@@ -197,9 +202,17 @@ class Daemon:
             return None
         return parsed.name
 
+    def _foreign_own_key(self, name: str, inbound: Inbound) -> bool:
+        """Our own publications never reach us (remote-only subscriptions), so a message on
+        our agent's keys is someone else's: an impostor, or a second robot with our id."""
+        if name != self.config.agent:
+            return False
+        self.reject("own_agent_key", f"{inbound.key}: another node publishes under our id")
+        return True
+
     def on_ck(self, inbound: Inbound, now: float) -> None:
         name = self._parse(inbound, "ck")
-        if name is None or name == self.config.agent:
+        if name is None or self._foreign_own_key(name, inbound):
             return
         message = self._decode(inbound, CkUpdate, "ck")
         if not isinstance(message, CkUpdate):
@@ -214,7 +227,7 @@ class Daemon:
 
     def on_state(self, inbound: Inbound, now: float) -> None:
         name = self._parse(inbound, "state")
-        if name is None or name == self.config.agent:
+        if name is None or self._foreign_own_key(name, inbound):
             return
         message = self._decode(inbound, AgentState, "state")
         if not isinstance(message, AgentState):
@@ -240,7 +253,8 @@ class Daemon:
         if outcome.changed:
             # Persist before the next tick acts on it; a failed write is logged and counted,
             # and the event is still obeyed (a DD must be avoided even on a full disk).
-            self.store.save_event(message)
+            if not self.store.save_event(message):
+                self.reject("store:write_failed", self.store.last_error or "write failed")
             log.info(
                 "event %s %s: %s %s at (%.3f, %.3f) rev %d",
                 message.id,
@@ -251,7 +265,10 @@ class Daemon:
                 message.revision,
             )
         elif previous is not None and outcome.value == "stale":
-            self.core.reject("event:old_revision")
+            self.reject(
+                "event:old_revision",
+                f"{message.id} rev {message.revision} is older than rev {previous.revision}",
+            )
 
     def on_command(self, inbound: Inbound) -> None:
         name = self._parse(inbound, "cmd")
@@ -268,7 +285,8 @@ class Daemon:
         outcome = self.feed(CommandReceived(message))
         assert isinstance(outcome, Outcome)
         if outcome.changed:
-            self.store.save_command(message)
+            if not self.store.save_command(message):
+                self.reject("store:write_failed", self.store.last_error or "write failed")
             log.info(
                 "command %s from %s: %s (%d regions)",
                 message.id,
@@ -277,7 +295,7 @@ class Daemon:
                 len(message.regions),
             )
         elif outcome.value == "stale":
-            self.core.reject("cmd:old_revision")
+            self.reject("cmd:old_revision", f"{message.id} from {message.operator} is not newer")
 
     def on_alive(self, inbound: Inbound, now: float) -> None:
         name = self._parse(inbound, "alive")
@@ -393,34 +411,73 @@ class Daemon:
             active = still
         self.answer_queries(bus)
 
-    def tick(self, bus: SwarmBus, now: float) -> None:
-        self.drain(bus, now)
-        if now >= self._next_sync or (self._resync_at is not None and now >= self._resync_at):
-            bus.ask_peers()
-            self._next_sync = now + self.config.loop.sync_period_s
-            self._resync_at = None
+    def connect(self) -> None:
+        """Open the Zenoh session and declare everything; retried later if a router is away.
+
+        A client-mode robot (LTE, through a router) cannot open a session while the router is
+        unreachable. It then covers alone, as an isolated agent does, and tries again every
+        few seconds. In peer mode opening never waits for peers, so a failure there (a port in
+        use) is a configuration error and propagates.
+        """
+        try:
+            session = open_session(self.config.zenoh, self.config.swarm)
+        except zenoh.ZError as err:
+            if self.config.zenoh.mode != "client":
+                raise
+            self._next_connect = time.monotonic() + RECONNECT_S
+            if not self._offline_logged:
+                log.warning(
+                    "no router reachable (%s); covering alone, retrying every %.0f s",
+                    str(err).splitlines()[0],
+                    RECONNECT_S,
+                )
+                self._offline_logged = True
+            return
+        self.session = session
+        self.bus = SwarmBus(session, self.config.swarm, self.config.agent)
+        self.bus.ask_peers()
+        self._next_sync = time.monotonic() + self.config.loop.sync_period_s
+        if self._offline_logged:
+            log.info("router reachable: rejoined the swarm")
+            self._offline_logged = False
+        self._counted: set[str] = set()
+
+    def tick(self, now: float) -> None:
+        if self.bus is None and now >= self._next_connect:
+            self.connect()
+        bus = self.bus
+        if bus is not None:
+            self.drain(bus, now)
+            if now >= self._next_sync or (self._resync_at is not None and now >= self._resync_at):
+                bus.ask_peers()
+                self._next_sync = now + self.config.loop.sync_period_s
+                self._resync_at = None
         vehicle_state = self.vehicle.read(now)
         loop_stats = self.timer.stats(self.core.rejected_total)
         output = self.feed(Tick(now, time.time(), vehicle_state, loop_stats))
         assert isinstance(output, TickOutput)
         self.vehicle.send(output.command, now)
+        returned = set(output.peers) - self._counted
+        self._counted = set(output.peers)
+        if returned and self._resync_at is None:
+            # A peer counts again (a healed split, a restart): each side may hold events and
+            # commands the other missed, whether or not liveliness noticed the outage.
+            self._resync_at = now + RESYNC_DEBOUNCE_S
         if output.phi_changed:
             log.info("phi revision %d", output.state.phi_revision)
-        if output.ck is not None:
-            bus.ck_pub.put(codec.encode(output.ck))
-        state_period = 1.0 / self.config.loop.state_publish_hz
-        if now - self._last_state_publish >= state_period - 0.5 * self.timer.period:
-            bus.state_pub.put(codec.encode(output.state))
-            self._last_state_publish = now
+        if bus is not None:
+            if output.ck is not None:
+                bus.ck_pub.put(codec.encode(output.ck))
+            state_period = 1.0 / self.config.loop.state_publish_hz
+            if now - self._last_state_publish >= state_period - 0.5 * self.timer.period:
+                bus.state_pub.put(codec.encode(output.state))
+                self._last_state_publish = now
         self.notifier.watchdog()
 
     def run(self) -> int:
-        session = open_session(self.config.zenoh, self.config.swarm)
-        bus: SwarmBus | None = None
+        self.connect()
         try:
-            bus = self.bus = SwarmBus(session, self.config.swarm, self.config.agent)
             self.vehicle.start(time.monotonic())
-            bus.ask_peers()
             self.notifier.ready(f"agent {self.config.agent} in swarm {self.config.swarm}")
             log.info(
                 "swarmd %s/%s running at %.1f Hz",
@@ -428,7 +485,7 @@ class Daemon:
                 self.config.agent,
                 self.config.loop.rate_hz,
             )
-            self._loop(bus)
+            self._loop()
         finally:
             self.notifier.stopping()
             now = time.monotonic()
@@ -437,10 +494,11 @@ class Daemon:
                 self.vehicle.close()
             except Exception as err:
                 log.error("vehicle stop failed: %s", err)
-            if bus is not None:
-                bus.undeclare()
+            if self.bus is not None:
+                self.bus.undeclare()
             self.recorder.close()
-            session.close()
+            if self.session is not None:
+                self.session.close()
             log.info(
                 "swarmd %s stopped after %d ticks (%d overruns)",
                 self.config.agent,
@@ -449,13 +507,13 @@ class Daemon:
             )
         return 0
 
-    def _loop(self, bus: SwarmBus) -> None:
+    def _loop(self) -> None:
         period = self.timer.period
         deadline = time.monotonic()
         while not self.stop_requested.is_set():
             start = time.monotonic()
             self.timer.lateness.append(start - deadline)
-            self.tick(bus, start)
+            self.tick(start)
             end = time.monotonic()
             self.timer.ticks += 1
             self.timer.last_work_s = end - start
@@ -464,13 +522,17 @@ class Daemon:
                 # Missed the next slot: count it and re-anchor rather than burst to catch up.
                 self.timer.overruns += 1
                 deadline = end
-            self._wait_until(bus, deadline)
+            self._wait_until(deadline)
 
-    def _wait_until(self, bus: SwarmBus, deadline: float) -> None:
+    def _wait_until(self, deadline: float) -> None:
         """Sleep to the next tick, waking to take events and commands the moment they land."""
         while not self.stop_requested.is_set():
             remaining = deadline - time.monotonic()
             if remaining <= 0:
+                return
+            bus = self.bus
+            if bus is None:
+                self.stop_requested.wait(remaining)
                 return
             if not bus.wake.wait(remaining):
                 return

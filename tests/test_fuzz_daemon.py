@@ -290,11 +290,6 @@ def test_replayed_old_revisions_are_counted_and_change_nothing(
     check_healthy(fleet, observer, before)
 
 
-@pytest.mark.xfail(
-    reason="swarmd.daemon counts old revisions with core.reject(), which does "
-    "not log; Daemon.reject() would name them",
-    strict=False,
-)
 def test_log_names_replayed_revisions(victim: tuple[Fleet, Observer]) -> None:
     fleet, observer = victim
     before = current(observer)
@@ -406,6 +401,10 @@ def test_fake_queryable_answers_with_garbage(victim: tuple[Fleet, Observer]) -> 
         for queryable in queryables:
             queryable.undeclare()
     after = current(observer)
+    print(
+        f"fake queryable: {served['count']} queries answered, "
+        f"{after.loop.rejected - before.loop.rejected} replies rejected"
+    )
     assert after.loop.rejected >= before.loop.rejected + 2 * 506
     log = fleet.daemons[VICTIM].log_text()
     assert "rejected (event:msgpack" in log and "rejected (event:id_mismatch" in log
@@ -430,6 +429,10 @@ def test_flood_keeps_the_rate(victim: tuple[Fleet, Observer]) -> None:
     assert sent > 2000
     assert after.loop.rejected > before.loop.rejected + 500
     rate = (after.loop.ticks - before.loop.ticks) / (elapsed + 1.0)
+    print(
+        f"flood: {sent} messages in {elapsed:.1f} s, {after.loop.rejected - before.loop.rejected}"
+        f" rejected, loop {rate:.1f} Hz, overruns +{after.loop.overruns - before.loop.overruns}"
+    )
     assert rate >= 8.0, f"loop fell to {rate:.1f} Hz under a flood of {sent} messages"
 
 

@@ -14,15 +14,20 @@ from typing import Any
 
 import pytest
 
-from tools.partition.harness import Harness
+from tools.partition.harness import Harness, Mark
 from tools.partition.netns import cleanup_leftovers, list_namespaces, missing_requirements
-from tools.partition.report import analyze, failures, format_report
-from tools.partition.scenario import Scenario, Step, load_scenario
+from tools.partition.report import analyze, failures, format_report, half_connections, mark_times
+from tools.partition.scenario import (
+    Scenario,
+    ScenarioError,
+    Step,
+    builtin_names,
+    load_scenario,
+    parse_step,
+)
 
-pytestmark = [pytest.mark.slow, pytest.mark.netns]
 
-
-@pytest.fixture(autouse=True)
+@pytest.fixture
 def netns_available() -> None:
     problem = missing_requirements()
     if problem is None:
@@ -66,6 +71,9 @@ def common_promises(result: dict[str, Any], harness: Harness) -> None:
     assert half["over_limit"] == [] and half["stuck"] == [], why
 
 
+@pytest.mark.slow
+@pytest.mark.netns
+@pytest.mark.usefixtures("netns_available")
 @pytest.mark.xfail(
     reason="zenoh 1.10 (universal transport, every daemon dialling every other): a black-holed "
     "peer stalls the whole session for 5-10 s, so what an operator puts during the split is "
@@ -98,6 +106,9 @@ def test_split_each_side_covers_and_heals(tmp_path: Path) -> None:
     common_promises(result, harness)
 
 
+@pytest.mark.slow
+@pytest.mark.netns
+@pytest.mark.usefixtures("netns_available")
 def test_one_way_loss_and_flapping_link_leave_no_half_connection(tmp_path: Path) -> None:
     scenario = load_scenario("oneway").model_copy(update={"duration": 24.0})
     scenario = scenario.with_steps(
@@ -117,6 +128,9 @@ def test_one_way_loss_and_flapping_link_leave_no_half_connection(tmp_path: Path)
     common_promises(result, harness)
 
 
+@pytest.mark.slow
+@pytest.mark.netns
+@pytest.mark.usefixtures("netns_available")
 def test_kill_restart_restores_the_store_and_rejoins(tmp_path: Path) -> None:
     scenario = load_scenario("kill-restart")
     result, harness = play(scenario, tmp_path)
@@ -133,6 +147,9 @@ def test_kill_restart_restores_the_store_and_rejoins(tmp_path: Path) -> None:
     common_promises(result, harness)
 
 
+@pytest.mark.slow
+@pytest.mark.netns
+@pytest.mark.usefixtures("netns_available")
 def test_cleanup_removes_a_crashed_runs_namespaces(tmp_path: Path) -> None:
     from tools.partition.netns import Network
 
@@ -142,3 +159,79 @@ def test_cleanup_removes_a_crashed_runs_namespaces(tmp_path: Path) -> None:
     removed = cleanup_leftovers()
     assert sorted(removed) == sorted(network.created)
     assert not any(n.startswith("swp-999999999-dead") for n in list_namespaces())
+
+
+# -- without namespaces: the scenario language and the report's arithmetic ----------------
+
+
+def test_steps_parse_from_one_line() -> None:
+    assert parse_step("3 split a1,a2/a3,a4").groups == (("a1", "a2"), ("a3", "a4"))
+    assert parse_step("3 split halves mode=reject").mode == "reject"
+    one_way = parse_step("2.5 oneway a1>a2")
+    assert (one_way.src, one_way.dst, one_way.at) == ("a1", "a2", 2.5)
+    shape = parse_step("1 shape a2 loss=20 delay=40 jitter=10")
+    assert (shape.loss, shape.delay_ms, shape.jitter_ms) == (20.0, 40.0, 10.0)
+    assert parse_step("1 flap a1 period=2 down=0.5").down_s == 0.5
+    assert parse_step("4 event a1 dd 0.3,0.4 dd-x").id == "dd-x"
+    assert parse_step("4 command a3 0.1,0.1 0.4,0.1 0.4,0.4").polygon is not None
+    for bad, why in [
+        ("x split", "not a time"),
+        ("1 oneway a1", "SRC>DST"),
+        ("1 flap a1 period=1 down=2", "shorter"),
+        ("1 shape a1", "needs loss"),
+        ("1 wobble a1", "do"),
+        ("1 shape a1 speed=3", "unknown option"),
+    ]:
+        with pytest.raises(ScenarioError, match=why):
+            parse_step(bad)
+
+
+def test_builtin_scenarios_load_and_name_known_agents() -> None:
+    names = builtin_names()
+    assert {"split-heal", "oneway", "flap", "kill-restart", "custom"} <= set(names)
+    for name in names:
+        assert load_scenario(name).agents >= 1
+    with pytest.raises(ScenarioError, match="names a4"):
+        load_scenario("split-heal").with_agents(3)
+
+
+def _sample(t: float, agent: str, peers: list[str], events: int = 0) -> dict[str, Any]:
+    return {
+        "t": t,
+        "agent": agent,
+        "peers": peers,
+        "events_known": events,
+        "command_id": None,
+        "ticks": int(t * 10),
+        "overruns": 0,
+        "rejected": 0,
+        "metric": 0.1,
+    }
+
+
+def test_half_connections_are_measured_only_while_both_are_heard() -> None:
+    samples = []
+    for i in range(60):
+        t = i * 0.1
+        # a1 keeps counting a2 for 2 s after a2 dropped it; a3 goes silent at t=1.
+        samples.append(_sample(t, "a1", ["a2"]))
+        samples.append(_sample(t, "a2", ["a1"] if t < 1.0 or t >= 3.0 else []))
+        if t < 1.0:
+            samples.append(_sample(t, "a3", []))
+    closed, still = half_connections(samples, 0.0, 6.0)
+    assert [(c["pair"], c["counting"]) for c in closed] == [(["a1", "a2"], "a1")]
+    assert closed[0]["seconds"] == pytest.approx(2.0, abs=0.15)
+    assert still == []
+
+
+def test_detection_and_convergence_times() -> None:
+    samples = [
+        _sample(t / 10, "a1", ["a2"] if t < 15 else [], events=1 if t >= 30 else 0)
+        for t in range(50)
+    ]
+    split = Mark(t=1.0, rel=1.0, do="split", detail="", expect={"separated": [["a1", "a2"]]})
+    assert mark_times(split, samples)["separated"] == pytest.approx(0.5)
+    event = Mark(t=2.0, rel=2.0, do="event", detail="", expect={"events": {"a1": 1}})
+    assert mark_times(event, samples)["events"] == pytest.approx(1.0)
+    never = Mark(t=2.0, rel=2.0, do="heal", detail="", expect={"joined": [["a1", "a2"]]})
+    assert mark_times(never, samples)["joined"] is None

@@ -104,7 +104,11 @@ def _mount() -> None:
     operate.register(app)
     from tools import replay
     from tools.console import register as register_console
+    from tools.partition import cli as partition
 
+    app.add_typer(
+        partition.app, name="partition", help="Partition real daemons in network namespaces."
+    )
     register_console(app)
     replay.register(app)
 

@@ -398,8 +398,17 @@ def watch(
     connect: ConnectOpt = None,
     count: Annotated[int, typer.Option(help="Refreshes before exiting (0 = until Ctrl-C).")] = 0,
     period: Annotated[float, typer.Option(help="Seconds between refreshes.")] = 1.0,
+    foxglove: Annotated[
+        bool, typer.Option("--foxglove", help="Stream to Foxglove's websocket instead of printing.")
+    ] = False,
+    foxglove_port: Annotated[int, typer.Option(help="With --foxglove: the port.")] = 8765,
 ) -> None:
     """A live view: agents, events, the active command and the swarm's ergodic metric."""
+    if foxglove:
+        from tools.watch_foxglove import foxglove as stream
+
+        stream(config=config, swarm=swarm, connect=connect, port=foxglove_port)
+        return
     settings = _settings(config, swarm, connect)
     shown = 0
     with swarm_session(settings) as session:

@@ -1,0 +1,112 @@
+"""The three Zenoh set-ups are config switches: static mesh (test_daemon), multicast scouting,
+and a router; plus the systemd notify/watchdog protocol of a real daemon."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from fleet_support import Fleet, Observer
+
+from tools.fleet import free_ports
+
+pytestmark = pytest.mark.slow
+
+
+def test_multicast_scouting_on_loopback(tmp_path: Path) -> None:
+    # No connect lists at all: the daemons find each other by UDP multicast (on `lo`, the only
+    # interface multicast scouting works on here) and link directly.
+    ports = free_ports(3)
+    group_port = free_ports(1)[0]
+    fleet = Fleet(tmp_path, "mc", [])
+    for name, port in zip(("m1", "m2", "m3"), ports, strict=True):
+        fleet.add(name, port=port, zenoh={
+            "listen": [f"tcp/127.0.0.1:{port}"], "connect": [], "multicast": True,
+            "multicast_interface": "lo", "multicast_address": f"224.0.0.224:{group_port}",
+        })
+    fleet.start()
+    observer = Observer("mc", [f"tcp/127.0.0.1:{p}" for p in ports])
+    try:
+        observer.wait_for(lambda s: len(s) == 3 and all(len(x.peers) == 2 for x in s.values()),
+                          30.0, "three daemons to discover each other by multicast", fleet)
+    finally:
+        observer.close()
+        fleet.stop_all()
+
+
+def test_clients_through_a_router(tmp_path: Path) -> None:
+    # The LTE set-up: robots in client mode dial one router and never each other.
+    router_port = free_ports(1)[0]
+    router = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "router", "--listen", f"tcp/127.0.0.1:{router_port}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    fleet = Fleet(tmp_path, "lte", [])
+    try:
+        for name in ("c1", "c2"):
+            fleet.add(name, zenoh={"mode": "client", "listen": [],
+                                   "connect": [f"tcp/127.0.0.1:{router_port}"]})
+        fleet.start()
+        observer = Observer("lte", [f"tcp/127.0.0.1:{router_port}"])
+        try:
+            observer.wait_for(
+                lambda s: len(s) == 2 and all(len(x.peers) == 1 for x in s.values()), 30.0,
+                "two client-mode daemons to count each other through the router", fleet)
+        finally:
+            observer.close()
+    finally:
+        fleet.stop_all()
+        router.send_signal(signal.SIGINT)
+        try:
+            router.wait(10)
+        except subprocess.TimeoutExpired:
+            router.kill()
+
+
+def test_ready_and_watchdog_pings_stop_when_the_loop_stalls(tmp_path: Path) -> None:
+    notify_path = tmp_path / "notify.sock"
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(str(notify_path))
+    sock.settimeout(0.2)
+    fleet = Fleet(tmp_path, "sd", ["n1"])
+    daemon = fleet.daemons["n1"]
+    # WatchdogSec=1: the daemon pings at least every 0.5 s from its control loop.
+    daemon.start(extra_env={"NOTIFY_SOCKET": str(notify_path), "WATCHDOG_USEC": "1000000"})
+    assert daemon.process is not None
+    messages: list[tuple[float, str]] = []
+
+    def listen(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                data = sock.recv(4096).decode()
+            except TimeoutError:
+                continue
+            messages.append((time.monotonic(), data))
+
+    try:
+        listen(8.0)
+        assert any("READY=1" in m for _, m in messages), fleet.logs()
+        pings = [t for t, m in messages if "WATCHDOG=1" in m]
+        assert len(pings) >= 10
+        # Freeze the process as a stalled loop would: the pings stop.
+        daemon.process.send_signal(signal.SIGSTOP)
+        stopped = time.monotonic()
+        time.sleep(0.1)
+        messages.clear()
+        listen(2.0)
+        assert not [t for t, m in messages if "WATCHDOG=1" in m and t > stopped + 0.2]
+        daemon.process.send_signal(signal.SIGCONT)
+        messages.clear()
+        listen(2.0)
+        assert any("WATCHDOG=1" in m for _, m in messages)
+    finally:
+        if daemon.process is not None:
+            daemon.process.send_signal(signal.SIGCONT)
+        assert daemon.terminate() == 0
+        sock.close()
