@@ -440,7 +440,6 @@ class Daemon:
         if self._offline_logged:
             log.info("router reachable: rejoined the swarm")
             self._offline_logged = False
-        self._counted: set[str] = set()
 
     def tick(self, now: float) -> None:
         if self.bus is None and now >= self._next_connect:

@@ -25,15 +25,26 @@ def test_multicast_scouting_on_loopback(tmp_path: Path) -> None:
     group_port = free_ports(1)[0]
     fleet = Fleet(tmp_path, "mc", [])
     for name, port in zip(("m1", "m2", "m3"), ports, strict=True):
-        fleet.add(name, port=port, zenoh={
-            "listen": [f"tcp/127.0.0.1:{port}"], "connect": [], "multicast": True,
-            "multicast_interface": "lo", "multicast_address": f"224.0.0.224:{group_port}",
-        })
+        fleet.add(
+            name,
+            port=port,
+            zenoh={
+                "listen": [f"tcp/127.0.0.1:{port}"],
+                "connect": [],
+                "multicast": True,
+                "multicast_interface": "lo",
+                "multicast_address": f"224.0.0.224:{group_port}",
+            },
+        )
     fleet.start()
     observer = Observer("mc", [f"tcp/127.0.0.1:{p}" for p in ports])
     try:
-        observer.wait_for(lambda s: len(s) == 3 and all(len(x.peers) == 2 for x in s.values()),
-                          30.0, "three daemons to discover each other by multicast", fleet)
+        observer.wait_for(
+            lambda s: len(s) == 3 and all(len(x.peers) == 2 for x in s.values()),
+            30.0,
+            "three daemons to discover each other by multicast",
+            fleet,
+        )
     finally:
         observer.close()
         fleet.stop_all()
@@ -44,19 +55,25 @@ def test_clients_through_a_router(tmp_path: Path) -> None:
     router_port = free_ports(1)[0]
     router = subprocess.Popen(
         [sys.executable, "-m", "tools.cli", "router", "--listen", f"tcp/127.0.0.1:{router_port}"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     fleet = Fleet(tmp_path, "lte", [])
     try:
         for name in ("c1", "c2"):
-            fleet.add(name, zenoh={"mode": "client", "listen": [],
-                                   "connect": [f"tcp/127.0.0.1:{router_port}"]})
+            fleet.add(
+                name,
+                zenoh={"mode": "client", "listen": [], "connect": [f"tcp/127.0.0.1:{router_port}"]},
+            )
         fleet.start()
         observer = Observer("lte", [f"tcp/127.0.0.1:{router_port}"])
         try:
             observer.wait_for(
-                lambda s: len(s) == 2 and all(len(x.peers) == 1 for x in s.values()), 30.0,
-                "two client-mode daemons to count each other through the router", fleet)
+                lambda s: len(s) == 2 and all(len(x.peers) == 1 for x in s.values()),
+                30.0,
+                "two client-mode daemons to count each other through the router",
+                fleet,
+            )
         finally:
             observer.close()
     finally:
