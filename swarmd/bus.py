@@ -53,6 +53,8 @@ def zenoh_config_dict(config: ZenohConfig, swarm: str | None = None) -> dict[str
         # One lease everywhere: asymmetric leases were measured to break recovery after heal.
         "transport": {"link": {"tx": link_tx(config.lease_ms, config.keep_alive)}},
     }
+    if config.transport == "lowlatency":
+        data["transport"]["unicast"] = {"lowlatency": True, "qos": {"enabled": False}}
     if config.tls is not None:
         from swarmd.security import tls_config
 

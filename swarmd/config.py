@@ -147,6 +147,11 @@ class ZenohConfig(Section):
     multicast_address: str = "224.0.0.224:7446"
     gossip: bool = True
     lease_ms: int = Field(1000, ge=100, le=60000)
+    # Zenoh's unicast transport. Every session of a swarm must use the same one. With
+    # "universal" (Zenoh's default) a black-holed peer was measured to stall the session for
+    # the length of a network split; "lowlatency" healed splits within ~1.5 s in our
+    # partition runs, but writes on the caller's thread (see deploy/README.md).
+    transport: Literal["universal", "lowlatency"] = "universal"
     keep_alive: int = Field(4, ge=1, le=16)
     config_file: Path | None = None
     tls: TlsConfig | None = None

@@ -72,7 +72,8 @@ def test_event_propagation(report: dict[str, Any]) -> None:
     assert set(parts) == {"tick_wait_and_wire", "persist", "recompose_and_control", "state_publish"}
     assert all(parts[k]["count"] > 0 for k in parts)
     assert parts["tick_wait_and_wire"]["p50"] < period + 50.0
-    assert phase["ck_latency_ms"]["count"] > 0
+    # Events are taken between ticks, so five of them can pass before a c_k is published:
+    # c_k latency is checked in the load phase.
     assert phase["host"]["fleet_cpu_pct"] > 0
 
 

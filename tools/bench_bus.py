@@ -218,9 +218,7 @@ class Traffic:
 def run_events(
     root: Path, daemons: int, events: int, rate_hz: float, rng: random.Random
 ) -> dict[str, Any]:
-    # The daemon's rate limiter compares tick start times with a 1 us tolerance, so at
-    # state_publish_hz == rate_hz a tick that starts a little early after a late one skips
-    # its state (measured: ~6.7 of 10 Hz). Twice the loop rate makes every tick publish.
+    # Twice the loop rate: every tick publishes its state whatever the jitter of tick starts.
     state_hz = min(200.0, 2.0 * rate_hz)
     fleet = BenchFleet(root, daemons, rate_hz=rate_hz, state_publish_hz=state_hz)
     period = 1.0 / rate_hz
