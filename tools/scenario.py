@@ -16,12 +16,11 @@ unless the entry says `phase = false`; `phase = "name"` names it.
 
 from __future__ import annotations
 
-import tomllib
-from importlib import resources
-from pathlib import Path
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from tools import tomlfiles
 
 Point = tuple[float, float]
 TASK_ACTIONS = {"event", "convert", "clear", "command", "clear_command"}
@@ -177,33 +176,12 @@ class ScenarioError(ValueError):
 
 
 def builtin_names() -> list[str]:
-    folder = resources.files("tools") / "scenarios"
-    return sorted(
-        p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml")
-    )
+    return tomlfiles.builtin_names("tools")
 
 
 def load_scenario(name_or_path: str) -> Scenario:
     """A built-in scenario by name, or a TOML file by path. Raises ScenarioError in one line."""
-    path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
-        try:
-            text = path.read_text()
-        except OSError as err:
-            raise ScenarioError(f"cannot read scenario {path}: {err.strerror}") from None
-        source = str(path)
-    else:
-        resource = resources.files("tools") / "scenarios" / f"{name_or_path}.toml"
-        if not resource.is_file():
-            raise ScenarioError(
-                f"unknown scenario {name_or_path!r}; built in: {', '.join(builtin_names())}"
-            )
-        text = resource.read_text()
-        source = name_or_path
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{source}: not valid TOML: {err}") from None
+    data, source = tomlfiles.read_toml(name_or_path, "tools", ScenarioError)
     try:
         return Scenario.model_validate(data)
     except ValidationError as err:

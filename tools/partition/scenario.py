@@ -32,12 +32,11 @@ The same steps can be given on the command line as text, e.g. `"3 split a1,a2/a3
 
 from __future__ import annotations
 
-import tomllib
-from importlib import resources
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from tools import tomlfiles
 
 Identifier = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
 Action = Literal[
@@ -229,33 +228,12 @@ def _validate(data: object, source: str) -> Scenario:
 
 
 def builtin_names() -> list[str]:
-    folder = resources.files("tools.partition") / "scenarios"
-    return sorted(
-        p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml")
-    )
+    return tomlfiles.builtin_names("tools.partition")
 
 
 def load_scenario(name_or_path: str) -> Scenario:
     """A built-in scenario by name (e.g. "split-heal"), or a TOML file."""
-    path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
-        try:
-            text = path.read_text()
-        except OSError as err:
-            raise ScenarioError(f"cannot read {path}: {err.strerror}") from None
-        source = str(path)
-    else:
-        resource = resources.files("tools.partition") / "scenarios" / f"{name_or_path}.toml"
-        if not resource.is_file():
-            raise ScenarioError(
-                f"no scenario {name_or_path!r}; built-in: {', '.join(builtin_names())}"
-            )
-        text = resource.read_text()
-        source = name_or_path
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{source}: not valid TOML: {err}") from None
+    data, source = tomlfiles.read_toml(name_or_path, "tools.partition", ScenarioError)
     return _validate(data, source)
 
 
