@@ -31,6 +31,7 @@ from swarmd.core import CommandReceived, EventReceived, event_spec, region_specs
 from swarmd.recorder import CommandIn, EventIn
 from tools.errors import UserError
 from tools.figures import Marker, PhaseFigure, RegionMark, write_metric_figure, write_phase_figures
+from tools.plots import marks_from_books
 from tools.replay import group_runs
 
 MERGE_S = 1.0
@@ -198,19 +199,7 @@ def initial_commands(messages: list[Event | OperatorCommand]) -> list[OperatorCo
 
 
 def _marks(swarm: SwarmLog, t: float) -> tuple[tuple[Marker, ...], tuple[RegionMark, ...]]:
-    events, commands = swarm.books(t)
-    markers = tuple(
-        Marker(kind=e.kind, position=e.position, label=e.id, active=e.status == "active")
-        for e in events.all()
-    )
-    regions = tuple(
-        RegionMark(
-            points=tuple(p for r in cmd.regions for p in (r.points or ())),
-            polygons=tuple(tuple(r.polygon) for r in cmd.regions if r.polygon),
-        )
-        for cmd in commands.active()
-    )
-    return markers, regions
+    return marks_from_books(*swarm.books(t))
 
 
 def phase_figures(swarm: SwarmLog) -> list[PhaseFigure]:

@@ -8,13 +8,20 @@ import numpy as np
 
 from agents.basis import CosineBasis, FloatArray
 from agents.roles import Role
+from swarmd.books import CommandBook, EventBook
 from tools.figures import Marker, PhaseFigure, RegionMark, write_metric_figure, write_phase_figures
 from tools.record import RunRecord, target_for, truth_at
 from tools.timeline import phases
 
 
 def _marks(record: RunRecord, t: float) -> tuple[tuple[Marker, ...], tuple[RegionMark, ...]]:
-    events, commands = truth_at(record, t)
+    return marks_from_books(*truth_at(record, t))
+
+
+def marks_from_books(
+    events: EventBook, commands: CommandBook
+) -> tuple[tuple[Marker, ...], tuple[RegionMark, ...]]:
+    """The events and active operator regions as figure markers."""
     markers = tuple(
         Marker(kind=e.kind, position=e.position, label=e.id, active=e.status == "active")
         for e in events.all()
