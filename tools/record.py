@@ -111,7 +111,6 @@ def swarm_metric_series(
         t = tick * dt
         if not targets or tick in change_times:
             targets = {r: target_for(record, basis, roles[r], t) for r in role_names if r in roles}
-        present = []
         for agent, traj in trajectories.items():
             i = index[agent]
             if i < len(traj) and abs(traj[i, 0] - t) < dt / 2:
@@ -123,7 +122,9 @@ def swarm_metric_series(
                     avg.start(traj[i, 1:3])
                 last_seen[agent] = t
                 index[agent] = i + 1
-                present.append(agent)
+        # An agent counts while its samples keep coming: the daemons' states arrive with
+        # jitter, so a tick without a row from an agent does not mean it left.
+        present = [a for a in trajectories if t - last_seen.get(a, -math.inf) <= dt * 3.5]
         out["t"].append(t)
         out["agents"].append(len(present))
         for role in targets:
