@@ -20,6 +20,7 @@ from protocol.models import AgentState, OperatorCommand, Region
 from swarmd.bus import zenoh_config_dict
 from swarmd.config import ZenohConfig
 from tools.cli import main as swarmctl
+from tools.client import collect_states
 from tools.fleet import dump_toml, free_ports
 
 pytestmark = pytest.mark.slow
@@ -43,18 +44,7 @@ def session_for(key_dir: Path, kind: str, name: str, endpoints: list[str]) -> ze
 
 
 def states(session: zenoh.Session, seconds: float) -> dict[str, AgentState]:
-    sub = session.declare_subscriber(keys.all_state(SWARM), zenoh.handlers.RingChannel(1024))
-    out: dict[str, AgentState] = {}
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        sample = sub.try_recv()
-        if sample is None:
-            time.sleep(0.02)
-            continue
-        state = codec.decode(sample.payload.to_bytes(), AgentState)
-        out[state.agent] = state
-    sub.undeclare()
-    return out
+    return collect_states(session, SWARM, seconds)
 
 
 def test_tls_swarm_obeys_operators_only(tmp_path: Path) -> None:

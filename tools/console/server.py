@@ -28,6 +28,7 @@ import logging
 import mimetypes
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -38,6 +39,7 @@ from urllib.parse import urlsplit
 
 from protocol import codec, keys
 from protocol.keys import MAX_REGION_POINTS, MAX_REGIONS
+from protocol.models import Event
 from tools.client import ClientSettings, publish
 from tools.console import actions
 from tools.console.actions import RequestError
@@ -188,9 +190,10 @@ class ConsoleApp:
                 f"no agent of swarm {self.settings.swarm!r} is live via {where}", 503
             )
 
-    def post_event(self, body: dict[str, Any]) -> dict[str, Any]:
+    def _send_event(self, build: Callable[[], Event]) -> Event:
+        """Build an event from what the console knows, publish it, and show it at once."""
         with self.publish_lock:
-            event = actions.new_event(self.settings, body, self.view.events())
+            event = build()
             self._require_agents()
             publish(
                 self._session(),
@@ -198,18 +201,16 @@ class ConsoleApp:
                 codec.encode(event),
             )
             self.view.offer_event(event)
+        return event
+
+    def post_event(self, body: dict[str, Any]) -> dict[str, Any]:
+        event = self._send_event(lambda: actions.new_event(self.settings, body, self.view.events()))
         return {"ok": True, "id": event.id, "kind": event.kind, "revision": event.revision}
 
     def revise_event(self, body: dict[str, Any]) -> dict[str, Any]:
-        with self.publish_lock:
-            event = actions.revised_event(self.settings, body, self.view.events())
-            self._require_agents()
-            publish(
-                self._session(),
-                keys.event_key(self.settings.swarm, event.id),
-                codec.encode(event),
-            )
-            self.view.offer_event(event)
+        event = self._send_event(
+            lambda: actions.revised_event(self.settings, body, self.view.events())
+        )
         return {
             "ok": True,
             "id": event.id,
