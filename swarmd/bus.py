@@ -29,6 +29,7 @@ from typing import Any
 import zenoh
 
 from protocol import keys
+from swarmd import zenoh_runtime
 from swarmd.admission import relay_payload
 from swarmd.config import ZenohConfig
 
@@ -115,6 +116,7 @@ def open_session(
             "PLAIN TCP: this swarm's traffic is neither encrypted nor authenticated; "
             "anyone on the network can join and command it. Use [zenoh.tls] outside a lab."
         )
+    zenoh_runtime.prepare(config.rx_threads)
     return zenoh.open(zconfig)
 
 

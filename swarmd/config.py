@@ -26,6 +26,7 @@ from swarmd.geodesy import GeoFrame, workspace_from_corners
 from swarmd.vehicle.mavlink_config import MavlinkConfig
 from swarmd.vehicle.model import VehicleModel
 from swarmd.workspace import Workspace
+from swarmd.zenoh_runtime import DEFAULT_RX_THREADS, MAX_RX_THREADS
 
 Identifier = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
 ENV_PREFIX = "SWARMD_"
@@ -158,6 +159,9 @@ class ZenohConfig(Section):
     # caller's thread, which is why every put goes through the daemon's outbox thread.
     transport: Literal["universal", "lowlatency"] = "lowlatency"
     keep_alive: int = Field(4, ge=1, le=16)
+    rx_threads: int = Field(DEFAULT_RX_THREADS, ge=2, le=MAX_RX_THREADS)
+    """Zenoh receive workers: more than the peers this robot can lose at once, or a split
+    stalls the links that stay up for 10 s (`swarmd.zenoh_runtime`)."""
     config_file: Path | None = None
     tls: TlsConfig | None = None
     acl: AclConfig | None = None

@@ -25,6 +25,7 @@ import zenoh
 
 from protocol import codec, keys
 from protocol.models import AgentState, CkUpdate
+from swarmd import zenoh_runtime
 from swarmd.bus import close_session
 
 SampleKind = Literal["state", "ck"]
@@ -68,6 +69,7 @@ class SwarmObserver:
         self.swarm = swarm
         self._inbox: collections.deque[Received] = collections.deque(maxlen=INBOX_LIMIT)
         config = observer_zenoh_config(endpoints, lease_ms)
+        zenoh_runtime.prepare()
         self.session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
         self._subscribers = [
             self.session.declare_subscriber(keys.all_state(swarm), self._callback("state"))

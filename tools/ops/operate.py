@@ -12,6 +12,7 @@ import typer
 
 from protocol import keys, limits
 from protocol.models import Event, OperatorCommand, Region
+from swarmd import zenoh_runtime
 from swarmd.bus import close_session
 from tools.errors import UserError
 from tools.ops import messages
@@ -530,6 +531,7 @@ def router(
         except OSError as err:
             raise UserError(str(err)) from None
     try:
+        zenoh_runtime.prepare()
         session = zenoh.open(zenoh.Config.from_json5(json.dumps(data)))
     except zenoh.ZError as err:
         raise UserError(f"cannot start the router: {err}".splitlines()[0]) from None

@@ -117,6 +117,46 @@ def _play_once(
 
 
 @app.command()
+def probe(
+    agents: Annotated[
+        int, typer.Option(min=4, max=32, help="Zenoh sessions, split in halves.")
+    ] = 4,
+    repeat: Annotated[int, typer.Option(min=1, max=100, help="Runs per runtime setting.")] = 3,
+    rx_threads: Annotated[
+        list[int] | None,
+        typer.Option(
+            "--rx-threads",
+            help="Receive workers to compare (0 = Zenoh's own runtime); default 0 and 16.",
+        ),
+    ] = None,
+) -> None:
+    """Pure Zenoh, no daemon: how long a split silences the links that stay up."""
+    from tools.partition.netns import NetnsError, missing_requirements
+    from tools.partition.zenoh_probe import format_probe, probe_once
+
+    problem = missing_requirements()
+    if problem is not None:
+        raise UserError(problem)
+    settings = rx_threads or [0, 16]
+    for threads in settings:
+        label = "Zenoh's own runtime" if threads == 0 else f"{threads} receive workers"
+        worst: list[float] = []
+        for index in range(repeat):
+            try:
+                result = probe_once(agents, threads)
+            except (NetnsError, RuntimeError) as err:
+                raise UserError(str(err)) from None
+            worst.append(max(result["same_side_silence_s"].values(), default=0.0))
+            typer.echo(f"{label}, run {index + 1} of {repeat}, {agents} sessions:")
+            typer.echo(format_probe(result))
+        typer.echo(
+            f"{label}: worst same-side silence per run "
+            + " ".join(f"{w:.2f}" for w in worst)
+            + " s"
+        )
+
+
+@app.command()
 def check() -> None:
     """Say whether this machine can run the harness (root, iproute2, packet filter, netem)."""
     from tools.partition.netns import firewall_tool, missing_requirements

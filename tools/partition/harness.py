@@ -230,7 +230,7 @@ class Harness:
         ready = threading.Event()
         self._reader = threading.Thread(target=self._read_observer, args=(ready,), daemon=True)
         self._reader.start()
-        if not ready.wait(20.0):
+        if not ready.wait(60.0):
             raise HarnessError(f"the observer did not start; see {self.workdir}/observer.log")
 
     def _read_observer(self, ready: threading.Event) -> None:

@@ -24,6 +24,7 @@ import zenoh
 
 from protocol import codec, keys
 from protocol.models import AgentState
+from swarmd import zenoh_runtime
 from swarmd.bus import link_tx, merge_config, unicast_timeouts
 
 
@@ -84,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     config = session_config(args.listen, args.connect, args.lease_ms, args.zenoh)
     out = sys.stdout
+    zenoh_runtime.prepare()
     with zenoh.open(zenoh.Config.from_json5(json.dumps(config))) as session:
         states = session.declare_subscriber(
             keys.all_state(args.swarm), zenoh.handlers.RingChannel(8192)

@@ -25,6 +25,7 @@ import zenoh
 
 from protocol import codec, keys
 from protocol.models import AgentState
+from swarmd import zenoh_runtime
 from swarmd.bus import close_session
 from swarmd.workspace import Workspace
 from tools.errors import UserError
@@ -214,6 +215,7 @@ def run_with_daemons(
         for agent in agents:
             if agent.join_at <= 0:
                 daemons[agent.id].start()
+        zenoh_runtime.prepare()
         session = zenoh.open(zenoh.Config.from_json5(json.dumps(zconfig)))
         progress.start()
         try:

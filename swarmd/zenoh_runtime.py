@@ -1,0 +1,62 @@
+"""Zenoh's receive threads: enough of them that a split cannot stall the links that stay up.
+
+What was measured (`swarmctl partition probe`, pure Zenoh, no daemon: four sessions in four
+network namespaces, heartbeats at 10 Hz, split {a1,a2}|{a3,a4} by dropping packets):
+
+- With Zenoh's own runtime, in every run one or both links that stayed up went silent for
+  9.5-9.8 s, starting as the leases of the lost peers expired. Nothing was lost: the
+  heartbeats arrived late, in order.
+- Zenoh's TCP links set ``SO_LINGER`` to 10 s (``TCP_LINGER_TIMEOUT`` in zenoh-link-tcp, a
+  build-time constant), so closing a socket whose unsent bytes the lost peer will never
+  acknowledge blocks the closing thread for up to 10 s. The close runs on a worker of
+  Zenoh's receive runtime; when every worker is closing a lost link, no link is read.
+- More receive workers than lost links removed the stall: 4 workers with 2 lost links per
+  session, and 6 workers with 4 lost links (eight sessions split 4|4), gave silences of one
+  heartbeat. 4 workers with 4 lost links stalled again for 9.7 s. More transmit or network
+  workers did not help.
+
+So a session needs one receive worker per peer it can lose at once, plus one. Idle workers
+sleep; the default covers a swarm of up to `DEFAULT_RX_THREADS` - 1 peers losing all of them
+at once, and a larger swarm sets ``[zenoh] rx_threads``.
+
+Zenoh reads its runtime configuration from the environment variable ``ZENOH_RUNTIME`` once,
+when the first session opens, so `prepare` must run before that; an operator's own
+``ZENOH_RUNTIME`` wins.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+
+log = logging.getLogger("swarmd.bus")
+
+ENV = "ZENOH_RUNTIME"
+DEFAULT_RX_THREADS = 16
+"""Receive workers per session: a swarm of 16 can lose 15 peers at once without a stall."""
+MAX_RX_THREADS = 256
+
+
+def runtime_spec(rx_threads: int) -> str:
+    """The ``ZENOH_RUNTIME`` value that gives Zenoh's receive runtime ``rx_threads`` workers.
+
+    Raises:
+        ValueError: ``rx_threads`` is not in [2, `MAX_RX_THREADS`].
+    """
+    if not 2 <= rx_threads <= MAX_RX_THREADS:
+        raise ValueError(f"rx_threads must be in [2, {MAX_RX_THREADS}], got {rx_threads}")
+    return f"(rx: (worker_threads: {rx_threads}))"
+
+
+def prepare(rx_threads: int = DEFAULT_RX_THREADS) -> str:
+    """Set ``ZENOH_RUNTIME`` for this process unless it is set already; return what holds.
+
+    Call before the process opens its first Zenoh session: a later call changes nothing
+    Zenoh sees (its runtime exists by then).
+    """
+    current = os.environ.get(ENV)
+    if current is not None:
+        return current
+    spec = runtime_spec(rx_threads)
+    os.environ[ENV] = spec
+    return spec
