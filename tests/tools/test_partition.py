@@ -16,7 +16,15 @@ import pytest
 
 from tools.partition.harness import Harness, Mark
 from tools.partition.netns import cleanup_leftovers, list_namespaces, missing_requirements
-from tools.partition.report import analyze, failures, format_report, half_connections, mark_times
+from tools.partition.report import (
+    analyze,
+    broken_promises,
+    failures,
+    format_report,
+    half_connections,
+    mark_times,
+    missed_ticks,
+)
 from tools.partition.scenario import (
     Scenario,
     ScenarioError,
@@ -82,21 +90,17 @@ def common_promises(
 @pytest.mark.netns
 @pytest.mark.usefixtures("netns_available")
 def test_split_each_side_covers_and_heals(tmp_path: Path) -> None:
-    """A split with the default config: seen within 2 s by every daemon, each side covers on
-    its own, what is found on one side reaches that side and, after the heal, everyone;
-    nothing is lost and no loop stalls.
-
-    Issue #13's tighter figures (own side within 0.5 s, everyone within 2 s of the heal)
-    held in 7 of 10 runs of `swarmctl partition run split-heal --repeat 10`; in the others
-    one same-side link went quiet one way for about 8 s right after the injection (zenoh
-    1.10, lowlatency transport), so here the bounds are those of the worst run seen.
+    """Issue #13's promises with the default config, each strict: a split {a1,a2}|{a3,a4}
+    seen by every daemon within 2 s; an event and a command injected on one side during it
+    stored by that side within 0.5 s; after the heal, everyone stores both within 2 s; no
+    loop misses more than one tick; nothing lost. Each side covers on its own meanwhile.
     """
     scenario = load_scenario("split-heal")
     result, harness = play(scenario, tmp_path)
     why = explain(result, harness)
+    assert broken_promises(result) == [], why
     split = step(result, "split")
     assert split["took_s"]["separated"] is not None, why
-    assert split["took_s"]["separated"] <= 2.0, why
     sides = {"a1": {"a2"}, "a2": {"a1"}, "a3": {"a4"}, "a4": {"a3"}}
     for agent, cov in split["coverage"].items():
         # Each side keeps covering on its own: ticking, counting only its side, a finite
@@ -104,21 +108,20 @@ def test_split_each_side_covers_and_heals(tmp_path: Path) -> None:
         assert cov["tick_rate_hz"] >= 0.8 * scenario.rate_hz, why
         assert set(cov["counted_last"]) <= sides[agent], why
         assert cov["finite"] and cov["metric_last"] < 10 * max(cov["metric_first"], 0.1), why
-    # What was found on one side during the split reached that side ...
     assert step(result, "event")["took_s"]["events"] is not None, why
     assert step(result, "command")["took_s"]["commands"] is not None, why
-    # ... and everyone after the heal.
     heal = step(result, "heal")["took_s"]
-    assert heal["joined"] is not None and heal["joined"] <= 6.0, why
-    assert heal["events"] is not None and heal["events"] <= 6.0, why
-    assert heal["commands"] is not None and heal["commands"] <= 6.0, why
-    common_promises(result, harness, half_connected_limit_s=10.0)
+    assert heal["events"] is not None and heal["commands"] is not None, why
+    common_promises(result, harness)
 
 
 @pytest.mark.slow
 @pytest.mark.netns
 @pytest.mark.usefixtures("netns_available")
 def test_one_way_loss_and_flapping_link_leave_no_half_connection(tmp_path: Path) -> None:
+    """One-way loss each way, then a flapping link: each noticed and mended within the
+    scenarios' promises (`oneway.toml`, `flap.toml`), no loop misses more than one tick."""
+    flap_promises = load_scenario("flap").promises
     scenario = load_scenario("oneway").model_copy(update={"duration": 24.0})
     scenario = scenario.with_steps(
         [
@@ -127,8 +130,10 @@ def test_one_way_loss_and_flapping_link_leave_no_half_connection(tmp_path: Path)
         ],
         duration=24.0,
     )
+    scenario = scenario.model_copy(update={"promises": {**scenario.promises, **flap_promises}})
     result, harness = play(scenario, tmp_path)
     why = explain(result, harness)
+    assert broken_promises(result) == [], why
     for index in range(2):
         oneway = step(result, "oneway", index)
         assert oneway["took_s"]["separated"] is not None, why
@@ -244,3 +249,34 @@ def test_detection_and_convergence_times() -> None:
     assert mark_times(event, samples)["events"] == pytest.approx(1.0)
     never = Mark(t=2.0, rel=2.0, do="heal", detail="", expect={"joined": [["a1", "a2"]]})
     assert mark_times(never, samples)["joined"] is None
+
+
+def test_missed_ticks_leave_half_a_period_to_delivery_jitter() -> None:
+    assert missed_ticks(0.0, 10.0) == 0
+    assert missed_ticks(0.11, 10.0) == 0
+    assert missed_ticks(0.2, 10.0) == 1
+    assert missed_ticks(0.26, 10.0) == 2
+    assert missed_ticks(1.0, 10.0) == 9
+
+
+def test_broken_promises_name_the_step_the_measure_and_the_bound() -> None:
+    result: dict[str, Any] = {
+        "promises": {"event.events": 0.5, "heal.events": 2.0, "loop.missed_ticks": 1},
+        "rate_hz": 10.0,
+        "health": {"a1": {"max_lag_s": 0.11}, "a2": {"max_lag_s": 0.4}},
+        "steps": [
+            {"t": 4.0, "do": "event", "detail": "event ee", "took_s": {"events": 0.7}},
+            {"t": 9.0, "do": "heal", "detail": "heal", "took_s": {"events": 1.9}},
+        ],
+    }
+    broken = broken_promises(result)
+    assert len(broken) == 2, broken
+    assert "events took 0.70 s (promise: 0.5 s)" in broken[0]
+    assert broken[1].startswith("a2 missed 3 ticks")
+
+
+def test_a_promise_must_name_a_step_and_a_measure(tmp_path: Path) -> None:
+    tmp = tmp_path / "bad.toml"
+    tmp.write_text('name = "x"\n[promises]\n"split.lag" = 1.0\n')
+    with pytest.raises(ScenarioError, match=r"promise 'split\.lag'"):
+        load_scenario(str(tmp))

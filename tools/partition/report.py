@@ -14,6 +14,7 @@ from tools.partition.harness import STATE_FRESH_S, Harness, Mark, StoreCheck
 from tools.partition.scenario import NETWORK_ACTIONS, Scenario
 
 STALL_LAG_S = 1.0
+UNITLESS = frozenset({"events and commands lost", "ticks missed in a row"})
 
 
 def _replay(samples: list[dict[str, Any]]) -> Iterator[tuple[float, dict[str, dict[str, Any]]]]:
@@ -213,6 +214,8 @@ def analyze(harness: Harness) -> dict[str, Any]:
             "stuck": [i for i in still if i["seconds"] > limit],
         },
         "health": health,
+        "rate_hz": scenario.rate_hz,
+        "promises": dict(scenario.promises),
         "crashes": dict(harness.crashes),
         "stores": losses,
         "samples": len(samples),
@@ -236,6 +239,7 @@ def failures(result: dict[str, Any]) -> list[str]:
             f"{item['seconds']:.1f} s from t={item['from']:.1f} (only "
             f"{item['counting']} counted the other)"
         )
+    out += broken_promises(result)
     for agent, code in result["crashes"].items():
         out.append(f"{agent} crashed (exit {code})")
     for agent, info in result["health"].items():
@@ -248,6 +252,37 @@ def failures(result: dict[str, Any]) -> list[str]:
         out.append(f"{stores['commands_lost']} commands lost: {stores['missing_commands']}")
     if stores["undecodable"]:
         out.append(f"undecodable store files: {stores['undecodable']}")
+    return out
+
+
+def missed_ticks(lag_s: float, rate_hz: float) -> int:
+    """Ticks a loop missed in a row, from its worst lag behind the clock.
+
+    The lag is measured where the observer receives states, so up to half a period of it is
+    delivery jitter, not the loop.
+    """
+    return max(0, math.floor(lag_s * rate_hz - 0.5))
+
+
+def broken_promises(result: dict[str, Any]) -> list[str]:
+    """The scenario's promises (`Scenario.promises`) that this run did not keep."""
+    out = []
+    promises: dict[str, float] = result.get("promises", {})
+    for name, bound in promises.items():
+        kind, _, measure = name.partition(".")
+        if kind == "loop":
+            for agent, info in result["health"].items():
+                missed = missed_ticks(info["max_lag_s"], result["rate_hz"])
+                if missed > bound:
+                    out.append(f"{agent} missed {missed} ticks in a row (promise: {bound:g})")
+            continue
+        for step in result["steps"]:
+            took = step.get("took_s", {}).get(measure)
+            if step["do"] == kind and took is not None and took > bound:
+                out.append(
+                    f"t={step['t']:g} {step['detail']}: {measure} took {took:.2f} s "
+                    f"(promise: {bound:g} s)"
+                )
     return out
 
 
@@ -324,6 +359,11 @@ def format_repeats(results: list[dict[str, Any]], failed: int, runs: int) -> str
                     figures.setdefault(name, []).append(float(took))
         lags = [info["max_lag_s"] for info in result["health"].values()]
         figures.setdefault("worst tick lag", []).append(max(lags, default=0.0))
+        missed = [missed_ticks(lag, result.get("rate_hz", 10.0)) for lag in lags]
+        figures.setdefault("ticks missed in a row", []).append(float(max(missed, default=0)))
+        figures.setdefault("half-connected longest", []).append(
+            float(result["half_connected"]["longest_s"])
+        )
         stores = result["stores"]
         lost = stores["events_lost"] + stores["commands_lost"]
         figures.setdefault("events and commands lost", []).append(float(lost))
@@ -331,7 +371,7 @@ def format_repeats(results: list[dict[str, Any]], failed: int, runs: int) -> str
     for name in sorted(figures):
         values = sorted(figures[name])
         missing = f", never in {never[name]}" if name in never else ""
-        unit = "" if name == "events and commands lost" else " s"
+        unit = "" if name in UNITLESS else " s"
         lines.append(
             f"  {name:40s} min {values[0]:6.2f}  median {statistics.median(values):6.2f}  "
             f"max {values[-1]:6.2f}{unit} over {len(values)} runs{missing}"

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from tools.errors import ScenarioError
 from tools.sim import tomlfiles
@@ -54,6 +54,9 @@ Action = Literal[
     "command",
 ]
 NETWORK_ACTIONS = frozenset({"split", "isolate", "oneway", "shape", "flap", "heal"})
+STEP_KINDS: tuple[str, ...] = Action.__args__  # type: ignore[attr-defined]
+MEASURES = ("separated", "joined", "events", "commands")
+"""What a step's times measure (`tools.partition.report.mark_times`)."""
 
 
 class Strict(BaseModel):
@@ -167,7 +170,30 @@ class Scenario(Strict):
     zenoh: dict[str, Any] = Field(default_factory=dict)
     """Zenoh settings merged over the daemons' own (and the harness's sessions'), to try a
     transport setting without changing the daemon; empty runs the daemon as shipped."""
+    promises: dict[str, float] = Field(default_factory=dict)
+    """Bounds the run must meet, seconds, each named ``<step>.<measure>`` (e.g.
+    ``"split.separated" = 2.0``: every daemon saw the split within 2 s; ``"event.events"``:
+    an event reached its side; ``"heal.events"``: everyone had it after the heal), or
+    ``"loop.missed_ticks"``, the most ticks any daemon's loop may miss in a row."""
     timeline: tuple[Step, ...] = ()
+
+    @field_validator("promises")
+    @classmethod
+    def _known_promises(cls, value: dict[str, float]) -> dict[str, float]:
+        for name, bound in value.items():
+            step, _, measure = name.partition(".")
+            known = (step, measure) == ("loop", "missed_ticks") or (
+                step in STEP_KINDS and measure in MEASURES
+            )
+            if not known:
+                raise ValueError(
+                    f"promise {name!r}: expected <step>.<measure> with a step among "
+                    f"{', '.join(STEP_KINDS)} and a measure among {', '.join(MEASURES)}, "
+                    "or loop.missed_ticks"
+                )
+            if not 0 <= bound < 1e6:
+                raise ValueError(f"promise {name!r}: bound {bound} must be in [0, 1e6)")
+        return value
 
     @property
     def agent_ids(self) -> list[str]:
