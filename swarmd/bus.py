@@ -116,7 +116,8 @@ def open_session(
             "PLAIN TCP: this swarm's traffic is neither encrypted nor authenticated; "
             "anyone on the network can join and command it. Use [zenoh.tls] outside a lab."
         )
-    zenoh_runtime.prepare(config.rx_threads)
+    runtime = zenoh_runtime.prepare(config.rx_threads)
+    log.info("zenoh runtime %s", runtime)
     return zenoh.open(zconfig)
 
 
