@@ -151,14 +151,18 @@ class ZenohConfig(Section):
     multicast_address: str = "224.0.0.224:7446"
     gossip: bool = True
     lease_ms: int = Field(1000, ge=100, le=60000)
-    # Zenoh's unicast transport. With "universal" (Zenoh's default) a black-holed peer was
-    # measured to stall every link of the session for the length of a split (a1 heard
-    # nothing from a2, on the same side, for 6 s until the heal). With "lowlatency" the
-    # split was detected in 1.0 s, an event reached the same side in 0.06 s and everyone
-    # 0.65 s after the heal (`swarmctl partition run split-heal`). It writes on the
-    # caller's thread, which is why every put goes through the daemon's outbox thread.
+    """How long a silent peer stays linked. 1 s: a split was seen by every daemon in
+    0.97-1.05 s (`swarmctl partition run split-heal --repeat 10`); one lease everywhere,
+    because asymmetric leases broke recovery after a heal."""
+    # Zenoh's unicast transport. "lowlatency" writes on the caller's thread, which is why
+    # every put goes through the daemon's outbox thread. Both transports stalled the links
+    # that stay up for ~10 s in a split until `rx_threads` (below) fixed it (9.6 s silences
+    # with Zenoh's own runtime, 0.2 s with 16 workers, for "universal" too; `swarmctl
+    # partition probe`); "lowlatency" is kept for what it measured on top: a split seen in
+    # 1.0 s where "universal" took 11-12 s.
     transport: Literal["universal", "lowlatency"] = "lowlatency"
     keep_alive: int = Field(4, ge=1, le=16)
+    """Keep-alives per lease (Zenoh's default): a lost peer is noticed within one lease."""
     rx_threads: int = Field(DEFAULT_RX_THREADS, ge=2, le=MAX_RX_THREADS)
     """Zenoh receive workers: more than the peers this robot can lose at once, or a split
     stalls the links that stay up for 10 s (`swarmd.zenoh_runtime`)."""
