@@ -17,6 +17,7 @@ import pytest
 from tools.partition.harness import Harness, Mark
 from tools.partition.netns import cleanup_leftovers, list_namespaces, missing_requirements
 from tools.partition.report import (
+    agent_health,
     analyze,
     broken_promises,
     failures,
@@ -251,12 +252,25 @@ def test_detection_and_convergence_times() -> None:
     assert mark_times(never, samples)["joined"] is None
 
 
-def test_missed_ticks_leave_half_a_period_to_delivery_jitter() -> None:
+def test_missed_ticks_count_whole_periods_of_lag() -> None:
     assert missed_ticks(0.0, 10.0) == 0
-    assert missed_ticks(0.11, 10.0) == 0
-    assert missed_ticks(0.2, 10.0) == 1
+    assert missed_ticks(0.099, 10.0) == 0
+    assert missed_ticks(0.1, 10.0) == 1
     assert missed_ticks(0.26, 10.0) == 2
-    assert missed_ticks(1.0, 10.0) == 9
+    assert missed_ticks(1.0, 10.0) == 10
+
+
+def test_tick_lag_is_timed_by_the_daemons_own_clock() -> None:
+    samples = [
+        {"agent": "a1", "t": 0.0, "sent": 100.0, "ticks": 10, "overruns": 0, "rejected": 0},
+        # Delivered 0.5 s late, but the daemon ticked on time.
+        {"agent": "a1", "t": 0.6, "sent": 100.1, "ticks": 11, "overruns": 0, "rejected": 0},
+        # Two slots without a tick: sent 0.3 s after the last one.
+        {"agent": "a1", "t": 0.9, "sent": 100.4, "ticks": 12, "overruns": 1, "rejected": 0},
+    ]
+    health = agent_health(samples, 10.0)["a1"]
+    assert health["max_lag_s"] == pytest.approx(0.2)
+    assert missed_ticks(health["max_lag_s"], 10.0) == 2
 
 
 def test_broken_promises_name_the_step_the_measure_and_the_bound() -> None:
@@ -272,7 +286,7 @@ def test_broken_promises_name_the_step_the_measure_and_the_bound() -> None:
     broken = broken_promises(result)
     assert len(broken) == 2, broken
     assert "events took 0.70 s (promise: 0.5 s)" in broken[0]
-    assert broken[1].startswith("a2 missed 3 ticks")
+    assert broken[1].startswith("a2 missed 4 ticks")
 
 
 def test_a_promise_must_name_a_step_and_a_measure(tmp_path: Path) -> None:

@@ -31,6 +31,7 @@ from swarmd.bus import link_tx, merge_config, unicast_timeouts
 def state_record(state: AgentState, now: float) -> dict[str, Any]:
     return {
         "t": now,
+        "sent": state.time,
         "kind": "state",
         "agent": state.agent,
         "seq": state.seq,

@@ -116,7 +116,10 @@ def agent_health(samples: list[dict[str, Any]], rate_hz: float) -> dict[str, dic
             if sample["ticks"] < before["ticks"]:
                 info["restarts"] += 1  # a new process: its counters start again
             else:
-                dt = sample["t"] - before["t"]
+                # The daemon stamps each state at its tick: the sender's clock times the
+                # loop itself, free of delivery jitter and of the observer's own scheduling.
+                clock = "sent" if "sent" in sample and "sent" in before else "t"
+                dt = sample[clock] - before[clock]
                 lag = dt - (sample["ticks"] - before["ticks"]) / rate_hz
                 info["max_lag_s"] = max(info["max_lag_s"], lag)
                 info["overruns"] += sample["overruns"] - before["overruns"]
@@ -256,12 +259,9 @@ def failures(result: dict[str, Any]) -> list[str]:
 
 
 def missed_ticks(lag_s: float, rate_hz: float) -> int:
-    """Ticks a loop missed in a row, from its worst lag behind the clock.
-
-    The lag is measured where the observer receives states, so up to half a period of it is
-    delivery jitter, not the loop.
-    """
-    return max(0, math.floor(lag_s * rate_hz - 0.5))
+    """Tick slots a loop let pass without a tick, from its worst lag behind its schedule
+    (measured on the daemon's own clock: a tick one period late means one slot missed)."""
+    return max(0, math.floor(lag_s * rate_hz + 1e-6))
 
 
 def broken_promises(result: dict[str, Any]) -> list[str]:
