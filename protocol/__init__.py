@@ -11,6 +11,7 @@ from .keys import (
     MAX_PEERS,
     MAX_REGION_POINTS,
     MAX_REGIONS,
+    MAX_ZONE_VERTICES,
     SCHEMA_VERSION,
     KeyKind,
     ParsedKey,
@@ -20,6 +21,7 @@ from .keys import (
     all_commands,
     all_events,
     all_state,
+    all_zones,
     ck_key,
     command_key,
     commands_query,
@@ -29,6 +31,8 @@ from .keys import (
     parse_key,
     state_key,
     validate_id,
+    zone_key,
+    zones_query,
 )
 from .models import (
     AgentState,
@@ -41,6 +45,7 @@ from .models import (
     Point,
     Region,
     VehicleInfo,
+    Zone,
 )
 
 __all__ = [
@@ -49,6 +54,7 @@ __all__ = [
     "MAX_PEERS",
     "MAX_REGIONS",
     "MAX_REGION_POINTS",
+    "MAX_ZONE_VERTICES",
     "SCHEMA_VERSION",
     "TAGS",
     "AgentState",
@@ -65,12 +71,14 @@ __all__ = [
     "Point",
     "Region",
     "VehicleInfo",
+    "Zone",
     "alive_key",
     "all_alive",
     "all_ck",
     "all_commands",
     "all_events",
     "all_state",
+    "all_zones",
     "ck_key",
     "command_key",
     "commands_query",
@@ -83,4 +91,6 @@ __all__ = [
     "reason_code",
     "state_key",
     "validate_id",
+    "zone_key",
+    "zones_query",
 ]

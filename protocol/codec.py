@@ -8,6 +8,7 @@ messages small and cheap to validate:
   values as one bin, 400 bytes for K=10.
 * ``Region`` (inside ``OperatorCommand.regions``): ``points`` / ``polygon`` are
   little-endian float64 ``x, y`` pairs as one bin; an unset shape is omitted.
+* ``Zone``: ``polygon`` is little-endian float64 ``x, y`` pairs as one bin, as for a region.
 
 Packing the only long sequences as bin also lets the unpacker's array limit stay
 small: msgpack pre-allocates an array from its header, so a hostile message of
@@ -38,11 +39,12 @@ from .models import (
     Message,
     OperatorCommand,
     Point,
+    Zone,
 )
 
 __all__ = ["TAGS", "DecodeError", "EncodeError", "decode", "encode", "reason_code"]
 
-M = TypeVar("M", CkUpdate, AgentState, Event, OperatorCommand, ControlRequest)
+M = TypeVar("M", CkUpdate, AgentState, Event, OperatorCommand, ControlRequest, Zone)
 
 TAGS: Final[dict[type[Message], str]] = {
     CkUpdate: "ck",
@@ -50,6 +52,7 @@ TAGS: Final[dict[type[Message], str]] = {
     Event: "event",
     OperatorCommand: "cmd",
     ControlRequest: "ctl",
+    Zone: "zone",
 }
 _BY_TAG: Final[dict[str, type[Message]]] = {tag: cls for cls, tag in TAGS.items()}
 _ENVELOPE_KEYS: Final = frozenset(("v", "t", "b"))
@@ -112,6 +115,8 @@ def encode(msg: Message) -> bytes:
         body["c"] = struct.pack(f"<{len(coefficients)}f", *coefficients)
     elif isinstance(msg, OperatorCommand):
         body["regions"] = [_region_to_wire(r) for r in body["regions"]]
+    elif isinstance(msg, Zone):
+        body["polygon"] = _pairs_to_wire(body["polygon"])
     data: bytes = msgpack.packb({"v": SCHEMA_VERSION, "t": tag, "b": body}, use_bin_type=True)
     if len(data) > MAX_MESSAGE_BYTES:
         raise EncodeError(
@@ -121,12 +126,16 @@ def encode(msg: Message) -> bytes:
     return data
 
 
+def _pairs_to_wire(pts: Any) -> bytes:
+    return struct.pack(f"<{2 * len(pts)}d", *(c for p in pts for c in p))
+
+
 def _region_to_wire(region: dict[str, Any]) -> dict[str, bytes]:
     out: dict[str, bytes] = {}
     for name in ("points", "polygon"):
         pts = region[name]
         if pts is not None:
-            out[name] = struct.pack(f"<{2 * len(pts)}d", *(c for p in pts for c in p))
+            out[name] = _pairs_to_wire(pts)
     return out
 
 
@@ -260,6 +269,8 @@ def _body_to_fields(cls: type[Message], body: dict[str, Any]) -> dict[str, Any]:
         return _ck_fields(body)
     if cls is OperatorCommand:
         return _command_fields(body)
+    if cls is Zone:
+        return _zone_fields(body)
     return body
 
 
@@ -295,14 +306,25 @@ def _region_fields(index: int, region: object) -> object:
         raw = fields.get(name)
         if raw is None:
             continue
-        where = f"regions.{index}.{name}"
-        if not isinstance(raw, bytes):
-            raise DecodeError(where, f"expected float64 (x, y) bytes, got {_kind(raw)}")
-        if len(raw) % 16:
-            raise DecodeError(where, f"expected whole (x, y) float64 pairs, got {len(raw)} bytes")
-        flat = struct.unpack(f"<{len(raw) // 8}d", raw)
-        fields[name] = tuple(zip(flat[0::2], flat[1::2], strict=True))
+        fields[name] = _pairs_from_wire(f"regions.{index}.{name}", raw)
     return fields
+
+
+def _zone_fields(body: dict[str, Any]) -> dict[str, Any]:
+    if "polygon" not in body:
+        return body  # pydantic reports the missing field
+    fields = dict(body)
+    fields["polygon"] = _pairs_from_wire("polygon", body["polygon"])
+    return fields
+
+
+def _pairs_from_wire(where: str, raw: object) -> tuple[tuple[float, float], ...]:
+    if not isinstance(raw, bytes):
+        raise DecodeError(where, f"expected float64 (x, y) bytes, got {_kind(raw)}")
+    if len(raw) % 16:
+        raise DecodeError(where, f"expected whole (x, y) float64 pairs, got {len(raw)} bytes")
+    flat = struct.unpack(f"<{len(raw) // 8}d", raw)
+    return tuple(zip(flat[0::2], flat[1::2], strict=True))
 
 
 _UNKNOWN_KEY_ERRORS: Final = frozenset(("extra_forbidden", "invalid_key"))
@@ -353,6 +375,9 @@ def _positions(msg: Message) -> Iterator[tuple[str, Point]]:
                 pts = cast("tuple[Point, ...] | None", getattr(region, name))
                 for j, p in enumerate(pts or ()):
                     yield f"regions.{i}.{name}.{j}", p
+    elif isinstance(msg, Zone):
+        for j, p in enumerate(msg.polygon):
+            yield f"polygon.{j}", p
 
 
 _MSGPACK_KINDS: Final[dict[type, str]] = {

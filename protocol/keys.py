@@ -17,11 +17,15 @@ Key                                          Zenoh use   Payload (``protocol.cod
                                                          event's own key
 ``swarm/<swarm>/cmd/<operator>``             put/sub     ``OperatorCommand`` ("cmd"), one live
                                                          command per operator
+``swarm/<swarm>/zone/<zone-id>``             put/sub     ``Zone`` ("zone"), every revision on the
+                                                         zone's own key
 ``swarm/<swarm>/event/*``                    queryable   a get is answered with every known event,
                                                          one reply each, on ``event/<event-id>``
 ``swarm/<swarm>/cmd/*``                      queryable   a get is answered with each operator's
                                                          latest command, one reply each, on
                                                          ``cmd/<operator>``
+``swarm/<swarm>/zone/*``                     queryable   a get is answered with every known zone,
+                                                         one reply each, on ``zone/<zone-id>``
 ``swarm/<swarm>/ctl/<agent>``                queryable   a get carrying a ``ControlRequest``
                                                          ("ctl") for that one agent, e.g. resume
                                                          after a human took over the vehicle
@@ -61,24 +65,28 @@ MAX_PEERS = 256
 MAX_REGIONS = 64
 """Largest number of regions in one operator command."""
 
+MAX_ZONE_VERTICES = 64
+"""Largest number of vertices of one no-go zone: each becomes a fence point on every robot's
+autopilot (ArduPilot keeps a few hundred fence points in all)."""
+
 MAX_ID_LENGTH = 64
 
 _ID_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 _FIRST_CHAR_RE = re.compile(r"[A-Za-z0-9]")
 _ID_CHAR_RE = re.compile(r"[A-Za-z0-9_.-]")
 
-KeyKind = Literal["ck", "state", "relay", "alive", "event", "cmd", "ctl", "query"]
+KeyKind = Literal["ck", "state", "relay", "alive", "event", "cmd", "ctl", "zone", "query"]
 """What a key is for; the message kinds equal the codec's type tags."""
 
 KEY_KINDS: frozenset[str] = frozenset(get_args(KeyKind))
 
-_QUERY_NAMES = ("events", "commands")
+_QUERY_NAMES = ("events", "commands", "zones")
 _ROOT = "swarm"
 
 
 class ParsedKey(NamedTuple):
-    """A received key split into its parts; ``name`` is the agent, operator or event
-    id, or the queryable's name ("events", "commands") for ``kind == "query"``."""
+    """A received key split into its parts; ``name`` is the agent, operator, event or zone
+    id, or the queryable's name ("events", "commands", "zones") for ``kind == "query"``."""
 
     swarm: str
     kind: KeyKind
@@ -141,6 +149,10 @@ def command_key(swarm: str, operator: str) -> str:
     return f"{_base(swarm)}/cmd/{validate_id('operator', operator)}"
 
 
+def zone_key(swarm: str, zone_id: str) -> str:
+    return f"{_base(swarm)}/zone/{validate_id('zone', zone_id)}"
+
+
 def control_key(swarm: str, agent: str) -> str:
     return f"{_base(swarm)}/ctl/{validate_id('agent', agent)}"
 
@@ -163,6 +175,15 @@ def all_events(swarm: str) -> str:
 
 def all_commands(swarm: str) -> str:
     return f"{_base(swarm)}/cmd/*"
+
+
+def all_zones(swarm: str) -> str:
+    return f"{_base(swarm)}/zone/*"
+
+
+def zones_query(swarm: str) -> str:
+    """The zone space, as `events_query` is the event space."""
+    return all_zones(swarm)
 
 
 def events_query(swarm: str) -> str:
@@ -204,6 +225,8 @@ def parse_key(key: str, swarm: str | None = None) -> ParsedKey:
             return ParsedKey(sid, "event", validate_id("event", name))
         if section == "cmd":
             return ParsedKey(sid, "cmd", validate_id("operator", name))
+        if section == "zone":
+            return ParsedKey(sid, "zone", validate_id("zone", name))
         if section == "ctl":
             return ParsedKey(sid, "ctl", validate_id("agent", name))
         if section == "query" and name in _QUERY_NAMES:

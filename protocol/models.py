@@ -23,7 +23,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from .keys import MAX_K, MAX_PEERS, MAX_REGION_POINTS, MAX_REGIONS, validate_id
+from .keys import MAX_K, MAX_PEERS, MAX_REGION_POINTS, MAX_REGIONS, MAX_ZONE_VERTICES, validate_id
 from .limits import (
     MAX_CK_WEIGHT_S,
     MAX_DURATION_MS,
@@ -120,6 +120,7 @@ EventId = Annotated[str, _id_checker("event")]
 CommandId = Annotated[str, _id_checker("command")]
 RoleId = Annotated[str, _id_checker("role")]
 OriginId = Annotated[str, _id_checker("origin")]
+ZoneId = Annotated[str, _id_checker("zone")]
 
 
 class _Model(BaseModel):
@@ -385,6 +386,68 @@ class OperatorCommand(_Model):
         return self.operator == other.operator and self._order() > other._order()
 
 
+def polygon_area(polygon: Sequence[tuple[float, float]]) -> float:
+    """Signed area of a closed polygon (shoelace), units squared; > 0 counter-clockwise."""
+    total = 0.0
+    for (x0, y0), (x1, y1) in zip(polygon, (*polygon[1:], polygon[0]), strict=True):
+        total += x0 * y1 - x1 * y0
+    return 0.5 * total
+
+
+MIN_ZONE_AREA = 1e-8
+"""Smallest |area| of a zone polygon, workspace units squared (a 1e-4 x 1e-4 square: 1 cm on
+a 100 m field); anything flatter is a line, which keeps nothing out."""
+
+
+class Zone(_Model):
+    """An operator's no-go zone: robots plan around it, the target density is zero inside it
+    and each robot's autopilot holds it as an exclusion fence.
+
+    Replicated like an `Event`: every revision on the zone's own key, the highest revision
+    wins (`supersedes`), a clear is a new revision with ``status="cleared"``. Only an
+    operator may originate one, signed like an `OperatorCommand`.
+    """
+
+    id: ZoneId
+    polygon: Annotated[tuple[Point, ...], Field(min_length=3, max_length=MAX_ZONE_VERTICES)]
+    """Vertices (x, y) in workspace units, each inside [0, 1] x [0, 1] to 1e-6 (the receiver
+    also checks its own workspace), 3 to `MAX_ZONE_VERTICES` of them, either orientation, the
+    closing edge implied; |area| at least `MIN_ZONE_AREA`."""
+    status: Literal["active", "cleared"]
+    operator: OperatorId
+    """The operator who drew it; a signed zone must be signed by that operator."""
+    time: Timestamp
+    """Operator's clock, seconds, in [0, 1e10]; no later than the receiver's clock plus
+    `MAX_FUTURE_SKEW_S` (`check_time`)."""
+    revision: Revision
+    """In [0, 2**53 - 1]; advances by at most `MAX_REVISION_STEP` (`check_revision`)."""
+
+    @field_validator("polygon")
+    @classmethod
+    def _check_area(cls, value: tuple[Point, ...]) -> tuple[Point, ...]:
+        area = abs(polygon_area(value))
+        if area < MIN_ZONE_AREA:
+            raise PydanticCustomError(
+                "zone_area",
+                "zone polygon has area {area} units^2, at least {least} needed",
+                {"area": f"{area:.3g}", "least": f"{MIN_ZONE_AREA:g}"},
+            )
+        return value
+
+    def _order(self) -> tuple[Any, ...]:
+        # As for Event: the trailing fields only break ties between bodies published
+        # under the same (revision, status, time).
+        return (self.revision, self.status == "cleared", self.time, self.polygon, self.operator)
+
+    def supersedes(self, other: Zone) -> bool:
+        """Whether this replica of a zone should replace ``other``.
+
+        Higher revision wins; on equal revision a clear beats an activation, then later
+        time, then the remaining fields, so every replica keeps the same one.
+        """
+        return self.id == other.id and self._order() > other._order()
+
+
 class ControlRequest(_Model):
     agent: AgentId
     operator: OperatorId
@@ -395,5 +458,5 @@ class ControlRequest(_Model):
     action: Literal["resume", "hold"]
 
 
-Message = CkUpdate | AgentState | Event | OperatorCommand | ControlRequest
+Message = CkUpdate | AgentState | Event | OperatorCommand | ControlRequest | Zone
 """Everything that travels on its own key."""

@@ -7,18 +7,19 @@ only what comes back admitted. The rules, in order, each with its rejection code
 arrives     rule                                                  rejected as
 ==========  ====================================================  =======================
 any key     parses as one of this swarm's keys                    ``<via>:key``
-put         kind is ck, state, event or cmd                       ``put:key``
-reply       kind is event or cmd (we only query those)            ``reply:key``
-query       one of ours: events, commands, our own ctl key        ``query:key``
+put         kind is ck, state, event, cmd or zone                 ``put:key``
+reply       kind is event, cmd or zone (we only query those)      ``reply:key``
+query       one of ours: events, commands, zones, our ctl key     ``query:key``
 ck, state   not on our own agent's key (never echoed to us)       ``own_agent_key``
 relay       ``<key> NUL <bytes>`` of an event or command, which is    ``relay:<why>``
             then admitted as if it had come on its own key
 payload     decodes strictly, within the workspace's bounds       ``<kind>:<code>``
-event, cmd  signed by its originator under the swarm CA, in a     ``<kind>:<sig code>``
- and ctl    role that may originate it (`swarmd.signing`)
+event, cmd, signed by its originator under the swarm CA, in a     ``<kind>:<sig code>``
+zone, ctl   role that may originate it (`swarmd.signing`; zones: operators only)
 ck, state   the message's agent is the key's agent                ``<kind>:agent_mismatch``
 event       the event's id is the key's id                        ``event:id_mismatch``
 cmd         the command's operator is the key's operator          ``cmd:operator_mismatch``
+zone        the zone's id is the key's id                         ``zone:id_mismatch``
 ctl         a ControlRequest addressed to this agent              ``ctl:<code>``
 ==========  ====================================================  =======================
 
@@ -31,7 +32,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from protocol import codec, keys
-from protocol.models import AgentState, CkUpdate, ControlRequest, Event, Message, OperatorCommand
+from protocol.models import (
+    AgentState,
+    CkUpdate,
+    ControlRequest,
+    Event,
+    Message,
+    OperatorCommand,
+    Zone,
+)
 from swarmd.effects import Rejected
 from swarmd.inputs import Received
 from swarmd.signing import SignatureError, Verifier, open_message
@@ -80,21 +89,30 @@ class CommandIn:
 
 
 @dataclass(frozen=True)
+class ZoneIn:
+    message: Zone
+    key: str
+    payload: bytes
+    relay: bool = False
+
+
+@dataclass(frozen=True)
 class ControlIn:
     request: ControlRequest
 
 
 @dataclass(frozen=True)
 class BooksQuery:
-    """A peer asks for every event (``events``) or every operator's command (``commands``)."""
+    """A peer asks for every event (``events``), every operator's command (``commands``) or
+    every zone (``zones``)."""
 
     what: str
 
 
-Admitted = CkIn | StateIn | EventIn | CommandIn | ControlIn | BooksQuery
+Admitted = CkIn | StateIn | EventIn | CommandIn | ZoneIn | ControlIn | BooksQuery
 
-_PUT_KINDS = frozenset({"ck", "state", "event", "cmd", "relay"})
-_REPLY_KINDS = frozenset({"event", "cmd"})
+_PUT_KINDS = frozenset({"ck", "state", "event", "cmd", "zone", "relay"})
+_REPLY_KINDS = frozenset({"event", "cmd", "zone"})
 
 
 def admit(item: Received, context: AdmissionContext, wall_time: float) -> Admitted | Rejected:
@@ -135,6 +153,10 @@ def admit(item: Received, context: AdmissionContext, wall_time: float) -> Admitt
                 "cmd:operator_mismatch", f"{item.key} carries operator {message.operator!r}"
             )
         return CommandIn(message, item.key, item.payload, item.via in ("local", "reply"))
+    if isinstance(message, Zone):
+        if message.id != parsed.name:
+            return Rejected("zone:id_mismatch", f"{item.key} carries zone {message.id!r}")
+        return ZoneIn(message, item.key, item.payload, item.via in ("local", "reply"))
     return Rejected(f"{kind}:type", f"{item.key}: unexpected {type(message).__name__}")
 
 
@@ -145,7 +167,7 @@ def _kind_hint(key: str, via: str) -> str:
     if len(parts) >= 4 and parts[0] == "swarm":
         if parts[2] == "agent" and parts[-1] in ("ck", "state", "relay"):
             return parts[-1]
-        if parts[2] in ("event", "cmd", "alive", "ctl"):
+        if parts[2] in ("event", "cmd", "zone", "alive", "ctl"):
             return parts[2]
     return via
 
@@ -174,7 +196,7 @@ def _admit_relay(
     except ValueError as err:
         return Rejected("relay:key", str(err))
     if kind not in _REPLY_KINDS:
-        return Rejected("relay:key", f"{item.key}: only events and commands are relayed")
+        return Rejected("relay:key", f"{item.key}: only events, commands and zones are relayed")
     # As its originator's put: whoever relays it, it is not relayed again (digests carry it).
     return admit(Received(key, inner, item.now, "put"), context, wall_time)
 
@@ -198,6 +220,7 @@ _KIND_TYPES: dict[str, type[Message]] = {
     "state": AgentState,
     "event": Event,
     "cmd": OperatorCommand,
+    "zone": Zone,
 }
 
 
@@ -220,7 +243,7 @@ def _decode(
         return Rejected(f"{kind}:{codec.reason_code(err)}", f"{item.key}: {err}")
 
 
-_SIGNED = (Event, OperatorCommand)
+_SIGNED = (Event, OperatorCommand, Zone)
 
 
 def _admit_query(
@@ -230,6 +253,8 @@ def _admit_query(
         return BooksQuery("events")
     if item.key == keys.commands_query(context.swarm):
         return BooksQuery("commands")
+    if item.key == keys.zones_query(context.swarm):
+        return BooksQuery("zones")
     if item.key != keys.control_key(context.swarm, context.agent):
         return Rejected("query:key", f"{item.key}: not one of our queryables")
     if not item.payload:
@@ -257,6 +282,7 @@ __all__ = [
     "ControlIn",
     "EventIn",
     "StateIn",
+    "ZoneIn",
     "admit",
     "admit_link",
 ]

@@ -13,7 +13,7 @@ from enum import StrEnum
 
 from agents.roles import EventSpec, RegionSpec, Role, Target, compose_target
 from agents.targets import seed_from_id
-from protocol.models import Event, OperatorCommand
+from protocol.models import Event, OperatorCommand, Zone
 
 
 class Outcome(StrEnum):
@@ -149,9 +149,9 @@ def target_from_books(
     return compose_target(role, active, regions)
 
 
-def item_hash(record: Event | OperatorCommand) -> int:
-    """64 bits that change when an event or command (its body or revision) changes."""
-    kind = b"e" if isinstance(record, Event) else b"c"
+def item_hash(record: Event | OperatorCommand | Zone) -> int:
+    """64 bits that change when an event, command or zone (its body or revision) changes."""
+    kind = b"e" if isinstance(record, Event) else (b"z" if isinstance(record, Zone) else b"c")
     digest = hashlib.blake2b(kind + record.model_dump_json().encode(), digest_size=8)
     return int.from_bytes(digest.digest(), "big")
 
@@ -160,7 +160,7 @@ def digest_text(value: int) -> str:
     return f"{value:016x}"
 
 
-def books_digest(events: EventBook, commands: CommandBook) -> str:
+def books_digest(events: EventBook, commands: CommandBook, zones: Iterable[Zone] = ()) -> str:
     """16 hex digits that differ when two replicas' books differ (any event or command, its
     revision or its body): what every agent gossips in its state.
 
@@ -173,6 +173,8 @@ def books_digest(events: EventBook, commands: CommandBook) -> str:
         value ^= item_hash(event)
     for command in commands.latest():
         value ^= item_hash(command)
+    for zone in zones:  # every zone replica held (`swarmd.zones.ZoneBook.all`)
+        value ^= item_hash(zone)
     return digest_text(value)
 
 
@@ -183,8 +185,11 @@ class DigestKeeper:
         self._hashes: dict[tuple[str, str], int] = {}
         self._value = 0
 
-    def put(self, record: Event | OperatorCommand) -> None:
-        key = ("e", record.id) if isinstance(record, Event) else ("c", record.operator)
+    def put(self, record: Event | OperatorCommand | Zone) -> None:
+        if isinstance(record, OperatorCommand):
+            key = ("c", record.operator)
+        else:
+            key = ("e" if isinstance(record, Event) else "z", record.id)
         new = item_hash(record)
         self._value ^= self._hashes.get(key, 0) ^ new
         self._hashes[key] = new

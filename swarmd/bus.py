@@ -274,11 +274,14 @@ class SwarmBus:
             keys.all_relay(swarm), self.event_inbox, allowed_origin=remote
         )
         self.cmd_sub = session.declare_subscriber(keys.all_commands(swarm), self.cmd_inbox)
+        # No-go zones are operators' orders like commands, and as rare: they share its inbox.
+        self.zone_sub = session.declare_subscriber(keys.all_zones(swarm), self.cmd_inbox)
         self.alive_sub = session.liveliness().declare_subscriber(
             keys.all_alive(swarm), ring(RING_SIZE), history=True
         )
         self.event_queryable = session.declare_queryable(keys.events_query(swarm), ring(256))
         self.cmd_queryable = session.declare_queryable(keys.commands_query(swarm), ring(256))
+        self.zone_queryable = session.declare_queryable(keys.zones_query(swarm), ring(256))
         self.ctl_queryable = session.declare_queryable(keys.control_key(swarm, agent), ring(64))
         drop = zenoh.CongestionControl.DROP
         self.ck_pub = session.declare_publisher(keys.ck_key(swarm, agent), congestion_control=drop)
@@ -325,7 +328,12 @@ class SwarmBus:
 
     def ask_peers(self, timeout: float = 2.0) -> None:
         """Ask every peer for the events and commands it knows; replies reach `replies`."""
-        for selector in (keys.events_query(self.swarm), keys.commands_query(self.swarm)):
+        selectors = (
+            keys.events_query(self.swarm),
+            keys.commands_query(self.swarm),
+            keys.zones_query(self.swarm),
+        )
+        for selector in selectors:
             self.session.get(
                 selector, self.replies, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE
             )
@@ -340,9 +348,11 @@ class SwarmBus:
             "relay_sub",
             "relay_pub",
             "cmd_sub",
+            "zone_sub",
             "alive_sub",
             "event_queryable",
             "cmd_queryable",
+            "zone_queryable",
             "ctl_queryable",
             "ck_pub",
             "state_pub",

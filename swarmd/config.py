@@ -26,6 +26,7 @@ from swarmd.geodesy import GeoFrame, workspace_from_corners
 from swarmd.vehicle.mavlink_config import MavlinkConfig
 from swarmd.vehicle.model import VehicleModel
 from swarmd.workspace import Workspace
+from swarmd.zone_config import Polygon, ZoneConfig, no_go_polygons
 
 Identifier = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
 ENV_PREFIX = "SWARMD_"
@@ -235,6 +236,8 @@ class DaemonConfig(Section):
     vehicle: VehicleConfig = VehicleConfig()
     record: RecordConfig = RecordConfig()
     security: SecurityConfig = SecurityConfig()
+    zones: list[ZoneConfig] = Field(default_factory=list)
+    """No-go zones (`swarmd.zone_config`): the target is zero inside, robots keep out."""
 
     @model_validator(mode="after")
     def _role_known(self) -> DaemonConfig:
@@ -265,6 +268,15 @@ class DaemonConfig(Section):
         if self.security.ca is not None:
             return self.security.ca
         return self.zenoh.tls.ca if self.zenoh.tls is not None else None
+
+    def no_go_zones(self) -> tuple[Polygon, ...]:
+        """The `[[zones]]` as polygons in workspace units (`CoreSettings.no_go_zones`).
+
+        Raises:
+            ValueError: if a zone cannot be read or lies outside the workspace.
+        """
+        workspace, frame = self.workspace.build()
+        return no_go_polygons(self.zones, workspace, frame)
 
     def role_table(self) -> dict[str, Role]:
         table = dict(DEFAULT_ROLES)
@@ -351,6 +363,7 @@ def parse_config(
                 "sw_/ne_ corners, or origin_lat/origin_lon of the local rectangle"
             )
         config.dynamics.build(workspace)
+        no_go_polygons(config.zones, workspace, frame)
         if config.loop.ck_publish_hz > config.loop.rate_hz:
             raise ValueError("loop.ck_publish_hz cannot exceed loop.rate_hz")
         if config.vehicle.sim.start_m is not None:

@@ -28,6 +28,7 @@ from typing import ClassVar, assert_never
 import numpy as np
 
 from agents.basis import CosineBasis, FloatArray
+from agents.nogo import free_phik
 from agents.stats import TimeAverage
 from agents.swarm_sum import SwarmSum
 from protocol import codec, keys
@@ -36,6 +37,7 @@ from protocol.models import (
     CkUpdate,
     Event,
     OperatorCommand,
+    Zone,
 )
 from swarmd.admission import (
     AdmissionContext,
@@ -45,6 +47,7 @@ from swarmd.admission import (
     ControlIn,
     EventIn,
     StateIn,
+    ZoneIn,
     admit,
     admit_link,
 )
@@ -76,6 +79,7 @@ from swarmd.peers import MAX_PEERS, PeerTable
 from swarmd.settings import CoreSettings
 from swarmd.signing import Verifier
 from swarmd.vehicle.base import VehicleCommand
+from swarmd.zones import ZoneBook, zone_polygons
 
 # After a peer (re)appears, wait this long before fetching its books, so a burst of
 # liveliness changes (a healed split) costs one fetch.
@@ -117,11 +121,16 @@ class AgentCore(ControlStep):
         settings: CoreSettings,
         events: Iterable[Event] = (),
         commands: Iterable[OperatorCommand] = (),
+        zones: Iterable[Zone] = (),
     ) -> None:
         self.settings = settings
         self.basis = CosineBasis(settings.k, settings.workspace.lengths)
         self._events = EventBook(events)
         self._commands = CommandBook(commands)
+        self._zones = ZoneBook(zones)
+        self.zones_revision = 0
+        """Advances whenever the set of active no-go zones changes: a shell that keeps
+        fences on the autopilot re-reads `no_go_zones` then."""
         self.peers = PeerTable(
             settings.agent,
             settings.peer_timeout,
@@ -152,8 +161,8 @@ class AgentCore(ControlStep):
             settings.swarm, settings.agent, settings.workspace.lengths, verifier
         )
         self._wire: dict[tuple[str, str], bytes] = {}
-        """The bytes each event ("event", id) and command ("cmd", operator) came in, to
-        serve and relay them unchanged, signatures included."""
+        """The bytes each event ("event", id), command ("cmd", operator) and zone ("zone",
+        id) came in, to serve and relay them unchanged, signatures included."""
         self._ck_key = keys.ck_key(settings.swarm, settings.agent)
         self._state_key = keys.state_key(settings.swarm, settings.agent)
         self._control_key = keys.control_key(settings.swarm, settings.agent)
@@ -181,6 +190,8 @@ class AgentCore(ControlStep):
             self._digest.put(event)
         for command in self._commands.latest():
             self._digest.put(command)
+        for zone in self._zones.all():
+            self._digest.put(zone)
         self._differs_since: dict[str, float] = {}
         self._relays_since_tick = 0
         self.last_metric = math.nan
@@ -197,6 +208,17 @@ class AgentCore(ControlStep):
     @property
     def commands(self) -> CommandBook:
         return self._commands
+
+    @property
+    def zones(self) -> ZoneBook:
+        """The operators' no-go zones this agent knows, cleared ones included."""
+        return self._zones
+
+    def no_go_zones(self) -> tuple[FloatArray, ...]:
+        """Where this robot must never go: the config's polygons (`CoreSettings.no_go_zones`)
+        then the operators' active zones by id, each a (V, 2) float array in workspace
+        units. The target is zero inside them; planner and fences keep the robot out."""
+        return zone_polygons(self.settings.no_go_zones, self._zones.active())
 
     @property
     def state(self) -> AgentState | None:
@@ -244,6 +266,9 @@ class AgentCore(ControlStep):
                 return self._relayed(effects, key, payload) if relay else effects
             case CommandIn(message, key, payload, relay):
                 effects = self._take_command(message, payload, item.now)
+                return self._relayed(effects, key, payload) if relay else effects
+            case ZoneIn(message, key, payload, relay):
+                effects = self._take_zone(message, payload, item.now)
                 return self._relayed(effects, key, payload) if relay else effects
             case ControlIn(request):
                 answer = "ok: resume requested" if request.action == "resume" else "ok: holding"
@@ -338,6 +363,40 @@ class AgentCore(ControlStep):
         ]
         return effects + self._books_changed(now)
 
+    def _take_zone(self, zone: Zone, wire: bytes, now: float) -> list[Effect]:
+        outside = [p for p in zone.polygon if not self.settings.workspace.contains(p, 1e-9)]
+        if outside:
+            return [Rejected("zone:outside_workspace", f"{zone.id} has a vertex at {outside[0]}")]
+        outcome = self._zones.preview(zone)
+        if outcome is Outcome.DUPLICATE:
+            return []
+        if outcome is Outcome.STALE:
+            previous = self._zones.get(zone.id)
+            assert previous is not None
+            return [
+                Rejected(
+                    "zone:old_revision",
+                    f"{zone.id} rev {zone.revision} is older than rev {previous.revision}",
+                )
+            ]
+        before = self._zones.get(zone.id)
+        self._zones.offer(zone)
+        self._digest.put(zone)
+        self._wire[("zone", zone.id)] = wire
+        effects: list[Effect] = [
+            Persist(zone, wire),
+            Log(
+                "info",
+                f"zone {zone.id} {outcome.value}: {zone.status}, {len(zone.polygon)} vertices, "
+                f"from {zone.operator} rev {zone.revision}",
+            ),
+        ]
+        was_active = before is not None and before.status == "active"
+        if zone.status == "active" or was_active:
+            self.zones_revision += 1
+            return effects + self._books_changed(now)
+        return effects  # a clear of a zone that was not active changes no target
+
     def _books_changed(self, now: float) -> list[Effect]:
         """Phi must follow the books: at once for the first change since the last tick, so
         peers and operators see an event taken without waiting; at the tick after that."""
@@ -359,12 +418,17 @@ class AgentCore(ControlStep):
                 Reply(keys.event_key(swarm, e.id), self._stored_wire("event", e.id, e))
                 for e in self._events.all()
             ]
+        if what == "zones":
+            return [
+                Reply(keys.zone_key(swarm, z.id), self._stored_wire("zone", z.id, z))
+                for z in self._zones.all()
+            ]
         return [
             Reply(keys.command_key(swarm, c.operator), self._stored_wire("cmd", c.operator, c))
             for c in self._commands.latest()
         ]
 
-    def _stored_wire(self, kind: str, key: str, message: Event | OperatorCommand) -> bytes:
+    def _stored_wire(self, kind: str, key: str, message: Event | OperatorCommand | Zone) -> bytes:
         """The bytes `message` came in; its plain encoding if it was given to the core
         directly (a test, a scenario's initial books), never re-signed by us."""
         wire = self._wire.get((kind, key))
@@ -397,7 +461,12 @@ class AgentCore(ControlStep):
             target = target_from_books(
                 self.settings.role, self._events.active(), self._commands.active()
             )
-            phik = target.coefficients(self.basis)
+            zones = self.no_go_zones()
+            if zones:
+                # Zero mass inside the zones, on the target's own raster (exact there).
+                _, phik = free_phik(target.density(self.basis), self.basis, zones)
+            else:
+                phik = target.coefficients(self.basis)
             if not np.all(np.isfinite(phik)):
                 raise ValueError("target coefficients are not finite")
         except (ValueError, ArithmeticError) as err:

@@ -22,7 +22,7 @@ import numpy as np
 import zenoh
 
 from protocol import codec, keys
-from protocol.models import Event, LoopStats
+from protocol.models import Event, LoopStats, Zone
 from swarmd.bus import Inbound, SwarmBus, close_session, open_session
 from swarmd.config import ConfigError, DaemonConfig
 from swarmd.core import AgentCore, CoreSettings
@@ -164,6 +164,7 @@ class Daemon:
             state_publish_hz=config.loop.state_publish_hz,
             sync_period=config.loop.sync_period_s,
             trust_anchor=trust_anchor(config),
+            no_go_zones=config.no_go_zones(),
             clock_offset=time.time() - time.monotonic(),
         )
         self.core = AgentCore(self.settings)
@@ -200,15 +201,18 @@ class Daemon:
             for record in loaded.records:
                 if record.kind == "event":
                     key = keys.event_key(self.config.swarm, record.key)
+                elif record.kind == "zone":
+                    key = keys.zone_key(self.config.swarm, record.key)
                 else:
                     key = keys.command_key(self.config.swarm, record.key)
                 self.feed(Received(key, record.wire, now, "reply"))
         finally:
             self._restoring = False
         log.info(
-            "store: restored %d events and %d commands from %s",
+            "store: restored %d events, %d commands and %d zones from %s",
             len(self.core.events),
             len(self.core.commands.latest()),
+            len(self.core.zones),
             self.config.data_dir,
         )
 
@@ -232,6 +236,8 @@ class Daemon:
                     pass  # what the store itself handed back is already stored
                 elif isinstance(record, Event):
                     self.store.put_event(record, wire)
+                elif isinstance(record, Zone):
+                    self.store.put_zone(record, wire)
                 else:
                     self.store.put_command(record, wire)
             case Publish(key, message):
@@ -295,6 +301,7 @@ class Daemon:
         for queryable, limit in (
             (bus.event_queryable, 64),
             (bus.cmd_queryable, 64),
+            (bus.zone_queryable, 64),
             (bus.ctl_queryable, 16),
         ):
             for _ in range(limit):

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from protocol.models import AgentState, CkUpdate, Event, OperatorCommand
+from protocol.models import AgentState, CkUpdate, Event, OperatorCommand, Zone
 from swarmd.vehicle.base import VehicleCommand
 
 LogLevel = Literal["debug", "info", "warning", "error"]
@@ -18,11 +18,11 @@ LogLevel = Literal["debug", "info", "warning", "error"]
 
 @dataclass(frozen=True)
 class Persist:
-    """Store this admitted event or command, as the bytes it came in (`wire`, its signature
+    """Store this admitted event, command or zone, as the bytes it came in (`wire`, its signature
     included), so a restart keeps it. A failed write is the store's to retry; the core has
     already obeyed the record (a DD must be avoided even on a full disk)."""
 
-    record: Event | OperatorCommand
+    record: Event | OperatorCommand | Zone
     wire: bytes
 
 

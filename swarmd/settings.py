@@ -32,6 +32,9 @@ class CoreSettings:
     trust_anchor: str | None = None
     """The swarm CA certificate (PEM) that signs every originator's key; None: the swarm
     runs unsigned (a local simulation)."""
+    no_go_zones: tuple[tuple[tuple[float, float], ...], ...] = ()
+    """The config's no-go zones: polygons of (x, y) vertices in workspace units; the
+    operators' zones come on top at run time (`AgentCore.no_go_zones`)."""
     clock_offset: float = 0.0
     """Wall clock minus the shell's monotonic clock at start (s); every tick refines it.
     Certificate validity is judged on the wall clock."""

@@ -10,9 +10,9 @@ bytes unchanged, and each receiver checks originator and role with a `Verifier`,
 robot can serve a stored operator command to a late joiner but cannot forge one.
 
 Rules (`ORIGINATORS`): robots and operators may originate events; only operators may
-originate commands and control requests; only robots c_k updates and states. The signer
-must be the identity the message names (`originator`): an event's `origin`, a command's or
-control request's `operator`, a c_k's or state's `agent`.
+originate commands, no-go zones and control requests; only robots c_k updates and states. The signer
+must be the identity the message names (`originator`): an event's `origin`, a command's,
+zone's or control request's `operator`, a c_k's or state's `agent`.
 
 Rejection reasons (`SignatureError.code`, stable keys for counters; `REJECTIONS`):
 
@@ -53,6 +53,7 @@ from protocol.models import (
     Event,
     Message,
     OperatorCommand,
+    Zone,
 )
 from protocol.signed import SignedEnvelope, decode_signed, encode_signed, is_signed
 from swarmd.config import DaemonConfig
@@ -113,6 +114,7 @@ REJECTIONS: Final[tuple[RejectionCode, ...]] = (
 ORIGINATORS: Final[Mapping[type[Message], frozenset[IdentityKind]]] = {
     Event: frozenset({"robot", "operator"}),
     OperatorCommand: frozenset({"operator"}),
+    Zone: frozenset({"operator"}),
     ControlRequest: frozenset({"operator"}),
     CkUpdate: frozenset({"robot"}),
     AgentState: frozenset({"robot"}),
@@ -142,7 +144,7 @@ def originator(message: Message) -> str:
     """The identity a message says originated it, which must be its signer."""
     if isinstance(message, Event):
         return message.origin
-    if isinstance(message, OperatorCommand | ControlRequest):
+    if isinstance(message, OperatorCommand | ControlRequest | Zone):
         return message.operator
     return message.agent
 

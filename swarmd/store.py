@@ -2,13 +2,13 @@
 
 Records are appended to `journal/<n>.log`; each is framed as
 
-    magic b"\\xf0SWR" | kind (1: event, 2: command) | key length (1) | payload length (4, BE)
-    | CRC-32 of everything after it (4) | key (UTF-8) | payload
+    magic b"\\xf0SWR" | kind (1: event, 2: command, 3: zone) | key length (1)
+    | payload length (4, BE) | CRC-32 of everything after it (4) | key (UTF-8) | payload
 
 where the payload is the message's wire bytes as received (a signed envelope stays signed,
-so the store can serve it to late joiners unchanged) and the key is the event id or the
-operator. The last record of a key wins. The CRC covers kind, lengths, key and payload: a
-flipped byte is found on load, and the record is quarantined (its bytes copied to
+so the store can serve it to late joiners unchanged) and the key is the event id, the
+operator or the zone id. The last record of a key wins. The CRC covers kind, lengths, key
+and payload: a flipped byte is found on load, and the record is quarantined (its bytes copied to
 `quarantine/`) and reported (`LoadReport.quarantined`, `needs_resync`) so the daemon asks
 its peers for what it lost, instead of a DD silently turning into an EE.
 
@@ -37,16 +37,21 @@ from pathlib import Path
 from typing import Final, Literal
 
 from protocol import codec
-from protocol.models import Event, OperatorCommand
+from protocol.models import Event, OperatorCommand, Zone
 from protocol.signed import MAX_SIGNED_BYTES, unwrap
 from swarmd.errors import DeploymentError
 
 log = logging.getLogger("swarmd.store")
 
-RecordKind = Literal["event", "command"]
+RecordKind = Literal["event", "command", "zone"]
 
 MAGIC: Final = b"\xf0SWR"
-_KIND_CODES: Final[dict[RecordKind, int]] = {"event": 1, "command": 2}
+_KIND_CODES: Final[dict[RecordKind, int]] = {"event": 1, "command": 2, "zone": 3}
+_MODELS: Final[dict[RecordKind, type[Event] | type[OperatorCommand] | type[Zone]]] = {
+    "event": Event,
+    "command": OperatorCommand,
+    "zone": Zone,
+}
 _KINDS_BY_CODE: Final[dict[int, RecordKind]] = {v: k for k, v in _KIND_CODES.items()}
 _HEADER: Final = struct.Struct(">4sBBII")  # magic, kind, key length, payload length, crc
 _MAX_KEY: Final = 64
@@ -75,8 +80,9 @@ class Record:
 class LoadReport:
     events: list[Event] = field(default_factory=list)
     commands: list[OperatorCommand] = field(default_factory=list)
+    zones: list[Zone] = field(default_factory=list)
     records: list[Record] = field(default_factory=list)
-    """The live records in the order of `events` then `commands`, wire bytes as stored
+    """The live records in the order of `events`, `commands` then `zones`, wire bytes as stored
     (for a daemon that re-admits them through its signature check)."""
     quarantined: list[str] = field(default_factory=list)
     """Names of the quarantine files made by this load (corrupt records, foreign files)."""
@@ -154,16 +160,13 @@ def _parse_at(data: bytes, offset: int) -> tuple[Record | None, int]:
     return Record(_KINDS_BY_CODE[kind], name, payload), end - offset
 
 
-def _decode(record: Record) -> Event | OperatorCommand | None:
+def _decode(record: Record) -> Event | OperatorCommand | Zone | None:
     """The record's message if it decodes and belongs under its key, else None."""
-    model: type[Event] | type[OperatorCommand] = (
-        Event if record.kind == "event" else OperatorCommand
-    )
     try:
-        message = codec.decode(unwrap(record.wire), model)
+        message = codec.decode(unwrap(record.wire), _MODELS[record.kind])
     except codec.DecodeError:
         return None
-    key = message.id if isinstance(message, Event) else message.operator
+    key = message.operator if isinstance(message, OperatorCommand) else message.id
     return message if key == record.key else None
 
 
@@ -220,7 +223,7 @@ class Store:
     def load(self) -> LoadReport:
         """Read the journal (and an earlier version's files); quarantine what fails."""
         report = LoadReport()
-        messages: dict[tuple[RecordKind, str], Event | OperatorCommand] = {}
+        messages: dict[tuple[RecordKind, str], Event | OperatorCommand | Zone] = {}
         for number, path in self._segments():
             try:
                 data = path.read_bytes()
@@ -248,11 +251,11 @@ class Store:
             message = messages[key]
             if isinstance(message, Event):
                 report.events.append(message)
+            elif isinstance(message, Zone):
+                report.zones.append(message)
             else:
                 report.commands.append(message)
-        report.records = [r for r in self._live.values() if r.kind == "event"] + [
-            r for r in self._live.values() if r.kind == "command"
-        ]
+        report.records = [r for kind in _KIND_CODES for r in self._live.values() if r.kind == kind]
         if report.quarantined:
             log.error(
                 "store: %d corrupt records quarantined; asking peers for them again",
@@ -271,7 +274,7 @@ class Store:
     def _load_legacy(
         self,
         report: LoadReport,
-        messages: dict[tuple[RecordKind, str], Event | OperatorCommand],
+        messages: dict[tuple[RecordKind, str], Event | OperatorCommand | Zone],
     ) -> None:
         for kind, folder in (("event", self.events_dir), ("command", self.commands_dir)):
             for path in sorted(folder.glob("*.msg")):
@@ -325,6 +328,10 @@ class Store:
         """Queue an operator's command; `wire` as for `put_event`."""
         data = codec.encode(command) if wire is None else wire
         self.put(Record("command", command.operator, data))
+
+    def put_zone(self, zone: Zone, wire: bytes | None = None) -> None:
+        """Queue a no-go zone; `wire` as for `put_event`."""
+        self.put(Record("zone", zone.id, codec.encode(zone) if wire is None else wire))
 
     def save_many(self, records: Iterable[Record], now: float | None = None) -> bool:
         """Queue `records` and flush them as one batch; see `flush`."""

@@ -27,7 +27,7 @@ from typing import Any, assert_never
 import msgpack
 from pydantic import Field
 
-from protocol.models import Event, OperatorCommand
+from protocol.models import Event, OperatorCommand, Zone
 from swarmd.core import TickOutput
 from swarmd.effects import (
     Control,
@@ -210,6 +210,8 @@ def effect_json(effect: Effect) -> dict[str, Any]:
     match effect:
         case Persist(record, wire):
             kind = "event" if isinstance(record, Event) else "cmd"
+            if isinstance(record, Zone):
+                kind = "zone"
             return {
                 "type": "persist",
                 "kind": kind,

@@ -37,6 +37,7 @@ from protocol import (
     OperatorCommand,
     Region,
     VehicleInfo,
+    Zone,
     decode,
     encode,
     limits,
@@ -87,7 +88,15 @@ COMMAND = OperatorCommand(
     revision=1,
 )
 CONTROL = ControlRequest(agent="r1", operator="alice", time=8.0, action="resume")
-EXAMPLES: list[Message] = [CK, STATE, EVENT, COMMAND, CONTROL]
+ZONE = Zone(
+    id="pond",
+    polygon=((0.2, 0.2), (0.4, 0.2), (0.3, 0.4)),
+    status="active",
+    operator="alice",
+    time=9.0,
+    revision=1,
+)
+EXAMPLES: list[Message] = [CK, STATE, EVENT, COMMAND, CONTROL, ZONE]
 
 
 def envelope(msg: Message) -> dict[str, Any]:
@@ -177,8 +186,8 @@ def test_ck_wire_layout() -> None:
 
 
 def test_tags() -> None:
-    assert [envelope(m)["t"] for m in EXAMPLES] == ["ck", "state", "event", "cmd", "ctl"]
-    assert set(TAGS.values()) == {"ck", "state", "event", "cmd", "ctl"}
+    assert [envelope(m)["t"] for m in EXAMPLES] == ["ck", "state", "event", "cmd", "ctl", "zone"]
+    assert set(TAGS.values()) == {"ck", "state", "event", "cmd", "ctl", "zone"}
 
 
 def test_region_points_travel_as_float64() -> None:

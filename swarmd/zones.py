@@ -1,0 +1,69 @@
+"""The replicated book of operators' no-go zones: which zone replica wins, which are active.
+
+Pure logic, like `swarmd.books`' event book: every replica applies `Zone.supersedes`, so
+replicas that saw the same zones in any order hold the same ones. A zone stays in the book
+once cleared (its clear must keep beating an older activation that arrives late).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+from agents.basis import FloatArray
+from protocol.models import Zone
+from swarmd.books import Outcome
+
+__all__ = ["ZoneBook", "zone_polygons"]
+
+
+class ZoneBook:
+    """The newest replica of every zone id this agent has seen."""
+
+    def __init__(self, zones: Iterable[Zone] = ()) -> None:
+        self._zones: dict[str, Zone] = {}
+        for zone in zones:
+            self.offer(zone)
+
+    def preview(self, zone: Zone) -> Outcome:
+        """What `offer` would answer, without changing the book."""
+        current = self._zones.get(zone.id)
+        if current is None:
+            return Outcome.NEW
+        if zone == current:
+            return Outcome.DUPLICATE
+        return Outcome.UPDATED if zone.supersedes(current) else Outcome.STALE
+
+    def offer(self, zone: Zone) -> Outcome:
+        outcome = self.preview(zone)
+        if outcome.changed:
+            self._zones[zone.id] = zone
+        return outcome
+
+    def get(self, zone_id: str) -> Zone | None:
+        return self._zones.get(zone_id)
+
+    def all(self) -> list[Zone]:
+        """Every zone, cleared ones included, by id."""
+        return [self._zones[k] for k in sorted(self._zones)]
+
+    def active(self) -> list[Zone]:
+        return [z for z in self.all() if z.status == "active"]
+
+    def __len__(self) -> int:
+        return len(self._zones)
+
+
+def zone_polygons(
+    config: Sequence[Sequence[tuple[float, float]]], zones: Iterable[Zone]
+) -> tuple[FloatArray, ...]:
+    """The config's polygons then the active zones' (by id), each a (V, 2) float array in
+    workspace units: what `AgentCore.no_go_zones` returns."""
+    polygons = [np.array(p, dtype=np.float64).reshape(-1, 2) for p in config]
+    polygons += [
+        np.array(z.polygon, dtype=np.float64)
+        for z in sorted(zones, key=lambda z: z.id)
+        if z.status == "active"
+    ]
+    return tuple(polygons)
