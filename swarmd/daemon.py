@@ -169,6 +169,7 @@ class Daemon:
         )
         self.core = AgentCore(self.settings)
         self._restoring = False
+        self._fenced_zones = -1  # the core's zones_revision the vehicle's fence was given
         self._loaded = loaded
         self.vehicle = build_vehicle(config, self.workspace, self.frame)
         self.notifier = Notifier.from_env()
@@ -215,6 +216,8 @@ class Daemon:
             len(self.core.zones),
             self.config.data_dir,
         )
+        if self.settings.no_go_zones:
+            log.info("%d no-go zones from the config", len(self.settings.no_go_zones))
 
     # -- inputs in, effects out -------------------------------------------------------------
 
@@ -398,7 +401,28 @@ class Daemon:
         vehicle_state = self.vehicle.read(now)
         loop_stats = self.timer.stats(self.rejected_total)
         self.feed(Tick(now, time.time(), vehicle_state, loop_stats))
+        self.refresh_fence()
         self.notifier.watchdog()
+
+    def refresh_fence(self) -> None:
+        """Give the vehicle's autopilot the no-go zones as exclusion fences when they change
+        (a driver without a fence, such as the in-process simulator, has nothing to do)."""
+        if self.core.zones_revision == self._fenced_zones:
+            return
+        self._fenced_zones = self.core.zones_revision
+        set_zones = getattr(self.vehicle, "set_exclusion_zones", None)
+        if set_zones is None:
+            return
+        workspace = self.workspace
+        polygons = [
+            [workspace.to_metres((float(x), float(y))) for x, y in polygon]
+            for polygon in self.core.no_go_zones()
+        ]
+        try:
+            if set_zones(polygons):
+                log.info("fence: %d exclusion zones to upload", len(polygons))
+        except ValueError as err:
+            log.error("fence: zones not uploaded: %s", err)
 
     def run(self) -> int:
         self.connect()

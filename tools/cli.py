@@ -106,7 +106,7 @@ def _mount() -> None:
     from tools.bench import coverage as bench
     from tools.bench import figures as bench_figures
     from tools.bench import recorder as bench_recorder
-    from tools.ops import keys, operate
+    from tools.ops import keys, operate, zones
 
     bench.app.command("controller")(bench_controller.controller)
     bench.app.command("figures")(bench_figures.figures)
@@ -116,6 +116,7 @@ def _mount() -> None:
     app.add_typer(keys.app, name="keys", help="Make the swarm's CA and certificates.")
     app.add_typer(mavsim.app, name="mavsim", help="A MAVLink ArduRover simulator.")
     operate.register(app)
+    zones.register(app)
     from tools.console import register as register_console
     from tools.logs import logplot, replay
     from tools.ops import foxglove as watch_foxglove

@@ -93,7 +93,10 @@ def settings_from_dict(data: dict[str, Any]) -> CoreSettings:
     data = dict(data)
     dynamics = dict(data.pop("dynamics"))
     workspace = data.pop("workspace")
+    # JSON has no tuples: the zones come back as lists of lists.
+    zones = tuple(tuple((x, y) for x, y in polygon) for polygon in data.pop("no_go_zones", ()))
     return CoreSettings(
+        no_go_zones=zones,
         role=Role(**data.pop("role")),
         dynamics=make_dynamics(dynamics.pop("model"), **dynamics),
         workspace=Workspace(workspace["width"], workspace["height"]),

@@ -22,7 +22,7 @@ from typing import Any, TypeVar
 import zenoh
 
 from protocol import codec, keys
-from protocol.models import AgentState, Event, OperatorCommand
+from protocol.models import AgentState, Event, OperatorCommand, Zone
 from protocol.signed import unwrap
 from swarmd.bus import close_session
 from swarmd.config import WorkspaceConfig, ZenohConfig
@@ -31,7 +31,7 @@ from swarmd.signing import Signer
 from swarmd.workspace import Workspace
 from tools.errors import UserError
 
-M = TypeVar("M", Event, OperatorCommand)
+M = TypeVar("M", Event, OperatorCommand, Zone)
 
 
 @dataclass(frozen=True)
@@ -175,6 +175,11 @@ def fetch_commands(
     return _winners(
         session, keys.commands_query(swarm), OperatorCommand, lambda c: c.operator, timeout
     )
+
+
+def fetch_zones(session: zenoh.Session, swarm: str, timeout: float = 2.0) -> dict[str, Zone]:
+    """Every no-go zone the live agents know, the winning revision of each."""
+    return _winners(session, keys.zones_query(swarm), Zone, lambda z: z.id, timeout)
 
 
 def collect_states(session: zenoh.Session, swarm: str, seconds: float) -> dict[str, AgentState]:
