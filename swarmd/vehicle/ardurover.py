@@ -96,6 +96,7 @@ TELEMETRY = (
     mavlink2.MAVLINK_MSG_ID_ATTITUDE,
 )
 ORIGIN_MSG_ID = mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN
+FENCE_STATUS_MSG_ID = mavlink2.MAVLINK_MSG_ID_FENCE_STATUS
 ORIGIN_HZ = 1.0
 
 # Heartbeats that are not an autopilot's.

@@ -43,6 +43,10 @@ class MavlinkConfig(BaseModel):
     # Upload the workspace as an inclusion fence the autopilot enforces (FENCE_ACTION Hold),
     # read it back to verify, and keep it current (exclusion polygons: set_exclusion_zones).
     fence: bool = True
+    # After the autopilot's fence held the rover (phase fence_breach, never a human override):
+    # wait for the operator's resume, or run setup again by itself after fence_resume_s.
+    fence_breach_policy: Literal["operator", "resume"] = "operator"
+    fence_resume_s: float = Field(default=3.0, gt=0.0)
     # stop(): how long close() waits for the HOLD's COMMAND_ACK before closing the link
     # (a HOLD sent just before the link closes is lost: 0 of 3 on real rovers).
     stop_ack_timeout_s: float = Field(default=1.0, gt=0.0, le=10.0)

@@ -20,6 +20,10 @@ fire events. An event with no entry for the current phase changes nothing.
   back to setup, since the HOLD was ours to undo.
 - link_lost: nothing heard for link_timeout_s; back to setup when it returns. A mode change
   seen on the way back is judged only once a time_boot_ms says whether the autopilot rebooted.
+- fence_breach: the autopilot's own fence switched it to HOLD (a HOLD we did not ask for while
+  FENCE_STATUS reports a breach, `rover_breach`): never a human override. No targets until
+  `resume`, or with fence_breach_policy="resume" setup runs again by itself after
+  fence_resume_s (the plan leads the rover out).
 - autopilot_rebooted: time_boot_ms went back or the mode is INITIALISING. With
   reboot_policy="resume" setup runs again by itself once the autopilot is up; with "operator"
   it waits for `resume`. A reboot is never a human override.
@@ -41,6 +45,7 @@ from swarmd.vehicle import ardurover as ar
 from swarmd.vehicle.base import DriverCounters, VehicleCommand, VehicleState
 from swarmd.vehicle.mavlink_config import MavlinkConfig
 from swarmd.vehicle.model import VehicleModel
+from swarmd.vehicle.rover_breach import BreachWatch
 from swarmd.vehicle.rover_commands import CommandQueue
 from swarmd.vehicle.rover_fence import FENCE_MESSAGES, FenceSync, Polygon
 from swarmd.vehicle.rover_identity import classify, source
@@ -60,6 +65,7 @@ class Phase(StrEnum):
     STOPPED = "stopped"
     LINK_LOST = "link_lost"
     REBOOTED = "autopilot_rebooted"
+    FENCE = "fence_breach"
 
 
 class Event(StrEnum):
@@ -76,6 +82,8 @@ class Event(StrEnum):
     LINK_BACK = "heard again"
     REBOOT = "autopilot rebooted"
     AUTOPILOT_UP = "autopilot up after its reboot"
+    FENCE_BREACH = "the autopilot's fence holds it"
+    FENCE_RECOVER = "fence_breach_policy resume"
 
 
 P, E = Phase, Event
@@ -88,15 +96,27 @@ TRANSITIONS: dict[Phase, dict[Event, Phase]] = {
         E.LINK_TIMEOUT: P.LINK_LOST,
         E.REBOOT: P.REBOOTED,
         E.RESUME: P.SETUP,
+        E.FENCE_BREACH: P.FENCE,
     },
     P.ACTIVE: {
+        E.FENCE_BREACH: P.FENCE,
         E.HUMAN_MODE_CHANGE: P.OVERRIDE,
         E.HUMAN_DISARM: P.OVERRIDE,
         E.STOP: P.STOPPING,
         E.LINK_TIMEOUT: P.LINK_LOST,
         E.REBOOT: P.REBOOTED,
     },
-    P.OVERRIDE: {E.RESUME: P.SETUP, E.GUIDED_BY_OTHERS: P.ACTIVE},
+    # FENCE_BREACH here: a HOLD first taken for a human's turns out to be the fence's.
+    P.OVERRIDE: {E.RESUME: P.SETUP, E.GUIDED_BY_OTHERS: P.ACTIVE, E.FENCE_BREACH: P.FENCE},
+    P.FENCE: {
+        E.RESUME: P.SETUP,
+        E.FENCE_RECOVER: P.SETUP,
+        E.HUMAN_MODE_CHANGE: P.OVERRIDE,
+        E.HUMAN_DISARM: P.OVERRIDE,
+        E.STOP: P.STOPPING,
+        E.LINK_TIMEOUT: P.LINK_LOST,
+        E.REBOOT: P.REBOOTED,
+    },
     P.STOPPING: {
         E.STOP_DONE: P.STOPPED,
         E.HUMAN_MODE_CHANGE: P.OVERRIDE,
@@ -155,6 +175,9 @@ class RoverLink:
         self.targets = TargetBuilder(config, frame, workspace, self.counters, model)
         self.tm = Telemetry(frame, config.telemetry_hz, self.counters)
         self.fence = FenceSync(self.counters, config.command_timeout_s, config.command_attempts)
+        self.breach = BreachWatch()
+        self._fence_since = 0.0
+        self._override_at = -math.inf
         if config.fence:
             self.set_fence_exclusions(())
         self.phase = Phase.WAITING
@@ -220,6 +243,21 @@ class RoverLink:
             # Our own mode/arm requests still queued or being retried must not land after the
             # human took over.
             self.commands.cancel((ar.CMD_DO_SET_MODE, ar.CMD_ARM_DISARM))
+            self._override_at = self._now
+        elif new is Phase.FENCE:
+            self.counters.count("fence_breach")
+            self._fence_since = self._now
+            self._mode_wanted = None
+            self._arm_wanted = False
+            self.commands.cancel((ar.CMD_DO_SET_MODE, ar.CMD_ARM_DISARM))
+            self.override_reason = ""
+            then = (
+                f"setup again in {self.config.fence_resume_s:g} s"
+                if self.config.fence_breach_policy == "resume"
+                else "no more targets until resumed"
+            )
+            self.note = f"fence breach {self.breach.count}: the autopilot holds; {then}"
+            log.warning("mavlink: the autopilot's fence holds the rover (%s): %s", why, then)
         elif new is Phase.STOPPING:
             self._begin_stop()
         elif new is Phase.LINK_LOST:
@@ -263,10 +301,9 @@ class RoverLink:
                 )
             return self._step(now)
         if self._suspect is not None and now - self._suspect_since > self.config.link_timeout_s:
-            # No time_boot_ms came to say it was a reboot: a human's doing after all.
-            event, why = self._suspect
-            self._suspect = None
-            self.fire(event, why)
+            # No time_boot_ms came to say it was a reboot: a human's (or the fence's) after all.
+            suspect, self._suspect = self._suspect, None
+            self._settle(suspect, waited=True)
         if self._link_up and not self.link_alive(now):
             self._link_up = False
             self.fire(Event.LINK_TIMEOUT)
@@ -369,6 +406,8 @@ class RoverLink:
             return f"link lost {now - self.last_rx:.1f} s ago"
         if self.phase is Phase.OVERRIDE:
             return f"human override: {self.override_reason}"
+        if self.phase is Phase.FENCE:
+            return self.note
         if self.phase in (Phase.STOPPED, Phase.STOPPING):
             return f"{self.phase} ({self.config.stop_action})"
         if self.phase is Phase.REBOOTED:
@@ -428,6 +467,7 @@ class RoverLink:
         self._mode_wanted = None
         self._arm_wanted = False
         self.commands.cancel((ar.CMD_DO_SET_MODE, ar.CMD_ARM_DISARM))
+        self.breach.forget()
         self._request_intervals()
 
     def _position_usable(self, now: float) -> bool:
@@ -442,6 +482,13 @@ class RoverLink:
                 ar.MODE_INITIALISING,
             ):
                 self.fire(Event.AUTOPILOT_UP, f"mode {ar.mode_name(self.mode)}")
+            return
+        if (
+            self.phase is Phase.FENCE
+            and self.config.fence_breach_policy == "resume"
+            and now - self._fence_since >= self.config.fence_resume_s
+        ):
+            self.fire(Event.FENCE_RECOVER, "fence_breach_policy resume")
             return
         if (
             self.phase is Phase.OVERRIDE
@@ -527,6 +574,13 @@ class RoverLink:
             (ar.ORIGIN_MSG_ID, 1e6 / ar.ORIGIN_HZ),
             "interval GPS_GLOBAL_ORIGIN",
         )
+        if self.config.fence:
+            # How a HOLD of the fence's own is told from a human's (`rover_breach`).
+            self.commands.submit(
+                ar.CMD_SET_MESSAGE_INTERVAL,
+                (ar.FENCE_STATUS_MSG_ID, 1e6 / self.config.telemetry_hz),
+                "interval FENCE_STATUS",
+            )
 
     def _request_mode(self, mode: int, now: float) -> None:
         self._mode_wanted = mode
@@ -640,6 +694,10 @@ class RoverLink:
             and not ours
         ):
             self._suspect_override(Event.HUMAN_MODE_CHANGE, f"mode changed to {name} while stopped")
+        elif self.phase is Phase.FENCE and new != ar.MODE_HOLD and not ours:
+            self._suspect_override(
+                Event.HUMAN_MODE_CHANGE, f"mode changed to {name} after a breach"
+            )
 
     def _suspect_override(self, event: Event, why: str) -> None:
         if self._suspect is None:
@@ -658,7 +716,38 @@ class RoverLink:
             if not self.fire(Event.REBOOT, "time_boot_ms went back"):
                 self._forget_boot_state()
         elif suspect is not None:
-            self.fire(*suspect)
+            self._settle(suspect, waited=False)
+
+    def _settle(self, suspect: tuple[Event, str], waited: bool) -> None:
+        """Judge a mode change we did not ask for: a HOLD while the fence reports a breach is
+        the fence's; while the fence is up and no FENCE_STATUS came since, wait for one (up
+        to link_timeout_s, `tick`); anything else is a human's."""
+        event, why = suspect
+        hold = event is Event.HUMAN_MODE_CHANGE and self.mode == ar.MODE_HOLD
+        if hold and self.breach.breached:
+            self.fire(Event.FENCE_BREACH, f"HOLD with FENCE_STATUS breach {self.breach.count}")
+            return
+        fenced = self.config.fence and str(self.fence.stage) == "verified"
+        if hold and fenced and not waited and not self.breach.heard_since(self._suspect_since):
+            self._suspect = suspect  # the FENCE_STATUS that says why may still be on its way
+            return
+        self.fire(event, why)
+
+    def _on_fence_status(self, msg: Any, now: float) -> None:
+        new = self.breach.feed(msg, now)
+        if not self.breach.breached:
+            return
+        if self._suspect is not None and self.mode == ar.MODE_HOLD:
+            self._suspect = None
+            self.fire(Event.FENCE_BREACH, f"HOLD with FENCE_STATUS breach {self.breach.count}")
+        elif (
+            new
+            and self.phase is Phase.OVERRIDE
+            and self.mode == ar.MODE_HOLD
+            and now - self._override_at <= self.config.link_timeout_s
+        ):
+            # Judged a human's HOLD before this FENCE_STATUS came: it was the fence's.
+            self.fire(Event.FENCE_BREACH, f"FENCE_STATUS breach {self.breach.count} after HOLD")
 
     def _on_ack(self, msg: Any, now: float) -> None:
         self.commands.on_ack(msg, now, self.config.source_system)
@@ -670,4 +759,5 @@ class RoverLink:
         "HEARTBEAT": _on_heartbeat,
         "COMMAND_ACK": _on_ack,
         "MISSION_ITEM_REACHED": _on_reached,
+        "FENCE_STATUS": _on_fence_status,
     }

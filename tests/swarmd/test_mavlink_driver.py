@@ -408,6 +408,11 @@ def test_fence_uploaded_enabled_verified_refreshed_and_enforced() -> None:
         assert sim.snapshot().mode == "HOLD"
         assert "Fence Breached" in sim.statustexts()
         assert truth_en(sim)[0] - here[0] < 4.5
+        # The fence's HOLD reads as a fence breach (FENCE_STATUS), never a human override.
+        assert drv.wait_for(lambda s: s.phase == "fence_breach", 5.0), drv.read(0.0).detail
+        held = drv.read(time.monotonic())
+        assert not held.human_override and not held.commanding and "fence breach" in held.detail
+        assert drv.link.counters.rejected.get("human_override", 0) == 0
         with pytest.raises(ValueError, match="3 vertices"):
             drv.set_exclusion_zones([[(0.0, 0.0), (1.0, 1.0)]])
 

@@ -71,7 +71,11 @@ DEFAULT_STREAMS = (
     mav.MAVLINK_MSG_ID_ATTITUDE,
     mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
 )
-STREAMABLE = frozenset({*DEFAULT_STREAMS, mav.MAVLINK_MSG_ID_HEARTBEAT})
+# FENCE_STATUS streams only when asked (and, as GCS_MAVLINK::send_fence_status, only while
+# the fence is enabled).
+STREAMABLE = frozenset(
+    {*DEFAULT_STREAMS, mav.MAVLINK_MSG_ID_HEARTBEAT, mav.MAVLINK_MSG_ID_FENCE_STATUS}
+)
 
 
 @dataclass(frozen=True)
@@ -235,6 +239,8 @@ class RoverSimulator(GuidedRules, Telemetry):
         self._step = 1.0 / c.physics_hz
         self.fence = SimFence()
         self._fence_breached = False
+        self._fence_breaches = 0
+        self._fence_breach_ms = 0
         self._limits = physics.Limits(
             speed_max=c.wp_speed,
             accel_max=c.accel_max,
@@ -668,6 +674,8 @@ class RoverSimulator(GuidedRules, Telemetry):
         breached = self._armed and self.fence.breached(lat, lon)
         if breached and not self._fence_breached:
             self._count("fence_breach")
+            self._fence_breaches += 1
+            self._fence_breach_ms = int((time.monotonic() - self._boot) * 1000) & 0xFFFFFFFF
             self._statustext(mav.MAV_SEVERITY_CRITICAL, "Fence Breached")
             if int(self.fence.params["FENCE_ACTION"]) != 0 and self._mode != HOLD:
                 self._set_mode(HOLD, reason="fence")

@@ -44,6 +44,10 @@ class Telemetry:
     _psi: float
     _v: float
     _r: float
+    fence: Any
+    _fence_breached: bool
+    _fence_breaches: int
+    _fence_breach_ms: int
 
     def _send(self, msg: Any) -> None: ...
     def _has_fix(self, now: float) -> bool:
@@ -81,6 +85,17 @@ class Telemetry:
                     state,
                 )
             )
+        elif msgid == mav.MAVLINK_MSG_ID_FENCE_STATUS:
+            if self.fence.enabled:
+                breached = self._fence_breached
+                self._send(
+                    self._mav.fence_status_encode(
+                        int(breached),
+                        self._fence_breaches & 0xFFFF,
+                        mav.FENCE_BREACH_BOUNDARY if breached else mav.FENCE_BREACH_NONE,
+                        self._fence_breach_ms,
+                    )
+                )
         elif msgid == mav.MAVLINK_MSG_ID_SYS_STATUS:
             health = _SENSORS & ~(
                 mav.MAV_SYS_STATUS_SENSOR_GPS
