@@ -1,0 +1,108 @@
+"""A real `swarmd` on the MAVLink rover simulator: the no-go zones become exclusion fences on
+the autopilot, from the config at start and from `swarmctl zone` at run time, and a clear
+takes its fence down again (uploaded, enabled and read back each time)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+from fleet_support import Fleet, Observer
+
+from swarmd.geodesy import GeoFrame
+from tools.cli import main as swarmctl
+from tools.mavsim import RoverSimulator, SimConfig
+from tools.sim.fleet import free_ports
+
+pytestmark = pytest.mark.slow
+SWARM = "tf"
+ORIGIN = (-35.363261, 149.165230)
+INCLUSION, EXCLUSION = 5001, 5002
+
+
+@pytest.fixture
+def rover(tmp_path: Path) -> Iterator[tuple[RoverSimulator, Fleet, Observer]]:
+    port = free_ports(1)[0]
+    sim = RoverSimulator(
+        SimConfig(origin_lat=ORIGIN[0], origin_lon=ORIGIN[1], start_east_m=5.0, start_north_m=5.0),
+        udp_listen=[("127.0.0.1", port)],
+    )
+    sim.start()
+    fleet = Fleet(tmp_path, SWARM, [], None)
+    fleet.add(
+        "rover1",
+        workspace={
+            "width_m": 30.0,
+            "height_m": 30.0,
+            "origin_lat": ORIGIN[0],
+            "origin_lon": ORIGIN[1],
+        },
+        dynamics={"model": "unicycle", "max_speed_mps": 2.0, "max_turn_rate": 1.5},
+        vehicle={
+            "backend": "mavlink",
+            "mavlink": {"connection": f"udpout:127.0.0.1:{port}", "allow_arm": True},
+        },
+        zones=[{"id": "pond", "polygon_m": [[20.0, 20.0], [26.0, 20.0], [23.0, 26.0]]}],
+    )
+    fleet.start()
+    observer = Observer(SWARM, fleet.endpoints)
+    try:
+        yield sim, fleet, observer
+    finally:
+        observer.close()
+        fleet.stop_all()
+        sim.stop()
+
+
+def fence_commands(sim: RoverSimulator) -> list[int]:
+    return [int(item.command) for item in sim.fence.items]
+
+
+def wait(condition: Callable[[], bool], timeout: float, what: str, fleet: Fleet) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}\n{fleet.logs()}")
+        time.sleep(0.1)
+
+
+def run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    code = 0
+    try:
+        swarmctl(args)
+    except SystemExit as exit_:
+        code = int(exit_.code or 0)
+    out, err = capsys.readouterr()
+    return code, out + err
+
+
+def test_zones_become_exclusion_fences_and_clear_again(
+    rover: tuple[RoverSimulator, Fleet, Observer], capsys: pytest.CaptureFixture[str]
+) -> None:
+    sim, fleet, _ = rover
+    config_fence = [INCLUSION] * 4 + [EXCLUSION] * 3
+    wait(lambda: fence_commands(sim) == config_fence, 30.0, "the config zone's fence", fleet)
+    assert sim.fence.enabled and sim.fence.params["FENCE_ACTION"] == 2.0
+    connect = ["--swarm", SWARM, *(a for e in fleet.endpoints for a in ("--connect", e))]
+    code, out = run(
+        ["zone", "add", "--id", "rocks", "--polygon", "0.1,0.5", "0.3,0.5", "0.3,0.7", *connect],
+        capsys,
+    )
+    assert code == 0, out
+    wait(
+        lambda: fence_commands(sim) == [*config_fence, EXCLUSION, EXCLUSION, EXCLUSION],
+        20.0,
+        "the operator zone's fence",
+        fleet,
+    )
+    # The vertices went up where the zone is: (0.1, 0.5) units is (3 m, 15 m) east/north.
+    first = sim.fence.items[7]
+    east, north = GeoFrame(*ORIGIN).to_en(first.x / 1e7, first.y / 1e7)  # the workspace's
+    assert abs(east - 3.0) < 0.05 and abs(north - 15.0) < 0.05
+    code, out = run(["zone", "clear", "--id", "rocks", *connect], capsys)
+    assert code == 0, out
+    wait(lambda: fence_commands(sim) == config_fence, 20.0, "the fence without rocks", fleet)
+    log = fleet.daemons["rover1"].log_text()
+    assert "fence of 10 vertices uploaded, enabled (Hold) and verified" in log
