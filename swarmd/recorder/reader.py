@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from protocol.models import Event, OperatorCommand
+from protocol.models import Event, OperatorCommand, Zone
 from swarmd.core import AgentCore, CoreInput, CoreSettings
 from swarmd.errors import SwarmdError
 from swarmd.recorder.format import FORMAT, HEADER, RECORD_TYPES, SUFFIX, settings_from_dict
@@ -120,6 +120,13 @@ class LogFile:
             for c in json.loads(self.header["commands"])
         ]
 
+    def zones(self) -> list[Zone]:
+        """The no-go zones at the segment's start (none in logs of earlier versions)."""
+        return [
+            Zone.model_validate_json(json.dumps(z))
+            for z in json.loads(self.header.get("zones", "[]"))
+        ]
+
     def config(self) -> dict[str, Any] | None:
         text = self.header.get("config", "")
         return json.loads(text) if text else None
@@ -128,7 +135,7 @@ class LogFile:
         """The core as it was when this segment began."""
         if self.segment == 0 and self.header.get("settings_exact") == "true":
             try:
-                return AgentCore(self.settings(), self.events(), self.commands())
+                return AgentCore(self.settings(), self.events(), self.commands(), self.zones())
             except (TypeError, ValueError, KeyError) as err:
                 log.warning(
                     "%s: cannot rebuild the core from the header (%s); using the snapshot",

@@ -191,6 +191,7 @@ class McapRecorder(RecordEncoder):
             "commands": json.dumps(
                 [c.model_dump(mode="json") for c in self.core.commands.latest()]
             ),
+            "zones": json.dumps([z.model_dump(mode="json") for z in self.core.zones.all()]),
             "phi_revision": str(self.core.phi_revision),
             "snapshot": SNAPSHOT,
         }
