@@ -28,7 +28,6 @@ from typing import ClassVar, assert_never
 import numpy as np
 
 from agents.basis import CosineBasis, FloatArray
-from agents.nogo import free_phik
 from agents.stats import TimeAverage
 from agents.swarm_sum import SwarmSum
 from protocol import codec, keys
@@ -79,7 +78,7 @@ from swarmd.peers import MAX_PEERS, PeerTable
 from swarmd.settings import CoreSettings
 from swarmd.signing import Verifier
 from swarmd.vehicle.base import VehicleCommand
-from swarmd.zones import ZoneBook, zone_polygons
+from swarmd.zones import ZoneBook, target_phik, zone_polygons
 
 # After a peer (re)appears, wait this long before fetching its books, so a burst of
 # liveliness changes (a healed split) costs one fetch.
@@ -461,12 +460,8 @@ class AgentCore(ControlStep):
             target = target_from_books(
                 self.settings.role, self._events.active(), self._commands.active()
             )
-            zones = self.no_go_zones()
-            if zones:
-                # Zero mass inside the zones, on the target's own raster (exact there).
-                _, phik = free_phik(target.density(self.basis), self.basis, zones)
-            else:
-                phik = target.coefficients(self.basis)
+            # Zero mass inside the no-go zones.
+            phik = target_phik(target, self.basis, self.no_go_zones())
             if not np.all(np.isfinite(phik)):
                 raise ValueError("target coefficients are not finite")
         except (ValueError, ArithmeticError) as err:

@@ -11,11 +11,13 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from agents.basis import FloatArray
+from agents.basis import CosineBasis, FloatArray
+from agents.nogo import free_density, free_phik
+from agents.targets import DEFAULT_RESOLUTION, Target
 from protocol.models import Zone
 from swarmd.books import Outcome
 
-__all__ = ["ZoneBook", "zone_polygons"]
+__all__ = ["ZoneBook", "target_density", "target_phik", "zone_polygons"]
 
 
 class ZoneBook:
@@ -67,3 +69,28 @@ def zone_polygons(
         if z.status == "active"
     ]
     return tuple(polygons)
+
+
+def target_phik(target: Target, basis: CosineBasis, zones: Sequence[FloatArray]) -> FloatArray:
+    """phi_k of `target` with zero mass inside `zones` (`agents.nogo`), as every robot flies
+    it: composed on the target's own raster, so exact there. Without zones, the target's
+    analytic coefficients. -> (K, K).
+
+    Raises:
+        ValueError: if the zones leave no mass (`agents.nogo.free_density`).
+    """
+    if not zones:
+        return target.coefficients(basis)
+    return free_phik(target.density(basis), basis, zones)[1]
+
+
+def target_density(
+    target: Target,
+    basis: CosineBasis,
+    zones: Sequence[FloatArray],
+    resolution: int = DEFAULT_RESOLUTION,
+) -> FloatArray:
+    """The density `target_phik` projects: (G1, G2) on `basis.grid_axes(resolution)`, zero
+    inside the zones, for figures and consoles that show what the robots fly."""
+    density = target.density(basis, resolution)
+    return free_density(density, basis, zones) if zones else density

@@ -41,6 +41,7 @@ from protocol import codec, keys
 from protocol.models import AgentState, CkUpdate, Event, OperatorCommand, Region
 from protocol.signed import unwrap
 from swarmd.books import target_from_books
+from swarmd.zones import target_density
 from tools.ops.client import ClientSettings, fetch_commands, fetch_events, swarm_session
 
 log = logging.getLogger("swarmctl.console")
@@ -107,10 +108,13 @@ def target_grid(
     events: Sequence[Event],
     commands: Sequence[OperatorCommand],
     resolution: int = TARGET_RESOLUTION,
+    zones: Sequence[FloatArray] = (),
 ) -> FloatArray:
     """The density of `role`'s target for these events and commands, exactly as a daemon
-    composes it (`swarmd.core`: active events, region specs seeded from the command ids)."""
-    return target_from_books(role, events, commands).density(basis, resolution)
+    composes it (`swarmd.core`: active events, region specs seeded from the command ids,
+    zero inside the no-go `zones`, (V, 2) polygons in workspace units)."""
+    target = target_from_books(role, events, commands)
+    return target_density(target, basis, zones, resolution)
 
 
 def _round(value: float, digits: int = 4) -> float:

@@ -20,7 +20,7 @@ import numpy as np
 from agents.dynamics import make_dynamics
 from agents.roles import DEFAULT_ROLES, Role
 from protocol import codec, keys
-from protocol.models import CkUpdate, Event, LoopStats, OperatorCommand
+from protocol.models import CkUpdate, Event, LoopStats, OperatorCommand, Zone
 from swarmd.core import AgentCore, CoreSettings
 from swarmd.effects import Drive, Publish
 from swarmd.inputs import Received, Tick, Via
@@ -108,12 +108,14 @@ class _Delivery:
     via: Via = field(compare=False, default="put")
 
 
-def message_key(swarm: str, message: CkUpdate | Event | OperatorCommand) -> str:
+def message_key(swarm: str, message: CkUpdate | Event | OperatorCommand | Zone) -> str:
     """The key a message travels on, as the daemons publish it."""
     if isinstance(message, CkUpdate):
         return keys.ck_key(swarm, message.agent)
     if isinstance(message, Event):
         return keys.event_key(swarm, message.id)
+    if isinstance(message, Zone):
+        return keys.zone_key(swarm, message.id)
     return keys.command_key(swarm, message.operator)
 
 
@@ -151,7 +153,7 @@ class InProcessSwarm:
     def _send(
         self,
         receiver: str,
-        message: CkUpdate | Event | OperatorCommand,
+        message: CkUpdate | Event | OperatorCommand | Zone,
         now: float,
         via: Via = "put",
     ) -> None:
@@ -178,6 +180,10 @@ class InProcessSwarm:
                 self._send(peer, event, now, "reply")
             for command in self.cores[agent].commands.latest():
                 self._send(peer, command, now, "reply")
+            for zone in self.cores[peer].zones.all():
+                self._send(agent, zone, now, "reply")
+            for zone in self.cores[agent].zones.all():
+                self._send(peer, zone, now, "reply")
 
     def _apply(self, step_index: int, now: float) -> None:
         step = self.scenario.timeline[step_index]
