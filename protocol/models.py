@@ -227,7 +227,8 @@ class VehicleInfo(_Model):
     detail: Annotated[str, Field(max_length=200)]
     phase: Annotated[str, Field(max_length=32)] = ""
     """The driver's phase: its readiness ("waiting_for_autopilot", "setup", "active",
-    "human_override", "stopping", "stopped", "link_lost", "autopilot_rebooted"; "" for a
+    "human_override", "stopping", "stopped", "link_lost", "autopilot_rebooted",
+    "fence_breach"; "" for a
     driver without phases, such as the in-process simulator)."""
 
 

@@ -16,8 +16,10 @@ from protocol import (
     OperatorCommand,
     Region,
     VehicleInfo,
+    Zone,
     limits,
 )
+from protocol.models import MIN_ZONE_AREA, polygon_area
 
 ids = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", fullmatch=True)
 short_ids = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,11}", fullmatch=True)
@@ -159,5 +161,24 @@ controls = st.builds(
 )
 
 
+def zones(
+    point: st.SearchStrategy[Any] = points, zone_id: st.SearchStrategy[str] = ids
+) -> st.SearchStrategy[Zone]:
+    polygon = (
+        st.lists(point, min_size=3, max_size=12)
+        .map(tuple)
+        .filter(lambda p: abs(polygon_area(p)) >= MIN_ZONE_AREA)
+    )
+    return st.builds(
+        Zone,
+        id=zone_id,
+        polygon=polygon,
+        status=st.sampled_from(["active", "cleared"]),
+        operator=ids,
+        time=times,
+        revision=revisions,
+    )
+
+
 def messages() -> st.SearchStrategy[Any]:
-    return st.one_of(ck_updates(max_k=12), agent_states(), events(), commands(), controls)
+    return st.one_of(ck_updates(max_k=12), agent_states(), events(), commands(), controls, zones())

@@ -16,6 +16,7 @@ from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 
 from protocol import codec, keys
+from protocol.models import Zone
 from swarmd.books import books_digest
 from swarmd.core import AgentCore
 from swarmd.effects import Rejected
@@ -34,6 +35,7 @@ key_parts = st.sampled_from(
         "event",
         "cmd",
         "ctl",
+        "zone",
         "*",
         "**",
         "alive",
@@ -75,8 +77,8 @@ def received(draw: st.DrawFn) -> Received:
     return Received(draw(keys_any), draw(junk), draw(times), via)
 
 
-def books(core: AgentCore) -> tuple[object, object]:
-    return core.events.all(), core.commands.latest()
+def books(core: AgentCore) -> tuple[object, object, object]:
+    return core.events.all(), core.commands.latest(), core.zones.all()
 
 
 @hsettings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -114,7 +116,23 @@ valid_commands = st.builds(
     st.sampled_from(["op1", "op2"]),
     st.sampled_from(["set", "clear"]),
 )
+valid_zones = st.builds(
+    lambda i, rev, status, x, y: Zone(
+        id=f"z{i}",
+        polygon=((x, y), (min(x + 0.2, 1.0), y), (x, min(y + 0.2, 1.0))),
+        status=status,
+        operator="op1",
+        time=300.0 + rev,
+        revision=rev,
+    ),
+    st.integers(0, 2),
+    st.integers(0, 3),
+    st.sampled_from(["active", "cleared"]),
+    st.floats(0, 0.9),
+    st.floats(0, 0.9),
+)
 deliveries = st.one_of(
+    valid_zones.map(lambda z: Received(keys.zone_key(SWARM, z.id), codec.encode(z), 0.0)),
     valid_events.map(put_event),
     valid_commands.map(put_command),
     st.builds(
@@ -144,4 +162,5 @@ def test_two_replicas_in_any_order_hold_the_same_books(inputs: list[Received], r
     assert books(first) == books(second)
     assert np.array_equal(first.phik, second.phik)
     # The gossiped digest, kept change by change, is the digest of the books.
-    assert first.digest() == second.digest() == books_digest(first.events, first.commands)
+    expected = books_digest(first.events, first.commands, first.zones.all())
+    assert first.digest() == second.digest() == expected
