@@ -228,8 +228,7 @@ class VehicleInfo(_Model):
     phase: Annotated[str, Field(max_length=32)] = ""
     """The driver's phase: its readiness ("waiting_for_autopilot", "setup", "active",
     "human_override", "stopping", "stopped", "link_lost", "autopilot_rebooted",
-    "fence_breach"; "" for a
-    driver without phases, such as the in-process simulator)."""
+    "fence_breach"; "" for a driver without phases, such as the in-process simulator)."""
 
 
 class LoopStats(_Model):
