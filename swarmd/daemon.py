@@ -210,7 +210,7 @@ class Daemon:
         finally:
             self._restoring = False
         log.info(
-            "store: restored %d events, %d commands and %d zones from %s",
+            "store: restored %d events and %d commands, %d zones from %s",
             len(self.core.events),
             len(self.core.commands.latest()),
             len(self.core.zones),

@@ -116,7 +116,7 @@ def test_a_zone_reaches_every_daemon_a_late_joiner_and_a_restart(
     deadline = time.monotonic() + 30.0
     while "1 zones from" not in late.log_text() and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert "restored 0 events, 0 commands and 1 zones" in late.log_text(), late.log_text()
+    assert "restored 0 events and 0 commands, 1 zones" in late.log_text(), late.log_text()
     assert late.terminate() == 0
     del fleet.daemons["z4"], fleet.ports["z4"]
 
