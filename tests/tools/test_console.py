@@ -534,3 +534,64 @@ def test_request_checks_name_the_field() -> None:
     with pytest.raises(RequestError, match="exists already") as err:
         new_event(settings, {"kind": "dd", "x": 0.5, "y": 0.5, "id": "dd-1"}, {"dd-1": event})
     assert err.value.status == 409
+
+
+@slow
+def test_the_console_shows_an_operators_zone(
+    console: Console, swarm: tuple[Fleet, Observer]
+) -> None:
+    from tools.cli import main as swarmctl
+
+    fleet, _ = swarm
+    connect = ["--swarm", SWARM, *(a for e in fleet.endpoints for a in ("--connect", e))]
+    args = ["zone", "add", "--id", "pit", "--polygon", "0.6,0.6", "0.8,0.6", "0.7,0.8"]
+    with pytest.raises(SystemExit) as done:
+        swarmctl([*args, "--operator", "crew", *connect])
+    assert done.value.code == 0
+    deadline = time.monotonic() + 20.0
+    while not console.book().get("zones") and time.monotonic() < deadline:
+        time.sleep(0.2)
+    zones = console.book()["zones"]
+    assert [(z["id"], z["operator"]) for z in zones] == [("pit", "crew")]
+    assert zones[0]["polygon"] == [[0.6, 0.6], [0.8, 0.6], [0.7, 0.8]]
+    with pytest.raises(SystemExit) as done:
+        swarmctl(["zone", "clear", "--id", "pit", *connect])
+    assert done.value.code == 0
+    deadline = time.monotonic() + 20.0
+    while console.book().get("zones") and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert console.book()["zones"] == []
+
+
+def test_the_console_target_is_the_daemons_phi_with_zones() -> None:
+    from agents.basis import CosineBasis
+    from agents.dynamics import make_dynamics
+    from agents.roles import DEFAULT_ROLES
+    from protocol import codec, keys
+    from protocol.models import Zone
+    from swarmd.core import AgentCore
+    from swarmd.inputs import Received
+    from swarmd.settings import CoreSettings
+    from swarmd.workspace import Workspace
+    from tools.console.state import target_grid
+
+    settings = CoreSettings(
+        swarm="s1",
+        agent="a1",
+        role=DEFAULT_ROLES["explorer"],
+        dynamics=make_dynamics("single_integrator", speed=0.05),
+        workspace=Workspace(20.0, 12.0),
+    )
+    zone = Zone(
+        id="pit",
+        polygon=((0.2, 0.2), (0.5, 0.2), (0.35, 0.5)),
+        status="active",
+        operator="op",
+        time=1.0,
+        revision=0,
+    )
+    core = AgentCore(settings)
+    core.feed(Received(keys.zone_key(settings.swarm, "pit"), codec.encode(zone), 0.0, "put"))
+    basis = CosineBasis(settings.k, settings.workspace.lengths)
+    grid = target_grid(basis, settings.role, [], [], resolution=100, zones=[np.array(zone.polygon)])
+    assert np.abs(basis.project(grid) - core.phik).max() < 1e-12

@@ -38,11 +38,17 @@ from agents.roles import DEFAULT_ROLES, Role
 from agents.stats import combine
 from agents.targets import DEFAULT_RESOLUTION
 from protocol import codec, keys
-from protocol.models import AgentState, CkUpdate, Event, OperatorCommand, Region
+from protocol.models import AgentState, CkUpdate, Event, OperatorCommand, Region, Zone
 from protocol.signed import unwrap
 from swarmd.books import target_from_books
-from swarmd.zones import target_density
-from tools.ops.client import ClientSettings, fetch_commands, fetch_events, swarm_session
+from swarmd.zones import target_density, zone_polygons
+from tools.ops.client import (
+    ClientSettings,
+    fetch_commands,
+    fetch_events,
+    fetch_zones,
+    swarm_session,
+)
 
 log = logging.getLogger("swarmctl.console")
 
@@ -206,6 +212,7 @@ class SwarmView:
         self._agents: dict[str, _Track] = {}
         self._events: dict[str, Event] = {}
         self._commands: dict[str, OperatorCommand] = {}
+        self._zones: dict[str, Zone] = {}
         self._operator_colors: dict[str, str] = {}
         self._rejected = 0
         self._viewers = 0
@@ -234,6 +241,7 @@ class SwarmView:
                 "ck": session.declare_subscriber(keys.all_ck(swarm), ring(1024)),
                 "event": session.declare_subscriber(keys.all_events(swarm), ring(1024)),
                 "cmd": session.declare_subscriber(keys.all_commands(swarm), ring(256)),
+                "zone": session.declare_subscriber(keys.all_zones(swarm), ring(256)),
                 "alive": session.liveliness().declare_subscriber(
                     keys.all_alive(swarm), ring(1024), history=True
                 ),
@@ -360,9 +368,10 @@ class SwarmView:
         with self._lock:
             events = list(self._events.values())
             commands = [c for op, c in self._commands.items() if op != self.settings.operator]
+            zones = self._zone_polygons()
         if own is not None:
             commands.append(own)
-        grid = target_grid(self.basis, self.roles[role], events, commands)
+        grid = target_grid(self.basis, self.roles[role], events, commands, zones=zones)
         return encode_grid(grid)
 
     # -- the loop -------------------------------------------------------------------------------
@@ -394,7 +403,10 @@ class SwarmView:
             try:
                 events = fetch_events(session, self.settings.swarm, timeout=2.0)
                 commands = fetch_commands(session, self.settings.swarm, timeout=2.0)
+                zones = fetch_zones(session, self.settings.swarm, timeout=2.0)
                 with self._lock:
+                    for zone in zones.values():
+                        self._merge_zone(zone)
                     for event in events.values():
                         self._merge_event(event)
                     for command in commands.values():
@@ -425,6 +437,7 @@ class SwarmView:
             ("ck", CkUpdate),
             ("event", Event),
             ("cmd", OperatorCommand),
+            ("zone", Zone),
         ):
             for sample in self._samples(kind, 4096):
                 if sample.kind == zenoh.SampleKind.DELETE:
@@ -459,6 +472,8 @@ class SwarmView:
                     self._merge_event(message)
                 elif kind == "cmd" and message.operator == name:
                     self._merge_command(message)
+                elif kind == "zone" and message.id == name:
+                    self._merge_zone(message)
                 else:
                     self._rejected += 1  # a message on someone else's key
             for name in [
@@ -507,6 +522,20 @@ class SwarmView:
             self._commands[command.operator] = command
             self._book_changed()
 
+    def _merge_zone(self, zone: Zone) -> None:
+        if not all(self.settings.workspace.contains(p, margin=1e-9) for p in zone.polygon):
+            self._rejected += 1
+            return
+        current = self._zones.get(zone.id)
+        if current is None or zone.supersedes(current):
+            self._zones[zone.id] = zone
+            self._book_changed()
+
+    def _zone_polygons(self) -> tuple[FloatArray, ...]:
+        """The active operator zones, as the robots add them to phi (their config's own
+        zones are not on the bus, so the console cannot show those)."""
+        return zone_polygons((), self._zones.values())
+
     def _operator_color(self, operator: str) -> str:
         color = self._operator_colors.get(operator)
         if color is None:
@@ -540,6 +569,16 @@ class SwarmView:
             "version": self._book_version,
             "events": [event_json(self._events[k]) for k in sorted(self._events)],
             "commands": commands,
+            "zones": [
+                {
+                    "id": z.id,
+                    "operator": z.operator,
+                    "revision": z.revision,
+                    "polygon": _points_json(z.polygon),
+                }
+                for _, z in sorted(self._zones.items())
+                if z.status == "active"
+            ],
         }
         self._book_bytes = json.dumps(book, separators=(",", ":")).encode()
 
@@ -634,6 +673,7 @@ class SwarmView:
             stale_targets = book != self._targets_version
             events = list(self._events.values())
             commands = list(self._commands.values())
+            zones = self._zone_polygons()
         coverage: dict[str, Any] = {"grid": None, "agents": 0, "weight_s": 0.0}
         if parts:
             k = parts[0][0].shape[0]
@@ -650,7 +690,8 @@ class SwarmView:
         if stale_targets:
             for name, role in self.roles.items():
                 try:
-                    targets[name] = encode_grid(target_grid(self.basis, role, events, commands))
+                    grid = target_grid(self.basis, role, events, commands, zones=zones)
+                    targets[name] = encode_grid(grid)
                 except ValueError as err:
                     log.warning("cannot compose the %s target: %s", name, err)
         with self._lock:

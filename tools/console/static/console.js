@@ -43,7 +43,7 @@
   const S = {
     config: null,
     state: null,
-    book: { version: 0, events: [], commands: [] },
+    book: { version: 0, events: [], commands: [], zones: [] },
     coverage: null,
     targets: {},
     trails: new Map(),
@@ -355,6 +355,7 @@
     drawGrid(x0, y0, ww, hh);
     S.labels = [];
     drawOutline();
+    drawZones();
     drawCommands();
     ctx.save();
     ctx.beginPath();
@@ -489,6 +490,25 @@
       ctx.stroke();
     }
     ctx.restore();
+  }
+
+  function drawZones() {
+    // No-go zones: robots keep out (zero target, planner, autopilot fence).
+    for (const zone of S.book.zones || []) {
+      ctx.save();
+      polygonPath(zone.polygon);
+      ctx.fillStyle = "#f43f5e";
+      ctx.globalAlpha = 0.22;
+      ctx.fill();
+      ctx.globalAlpha = 0.95;
+      ctx.strokeStyle = "#f43f5e";
+      ctx.setLineDash([6, 4]);
+      ctx.lineWidth = 2;
+      ctx.stroke();
+      ctx.restore();
+      const [x, y] = toScreen(...zone.polygon[0]);
+      if (S.labels) S.labels.push([`no-go ${zone.id}`, x + 6, y - 6, "#f43f5e"]);
+    }
   }
 
   function drawCommands() {
