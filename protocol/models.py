@@ -394,6 +394,48 @@ def polygon_area(polygon: Sequence[tuple[float, float]]) -> float:
     return 0.5 * total
 
 
+def _cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def _segments_meet(
+    p1: tuple[float, float],
+    p2: tuple[float, float],
+    q1: tuple[float, float],
+    q2: tuple[float, float],
+) -> bool:
+    d1, d2 = _cross(q1, q2, p1), _cross(q1, q2, p2)
+    d3, d4 = _cross(p1, p2, q1), _cross(p1, p2, q2)
+    if ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)) and 0 not in (d1, d2, d3, d4):
+        return True
+
+    def on(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> bool:
+        return min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= c[1] <= max(
+            a[1], b[1]
+        )
+
+    return (
+        (d1 == 0 and on(q1, q2, p1))
+        or (d2 == 0 and on(q1, q2, p2))
+        or (d3 == 0 and on(p1, p2, q1))
+        or (d4 == 0 and on(p1, p2, q2))
+    )
+
+
+def polygon_crossing(polygon: Sequence[tuple[float, float]]) -> tuple[int, int] | None:
+    """The first pair of non-adjacent edges (i, j) that touch or cross, None for a simple
+    polygon; edge i runs from vertex i to vertex i + 1 (the last closes it). O(V^2)."""
+    n = len(polygon)
+    edges = [(polygon[i], polygon[(i + 1) % n]) for i in range(n)]
+    for i in range(n):
+        for j in range(i + 2, n):
+            if i == 0 and j == n - 1:
+                continue  # adjacent through the closing vertex
+            if _segments_meet(*edges[i], *edges[j]):
+                return (i, j)
+    return None
+
+
 MIN_ZONE_AREA = 1e-8
 """Smallest |area| of a zone polygon, workspace units squared (a 1e-4 x 1e-4 square: 1 cm on
 a 100 m field); anything flatter is a line, which keeps nothing out."""
@@ -412,7 +454,8 @@ class Zone(_Model):
     polygon: Annotated[tuple[Point, ...], Field(min_length=3, max_length=MAX_ZONE_VERTICES)]
     """Vertices (x, y) in workspace units, each inside [0, 1] x [0, 1] to 1e-6 (the receiver
     also checks its own workspace), 3 to `MAX_ZONE_VERTICES` of them, either orientation, the
-    closing edge implied; |area| at least `MIN_ZONE_AREA`."""
+    closing edge implied; |area| at least `MIN_ZONE_AREA`; a simple polygon (no two edges
+    touch or cross, `polygon_crossing`)."""
     status: Literal["active", "cleared"]
     operator: OperatorId
     """The operator who drew it; a signed zone must be signed by that operator."""
@@ -431,6 +474,15 @@ class Zone(_Model):
                 "zone_area",
                 "zone polygon has area {area} units^2, at least {least} needed",
                 {"area": f"{area:.3g}", "least": f"{MIN_ZONE_AREA:g}"},
+            )
+        crossing = polygon_crossing(value)
+        if crossing is not None:
+            # Inside and outside of a crossed outline depend on the fill rule; a fence
+            # loader may refuse it outright, taking the workspace's fence down with it.
+            raise PydanticCustomError(
+                "zone_crossing",
+                "zone polygon crosses itself (edges {i} and {j})",
+                {"i": crossing[0], "j": crossing[1]},
             )
         return value
 

@@ -33,7 +33,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from protocol.models import MIN_ZONE_AREA, polygon_area
+from protocol.models import MIN_ZONE_AREA, polygon_area, polygon_crossing
 from swarmd.geodesy import GeoFrame
 from swarmd.workspace import Workspace
 
@@ -159,7 +159,7 @@ def no_go_polygons(
 
     Raises:
         ValueError: naming the zone: unreadable, fewer than 3 vertices, a vertex outside the
-            workspace (to 1e-6 units) or not finite, or (nearly) no area.
+            workspace (to 1e-6 units) or not finite, (nearly) no area, or crossing itself.
     """
     out: list[Polygon] = []
     for index, zone in enumerate(zones):
@@ -181,5 +181,8 @@ def no_go_polygons(
                     )
             if abs(polygon_area(polygon)) < MIN_ZONE_AREA:
                 raise ValueError(f"{name}: the polygon has (nearly) no area")
+            crossing = polygon_crossing(polygon)
+            if crossing is not None:
+                raise ValueError(f"{name}: the polygon crosses itself (edges {crossing})")
             out.append(polygon)
     return tuple(out)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from hypothesis import strategies as st
@@ -19,7 +20,7 @@ from protocol import (
     Zone,
     limits,
 )
-from protocol.models import MIN_ZONE_AREA, polygon_area
+from protocol.models import MIN_ZONE_AREA, polygon_area, polygon_crossing
 
 ids = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", fullmatch=True)
 short_ids = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,11}", fullmatch=True)
@@ -161,13 +162,24 @@ controls = st.builds(
 )
 
 
-def zones(
-    point: st.SearchStrategy[Any] = points, zone_id: st.SearchStrategy[str] = ids
-) -> st.SearchStrategy[Zone]:
-    polygon = (
-        st.lists(point, min_size=3, max_size=12)
-        .map(tuple)
-        .filter(lambda p: abs(polygon_area(p)) >= MIN_ZONE_AREA)
+@st.composite
+def star_polygons(draw: st.DrawFn) -> tuple[tuple[float, float], ...]:
+    """Simple polygons: vertices around a centre at increasing angles (star-shaped)."""
+    n = draw(st.integers(3, 12))
+    cx = draw(st.floats(0.1, 0.9))
+    cy = draw(st.floats(0.1, 0.9))
+    turn = 2 * math.pi / n
+    points = []
+    for k in range(n):
+        angle = k * turn + draw(st.floats(0, 0.4)) * turn
+        radius = draw(st.floats(0.01, 0.1))
+        points.append((cx + radius * math.cos(angle), cy + radius * math.sin(angle)))
+    return tuple(points)
+
+
+def zones(zone_id: st.SearchStrategy[str] = ids) -> st.SearchStrategy[Zone]:
+    polygon = star_polygons().filter(
+        lambda p: abs(polygon_area(p)) >= MIN_ZONE_AREA and polygon_crossing(p) is None
     )
     return st.builds(
         Zone,

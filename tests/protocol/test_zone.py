@@ -42,6 +42,8 @@ def test_a_zone_round_trips_with_its_polygon_packed_as_one_bin() -> None:
         ({"polygon": ((0.1, 0.1), (1.5, 0.1), (0.3, 0.3))}, "polygon.1.0"),
         ({"polygon": ((0.1, float("nan")), (0.5, 0.1), (0.3, 0.3))}, "polygon.0.1"),
         ({"polygon": SQUARE * (MAX_ZONE_VERTICES // 4 + 1)}, "polygon"),
+        ({"polygon": ((0.1, 0.1), (0.3, 0.3), (0.3, 0.1), (0.1, 0.3))}, "polygon"),  # a bow tie
+        ({"polygon": ((0.1, 0.1), (0.5, 0.1), (0.3, 0.1), (0.3, 0.4))}, "polygon"),  # doubles back
         ({"status": "deleted"}, "status"),
         ({"id": "a/b"}, "id"),
         ({"operator": "*"}, "operator"),
@@ -93,3 +95,14 @@ def test_zone_keys_parse_and_the_queryable_is_the_zone_space() -> None:
     assert keys.zones_query("s1") == keys.all_zones("s1") == "swarm/s1/zone/*"
     with pytest.raises(ValueError, match="zone id"):
         keys.zone_key("s1", "a*b")
+
+
+def test_simple_polygons_pass_and_crossings_are_named() -> None:
+    from protocol.models import polygon_crossing
+
+    concave = ((0.1, 0.1), (0.5, 0.1), (0.5, 0.5), (0.3, 0.2), (0.1, 0.5))
+    assert polygon_crossing(concave) is None and zone(polygon=concave).polygon == concave
+    assert polygon_crossing(SQUARE) is None
+    lopsided = ((0.1, 0.1), (0.4, 0.3), (0.4, 0.1), (0.1, 0.35))  # a bow tie with area
+    with pytest.raises(ValidationError, match=r"crosses itself \(edges 0 and 2\)"):
+        zone(polygon=lopsided)
