@@ -33,7 +33,8 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from protocol.models import MIN_ZONE_AREA, polygon_area, polygon_crossing
+from protocol.geometry import polygon_area, polygon_crossing
+from protocol.models import MIN_ZONE_AREA
 from swarmd.geodesy import GeoFrame
 from swarmd.workspace import Workspace
 

@@ -20,7 +20,8 @@ from protocol import (
     Zone,
     limits,
 )
-from protocol.models import MIN_ZONE_AREA, polygon_area, polygon_crossing
+from protocol.geometry import polygon_area, polygon_crossing
+from protocol.models import MIN_ZONE_AREA
 
 ids = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", fullmatch=True)
 short_ids = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,11}", fullmatch=True)

@@ -98,7 +98,7 @@ def test_zone_keys_parse_and_the_queryable_is_the_zone_space() -> None:
 
 
 def test_simple_polygons_pass_and_crossings_are_named() -> None:
-    from protocol.models import polygon_crossing
+    from protocol.geometry import polygon_crossing
 
     concave = ((0.1, 0.1), (0.5, 0.1), (0.5, 0.5), (0.3, 0.2), (0.1, 0.5))
     assert polygon_crossing(concave) is None and zone(polygon=concave).polygon == concave
