@@ -22,7 +22,7 @@ import numpy as np
 import zenoh
 
 from protocol import codec, keys
-from protocol.models import Event, LoopStats
+from protocol.models import Event, LoopStats, Zone
 from swarmd.bus import Inbound, SwarmBus, close_session, open_session
 from swarmd.config import ConfigError, DaemonConfig
 from swarmd.core import AgentCore, CoreSettings
@@ -164,10 +164,12 @@ class Daemon:
             state_publish_hz=config.loop.state_publish_hz,
             sync_period=config.loop.sync_period_s,
             trust_anchor=trust_anchor(config),
+            no_go_zones=config.no_go_zones(),
             clock_offset=time.time() - time.monotonic(),
         )
         self.core = AgentCore(self.settings)
         self._restoring = False
+        self._fenced_zones = -1  # the core's zones_revision the vehicle's fence was given
         self._loaded = loaded
         self.vehicle = build_vehicle(config, self.workspace, self.frame)
         self.notifier = Notifier.from_env()
@@ -200,17 +202,22 @@ class Daemon:
             for record in loaded.records:
                 if record.kind == "event":
                     key = keys.event_key(self.config.swarm, record.key)
+                elif record.kind == "zone":
+                    key = keys.zone_key(self.config.swarm, record.key)
                 else:
                     key = keys.command_key(self.config.swarm, record.key)
                 self.feed(Received(key, record.wire, now, "reply"))
         finally:
             self._restoring = False
         log.info(
-            "store: restored %d events and %d commands from %s",
+            "store: restored %d events and %d commands, %d zones from %s",
             len(self.core.events),
             len(self.core.commands.latest()),
+            len(self.core.zones),
             self.config.data_dir,
         )
+        if self.settings.no_go_zones:
+            log.info("%d no-go zones from the config", len(self.settings.no_go_zones))
 
     # -- inputs in, effects out -------------------------------------------------------------
 
@@ -232,6 +239,8 @@ class Daemon:
                     pass  # what the store itself handed back is already stored
                 elif isinstance(record, Event):
                     self.store.put_event(record, wire)
+                elif isinstance(record, Zone):
+                    self.store.put_zone(record, wire)
                 else:
                     self.store.put_command(record, wire)
             case Publish(key, message):
@@ -295,6 +304,7 @@ class Daemon:
         for queryable, limit in (
             (bus.event_queryable, 64),
             (bus.cmd_queryable, 64),
+            (bus.zone_queryable, 64),
             (bus.ctl_queryable, 16),
         ):
             for _ in range(limit):
@@ -391,7 +401,28 @@ class Daemon:
         vehicle_state = self.vehicle.read(now)
         loop_stats = self.timer.stats(self.rejected_total)
         self.feed(Tick(now, time.time(), vehicle_state, loop_stats))
+        self.refresh_fence()
         self.notifier.watchdog()
+
+    def refresh_fence(self) -> None:
+        """Give the vehicle's autopilot the no-go zones as exclusion fences when they change
+        (a driver without a fence, such as the in-process simulator, has nothing to do)."""
+        if self.core.zones_revision == self._fenced_zones:
+            return
+        self._fenced_zones = self.core.zones_revision
+        set_zones = getattr(self.vehicle, "set_exclusion_zones", None)
+        if set_zones is None:
+            return
+        workspace = self.workspace
+        polygons = [
+            [workspace.to_metres((float(x), float(y))) for x, y in polygon]
+            for polygon in self.core.no_go_zones()
+        ]
+        try:
+            if set_zones(polygons):
+                log.info("fence: %d exclusion zones to upload", len(polygons))
+        except ValueError as err:
+            log.error("fence: zones not uploaded: %s", err)
 
     def run(self) -> int:
         self.connect()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from hypothesis import strategies as st
@@ -16,8 +17,11 @@ from protocol import (
     OperatorCommand,
     Region,
     VehicleInfo,
+    Zone,
     limits,
 )
+from protocol.geometry import polygon_area, polygon_crossing
+from protocol.models import MIN_ZONE_AREA
 
 ids = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", fullmatch=True)
 short_ids = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,11}", fullmatch=True)
@@ -159,5 +163,35 @@ controls = st.builds(
 )
 
 
+@st.composite
+def star_polygons(draw: st.DrawFn) -> tuple[tuple[float, float], ...]:
+    """Simple polygons: vertices around a centre at increasing angles (star-shaped)."""
+    n = draw(st.integers(3, 12))
+    cx = draw(st.floats(0.1, 0.9))
+    cy = draw(st.floats(0.1, 0.9))
+    turn = 2 * math.pi / n
+    points = []
+    for k in range(n):
+        angle = k * turn + draw(st.floats(0, 0.4)) * turn
+        radius = draw(st.floats(0.01, 0.1))
+        points.append((cx + radius * math.cos(angle), cy + radius * math.sin(angle)))
+    return tuple(points)
+
+
+def zones(zone_id: st.SearchStrategy[str] = ids) -> st.SearchStrategy[Zone]:
+    polygon = star_polygons().filter(
+        lambda p: abs(polygon_area(p)) >= MIN_ZONE_AREA and polygon_crossing(p) is None
+    )
+    return st.builds(
+        Zone,
+        id=zone_id,
+        polygon=polygon,
+        status=st.sampled_from(["active", "cleared"]),
+        operator=ids,
+        time=times,
+        revision=revisions,
+    )
+
+
 def messages() -> st.SearchStrategy[Any]:
-    return st.one_of(ck_updates(max_k=12), agent_states(), events(), commands(), controls)
+    return st.one_of(ck_updates(max_k=12), agent_states(), events(), commands(), controls, zones())
