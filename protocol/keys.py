@@ -9,7 +9,13 @@ Key                                          Zenoh use   Payload (``protocol.cod
 ===========================================  ==========  ===========================================
 ``swarm/<swarm>/agent/<agent>/ck``           put/sub     ``CkUpdate`` ("ck"): the agent's c_k
                                                          statistics
-``swarm/<swarm>/agent/<agent>/state``        put/sub     ``AgentState`` ("state")
+``swarm/<swarm>/agent/<agent>/state``        put/sub     ``AgentState`` ("state") at the full rate,
+                                                         put only while an operator subscribes
+``swarm/<swarm>/agent/<agent>/sync``         put/sub     ``AgentState`` ("state") at about 1 Hz and
+                                                         at every change of books, for every peer
+``swarm/<swarm>/agent/<agent>/near/<x>/<y>`` put/sub     ``AgentState`` ("state") at the full rate,
+                                                         for the peers in the 3x3 cells around
+                                                         cell (x, y) (``near_cell``)
 ``swarm/<swarm>/agent/<agent>/relay``        put/sub     an event or command the agent re-announces:
                                                          ``<key> NUL <its bytes>``, unchanged
 ``swarm/<swarm>/alive/<agent>``              liveliness  none; the token exists while the agent runs
@@ -118,6 +124,37 @@ def state_key(swarm: str, agent: str) -> str:
     return f"{_base(swarm)}/agent/{validate_id('agent', agent)}/state"
 
 
+def sync_key(swarm: str, agent: str) -> str:
+    """The agent's state for every peer, at a low rate (digests, roles, positions)."""
+    return f"{_base(swarm)}/agent/{validate_id('agent', agent)}/sync"
+
+
+def all_sync(swarm: str) -> str:
+    return f"{_base(swarm)}/agent/*/sync"
+
+
+MAX_CELL = 9999
+"""Largest neighbourhood cell index along an axis (workspace units / cell size)."""
+
+
+def _cell(value: object) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value <= MAX_CELL:
+        raise ValueError(f"cell index must be an integer in [0, {MAX_CELL}], got {value!r}")
+    return value
+
+
+def near_key(swarm: str, agent: str, cell: tuple[int, int]) -> str:
+    """The agent's full-rate state for its neighbours: it is in cell `cell` (x, y)."""
+    x, y = _cell(cell[0]), _cell(cell[1])
+    return f"{_base(swarm)}/agent/{validate_id('agent', agent)}/near/{x}/{y}"
+
+
+def all_near(swarm: str, cell: tuple[int, int]) -> str:
+    """Every agent's full-rate state from cell `cell` (x, y)."""
+    x, y = _cell(cell[0]), _cell(cell[1])
+    return f"{_base(swarm)}/agent/*/near/{x}/{y}"
+
+
 def relay_key(swarm: str, agent: str) -> str:
     """Where `agent` re-announces events and commands it learned, on a publisher declared
     at start: routes that exist before a partition keep flowing through it (zenoh 1.10 was
@@ -193,6 +230,13 @@ def parse_key(key: str, swarm: str | None = None) -> ParsedKey:
     if swarm is not None and sid != swarm:
         raise ValueError(f"key {key!r} belongs to swarm {sid!r}, not {swarm!r}")
     rest = parts[2:]
+    if len(rest) == 3 and rest[0] == "agent" and rest[2] == "sync":
+        return ParsedKey(sid, "state", validate_id("agent", rest[1]))
+    if len(rest) == 5 and rest[0] == "agent" and rest[2] == "near":
+        for index in rest[3:]:
+            if not (index.isdigit() and index.isascii() and len(index) <= 4):
+                raise ValueError(f"key {key!r} has a bad cell index {index!r}")
+        return ParsedKey(sid, "state", validate_id("agent", rest[1]))
     if len(rest) == 3 and rest[0] == "agent" and rest[2] in ("ck", "state", "relay"):
         kind: KeyKind = "ck" if rest[2] == "ck" else ("state" if rest[2] == "state" else "relay")
         return ParsedKey(sid, kind, validate_id("agent", rest[1]))

@@ -28,9 +28,11 @@ from typing import Any
 
 import zenoh
 
-from protocol import keys
+from protocol import codec, keys
+from protocol.models import AgentState, Message
 from swarmd.admission import relay_payload
 from swarmd.config import ZenohConfig
+from swarmd.fanout import NEAR_CELL, StateFanout, StateInbox
 
 log = logging.getLogger("swarmd.bus")
 
@@ -253,7 +255,9 @@ class WakingInbox:
 class SwarmBus:
     """The declarations one agent needs, over one session."""
 
-    def __init__(self, session: zenoh.Session, swarm: str, agent: str) -> None:
+    def __init__(
+        self, session: zenoh.Session, swarm: str, agent: str, near_cell: float = NEAR_CELL
+    ) -> None:
         self.session = session
         self.swarm = swarm
         self.agent = agent
@@ -266,9 +270,9 @@ class SwarmBus:
         self.ck_sub = session.declare_subscriber(
             keys.all_ck(swarm), ring(RING_SIZE), allowed_origin=remote
         )
-        self.state_sub = session.declare_subscriber(
-            keys.all_state(swarm), ring(RING_SIZE), allowed_origin=remote
-        )
+        # Peers' states: everyone's at a low rate, the neighbours' at the full rate
+        # (`swarmd.fanout`); nobody's on the operators' full-rate key.
+        self.state_sub = StateInbox(session, swarm, RING_SIZE)
         self.event_sub = session.declare_subscriber(keys.all_events(swarm), self.event_inbox)
         self.relay_sub = session.declare_subscriber(
             keys.all_relay(swarm), self.event_inbox, allowed_origin=remote
@@ -282,9 +286,6 @@ class SwarmBus:
         self.ctl_queryable = session.declare_queryable(keys.control_key(swarm, agent), ring(64))
         drop = zenoh.CongestionControl.DROP
         self.ck_pub = session.declare_publisher(keys.ck_key(swarm, agent), congestion_control=drop)
-        self.state_pub = session.declare_publisher(
-            keys.state_key(swarm, agent), congestion_control=drop
-        )
         self.token = session.liveliness().declare_token(keys.alive_key(swarm, agent))
         self.replies = ReplyBox()
         self.relay_pub = session.declare_publisher(
@@ -292,9 +293,11 @@ class SwarmBus:
         )
         self._publishers = {
             keys.ck_key(swarm, agent): self.ck_pub,
-            keys.state_key(swarm, agent): self.state_pub,
         }
         self.outbox = Outbox(session)
+        self.fanout = StateFanout(
+            session, swarm, agent, self.outbox.put, self.state_sub, cell=near_cell
+        )
 
     def drain(self, subscriber: Any, limit: int) -> Iterator[Inbound]:
         liveliness = subscriber is self.alive_sub
@@ -312,10 +315,13 @@ class SwarmBus:
                 liveliness=liveliness,
             )
 
-    def publish(self, key: str, payload: bytes) -> None:
-        """Queue a put (our c_k or state on its publisher, or a relayed message); returns at
-        once, whatever the network does."""
-        self.outbox.put(key, payload, self._publishers.get(key))
+    def publish(self, key: str, message: Message, now: float) -> None:
+        """Queue a put of our c_k, or of our state on the routes that want it now
+        (`swarmd.fanout`); returns at once, whatever the network does."""
+        if isinstance(message, AgentState):
+            self.fanout.send(message, now)
+            return
+        self.outbox.put(key, codec.encode(message), self._publishers.get(key))
 
     def relay(self, key: str, payload: bytes) -> None:
         """Re-announce an event or command on our relay publisher (queued, never blocks)."""
@@ -332,6 +338,7 @@ class SwarmBus:
 
     def undeclare(self) -> None:
         self.outbox.close()
+        self.fanout.undeclare()
         for name in (
             "token",
             "ck_sub",
@@ -345,7 +352,6 @@ class SwarmBus:
             "cmd_queryable",
             "ctl_queryable",
             "ck_pub",
-            "state_pub",
         ):
             entity = getattr(self, name, None)
             if entity is not None:

@@ -21,7 +21,7 @@ from typing import assert_never
 import numpy as np
 import zenoh
 
-from protocol import codec, keys
+from protocol import keys
 from protocol.models import Event, LoopStats
 from swarmd.bus import Inbound, SwarmBus, close_session, open_session
 from swarmd.config import ConfigError, DaemonConfig
@@ -236,7 +236,7 @@ class Daemon:
                     self.store.put_command(record, wire)
             case Publish(key, message):
                 if self.bus is not None:
-                    self.bus.publish(key, codec.encode(message))
+                    self.bus.publish(key, message, now)
             case Relay(key, payload):
                 if self.bus is not None:
                     self.bus.relay(key, payload)

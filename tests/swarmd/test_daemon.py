@@ -236,7 +236,7 @@ def test_hostile_bytes_on_every_key(swarm: tuple[Fleet, Observer]) -> None:
     ]
     keys_to_hit = [
         keys.ck_key(SWARM, "a1"),
-        keys.state_key(SWARM, "a1"),
+        keys.sync_key(SWARM, "a1"),
         keys.event_key(SWARM, "bad"),
         keys.command_key(SWARM, "evil"),
         keys.ck_key(SWARM, "ghost"),

@@ -130,7 +130,7 @@ TEMPLATES = {
 }
 KEYS = {
     "ck": keys.ck_key(SWARM, GHOST),
-    "state": keys.state_key(SWARM, GHOST),
+    "state": keys.sync_key(SWARM, GHOST),
     "event": keys.event_key(SWARM, "ev-fz"),
     "cmd": keys.command_key(SWARM, "op"),
 }

@@ -1,0 +1,221 @@
+"""Where a robot's state goes: slowly to every peer, fast to its neighbours and watchers.
+
+Every tick makes a state (`AgentState`, about 400 bytes). Sent to every peer at the tick
+rate, N robots receive N(N-1) states per tick, and each is decoded, validated and recorded:
+the swarm's size, not the robot's work, sets the cost. What each reader needs:
+
+- every peer: books digests, roles and rough positions. ``agent/<a>/sync`` at `SYNC_HZ`,
+  and at once whenever the books, phi or the command change (so digests settle as fast as
+  before and anti-entropy fetches only what really differs);
+- neighbours (separation): positions at the full rate. ``agent/<a>/near/<x>/<y>`` in a grid
+  of `cell` workspace units; a robot subscribes to the 3x3 cells around its own, so every
+  peer within ``(1 - HYSTERESIS) * cell`` of it is heard at the full rate;
+- operators (`swarmctl watch`, the console, observers): everything at the full rate, but
+  only while one listens. ``agent/<a>/state`` is put only while Zenoh's matching status
+  says a subscriber matches it (no daemon subscribes to it).
+
+A state nobody would receive is not even encoded.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import zenoh
+
+from protocol import codec, keys
+from protocol.models import AgentState
+
+log = logging.getLogger("swarmd.bus")
+
+SYNC_HZ = 1.0
+"""Rate of the state every peer receives (and at every change of books, phi, command)."""
+NEAR_CELL = 0.1
+"""Side of a neighbourhood cell, workspace units: peers within 0.09 units are heard at the
+full rate (a separation radius must be at most that)."""
+HYSTERESIS = 0.1
+"""A robot moves its subscriptions to a new cell only once it is this share of a cell past
+the old cell's edge, so one that drives along an edge does not redeclare every tick."""
+SYNC_SLACK_S = 0.05
+"""Tick starts jitter: a sync due a hair later than now is sent now."""
+
+Cell = tuple[int, int]
+
+
+def cell_of(position: tuple[float, float], cell: float = NEAR_CELL) -> Cell:
+    """The grid cell (x, y) of a position in workspace units (clamped into the grid)."""
+    return (
+        min(max(int(position[0] // cell), 0), keys.MAX_CELL),
+        min(max(int(position[1] // cell), 0), keys.MAX_CELL),
+    )
+
+
+def neighbourhood(centre: Cell) -> list[Cell]:
+    """The 3x3 cells around `centre` that exist (indices >= 0)."""
+    x, y = centre
+    return [
+        (x + dx, y + dy)
+        for dx in (-1, 0, 1)
+        for dy in (-1, 0, 1)
+        if 0 <= x + dx <= keys.MAX_CELL and 0 <= y + dy <= keys.MAX_CELL
+    ]
+
+
+def left_cell(position: tuple[float, float], current: Cell, cell: float = NEAR_CELL) -> bool:
+    """Whether `position` is more than `HYSTERESIS` cells outside cell `current`."""
+    margin = HYSTERESIS * cell
+    for axis in (0, 1):
+        low = current[axis] * cell
+        if position[axis] < low - margin or position[axis] > low + cell + margin:
+            return True
+    return False
+
+
+class StateInbox:
+    """The peers' states as the control loop drains them: the sync subscription and the
+    neighbourhood's, each a ring (a flood keeps the newest), behind one `try_recv`."""
+
+    def __init__(self, session: zenoh.Session, swarm: str, ring: int) -> None:
+        self.session = session
+        self.swarm = swarm
+        self.ring = ring
+        self.sync = session.declare_subscriber(
+            keys.all_sync(swarm), zenoh.handlers.RingChannel(ring), allowed_origin=_REMOTE
+        )
+        self.centre: Cell | None = None
+        self.near: dict[Cell, Any] = {}
+        self.moves = 0
+
+    def follow(self, position: tuple[float, float], cell: float) -> None:
+        """Subscribe to the 3x3 cells around `position` (with hysteresis)."""
+        if self.centre is not None and not left_cell(position, self.centre, cell):
+            return
+        centre = cell_of(position, cell)
+        wanted = set(neighbourhood(centre))
+        for old in [c for c in self.near if c not in wanted]:
+            _undeclare(self.near.pop(old), "near subscriber")
+        for new in sorted(wanted - set(self.near)):
+            self.near[new] = self.session.declare_subscriber(
+                keys.all_near(self.swarm, new),
+                zenoh.handlers.RingChannel(self.ring),
+                allowed_origin=_REMOTE,
+            )
+        self.centre = centre
+        self.moves += 1
+
+    def try_recv(self) -> Any:
+        sample = self.sync.try_recv()
+        if sample is not None:
+            return sample
+        for subscriber in self.near.values():
+            sample = subscriber.try_recv()
+            if sample is not None:
+                return sample
+        return None
+
+    def undeclare(self) -> None:
+        for subscriber in [self.sync, *self.near.values()]:
+            _undeclare(subscriber, "state subscriber")
+        self.near = {}
+
+
+class StateFanout:
+    """Our state's three routes (module docstring); `send` is called once per state."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        swarm: str,
+        agent: str,
+        put: Any,
+        inbox: StateInbox,
+        cell: float = NEAR_CELL,
+        sync_hz: float = SYNC_HZ,
+    ) -> None:
+        drop = zenoh.CongestionControl.DROP
+        self.session = session
+        self.swarm = swarm
+        self.agent = agent
+        self.cell = cell
+        self.sync_period = 1.0 / sync_hz
+        self._put = put
+        self.inbox = inbox
+        self.watch_key = keys.state_key(swarm, agent)
+        self.watch_pub = session.declare_publisher(
+            self.watch_key, congestion_control=drop, allowed_destination=_REMOTE
+        )
+        self.sync_key = keys.sync_key(swarm, agent)
+        self.sync_pub = session.declare_publisher(self.sync_key, congestion_control=drop)
+        self.near_cell: Cell | None = None
+        self.near_key = ""
+        self.near_pub: Any = None
+        self._last_sync = -float("inf")
+        self._last_books: tuple[object, ...] | None = None
+        self.sent = {"watch": 0, "near": 0, "sync": 0, "skipped": 0}
+
+    def _move_near(self, cell: Cell) -> None:
+        if self.near_pub is not None:
+            _undeclare(self.near_pub, "near publisher")
+        self.near_key = keys.near_key(self.swarm, self.agent, cell)
+        self.near_pub = self.session.declare_publisher(
+            self.near_key,
+            congestion_control=zenoh.CongestionControl.DROP,
+            allowed_destination=_REMOTE,
+        )
+        self.near_cell = cell
+
+    def send(self, state: AgentState, now: float) -> None:
+        """Queue `state` on the routes that want it now (`now`: monotonic seconds)."""
+        self.inbox.follow(state.position, self.cell)
+        cell = cell_of(state.position, self.cell)
+        if cell != self.near_cell:
+            self._move_near(cell)
+        routes: list[tuple[str, Any, str]] = []
+        if _matching(self.watch_pub):
+            routes.append((self.watch_key, self.watch_pub, "watch"))
+        if _matching(self.near_pub):
+            routes.append((self.near_key, self.near_pub, "near"))
+        books = (
+            state.digest,
+            state.phi_revision,
+            state.events_known,
+            state.command_id,
+            state.role,
+        )
+        if books != self._last_books or now - self._last_sync >= self.sync_period - SYNC_SLACK_S:
+            routes.append((self.sync_key, self.sync_pub, "sync"))
+            self._last_sync = now
+            self._last_books = books
+        if not routes:
+            self.sent["skipped"] += 1
+            return
+        payload = codec.encode(state)
+        for key, publisher, name in routes:
+            self._put(key, payload, publisher)
+            self.sent[name] += 1
+
+    def undeclare(self) -> None:
+        for publisher in (self.watch_pub, self.sync_pub, self.near_pub):
+            if publisher is not None:
+                _undeclare(publisher, "state publisher")
+        self.near_pub = None
+
+
+_REMOTE = zenoh.Locality.REMOTE
+
+
+def _matching(publisher: Any) -> bool:
+    """Whether any remote subscriber matches `publisher` now (False if Zenoh cannot say)."""
+    try:
+        return bool(publisher.matching_status.matching)
+    except Exception as err:  # a closing session
+        log.debug("matching status: %s", err)
+        return False
+
+
+def _undeclare(entity: Any, what: str) -> None:
+    try:
+        entity.undeclare()
+    except Exception as err:  # undeclaring on a closing session may fail; go on
+        log.debug("undeclare %s: %s", what, err)
