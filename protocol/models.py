@@ -241,6 +241,10 @@ class LoopStats(_Model):
     """Milliseconds, in [0, 1e9]."""
     rejected: Count
     """Bad messages rejected so far."""
+    received: Count = 0
+    """Messages taken from the bus so far (samples and replies, good or bad)."""
+    received_bytes: Count = 0
+    """Their payload bytes."""
 
 
 class AgentState(_Model):

@@ -19,6 +19,7 @@ can hang), never close it from a callback, never fork after opening it.
 from __future__ import annotations
 
 import collections
+import contextlib
 import json
 import logging
 import threading
@@ -136,6 +137,7 @@ class Outbox:
         self._queue: collections.deque[tuple[str, bytes, Any]] = collections.deque()
         self._ready = threading.Condition()
         self._closing = False
+        self._held = False
         self._thread = threading.Thread(target=self._run, name="swarmd-outbox", daemon=True)
         self._thread.start()
 
@@ -147,7 +149,21 @@ class Outbox:
                 self._queue.popleft()
                 self.dropped += 1
             self._queue.append((key, payload, publisher))
-            self._ready.notify()
+            if not self._held:
+                self._ready.notify()
+
+    @contextlib.contextmanager
+    def batch(self) -> Iterator[None]:
+        """Puts inside wake the sending thread once, at the end: a wake-up per put cost
+        the loop more than the put itself (`swarmctl bench bus` profile)."""
+        self._held = True
+        try:
+            yield
+        finally:
+            with self._ready:
+                self._held = False
+                if self._queue:
+                    self._ready.notify()
 
     def pending(self) -> int:
         return len(self._queue)
@@ -322,6 +338,10 @@ class SwarmBus:
             self.fanout.send(message, now)
             return
         self.outbox.put(key, codec.encode(message), self._publishers.get(key))
+
+    def batch(self) -> contextlib.AbstractContextManager[None]:
+        """Queue the puts made inside, send them together at the end (`Outbox.batch`)."""
+        return self.outbox.batch()
 
     def relay(self, key: str, payload: bytes) -> None:
         """Re-announce an event or command on our relay publisher (queued, never blocks)."""

@@ -10,6 +10,7 @@ token, close the session and exit 0.
 from __future__ import annotations
 
 import collections
+import contextlib
 import logging
 import signal
 import threading
@@ -55,6 +56,7 @@ DRAIN_BATCH = 32
 # Between ticks, stop taking urgent messages this long before the next tick is due.
 URGENT_SLACK_S = 0.005
 JITTER_WINDOW = 600
+JITTER_EVERY = 10
 RECONNECT_S = 3.0
 
 
@@ -64,12 +66,20 @@ class LoopTimer:
     ticks: int = 0
     overruns: int = 0
     last_work_s: float = 0.0
+    received: int = 0
+    received_bytes: int = 0
 
     def __post_init__(self) -> None:
         self.lateness: collections.deque[float] = collections.deque(maxlen=JITTER_WINDOW)
+        self._jitter_ms: float | None = None
 
     def stats(self, rejected: int) -> LoopStats:
-        jitter = float(np.percentile(self.lateness, 99)) * 1e3 if self.lateness else 0.0
+        if self.ticks % JITTER_EVERY == 0 or self._jitter_ms is None:
+            # A percentile of the window costs more than the rest of the loop's bookkeeping:
+            # once a second is enough for a p99 over a minute.
+            lateness = self.lateness
+            self._jitter_ms = float(np.percentile(lateness, 99)) * 1e3 if lateness else 0.0
+        jitter = self._jitter_ms
         return LoopStats(
             rate_hz=1.0 / self.period,
             ticks=self.ticks,
@@ -77,6 +87,8 @@ class LoopTimer:
             jitter_ms_p99=max(0.0, jitter),
             last_tick_ms=self.last_work_s * 1e3,
             rejected=rejected,
+            received=self.received,
+            received_bytes=self.received_bytes,
         )
 
 
@@ -276,6 +288,8 @@ class Daemon:
         return sum(self.rejections.values())
 
     def take(self, inbound: Inbound, now: float, via: Via = "put") -> None:
+        self.timer.received += 1
+        self.timer.received_bytes += len(inbound.payload)
         if inbound.liveliness:
             self.feed(LinkChange(inbound.key, not inbound.deleted, now))
         else:
@@ -380,17 +394,19 @@ class Daemon:
         if self.bus is None and now >= self._next_connect:
             self.connect()
         bus = self.bus
-        if bus is not None:
-            self.drain(bus, now)
-        else:
-            self.take_local(now)
-        if self.store.pending:
-            # One fsync per tick for what was admitted since the last; writes that failed
-            # (a full or read-only disk) are retried until they land.
-            self.store.flush(now)
-        vehicle_state = self.vehicle.read(now)
-        loop_stats = self.timer.stats(self.rejected_total)
-        self.feed(Tick(now, time.time(), vehicle_state, loop_stats))
+        # The tick's puts (relays, c_k, state) leave together when it ends.
+        with bus.batch() if bus is not None else contextlib.nullcontext():
+            if bus is not None:
+                self.drain(bus, now)
+            else:
+                self.take_local(now)
+            if self.store.pending:
+                # One fsync per tick for what was admitted since the last; writes that failed
+                # (a full or read-only disk) are retried until they land.
+                self.store.flush(now)
+            vehicle_state = self.vehicle.read(now)
+            loop_stats = self.timer.stats(self.rejected_total)
+            self.feed(Tick(now, time.time(), vehicle_state, loop_stats))
         self.notifier.watchdog()
 
     def run(self) -> int:

@@ -47,6 +47,7 @@ import typer
 from tools.bench.bus_fleet import CK_PUBLISH_HZ
 from tools.bench.bus_phases import run_events, run_load
 from tools.bench.bus_report import estimate_rate, notes, render, targets
+from tools.bench.bus_sweep import parse_counts, render_sweep, run_sweep
 from tools.errors import UserError
 
 app = typer.Typer(help="Benchmarks of the Zenoh bus with real daemons.", no_args_is_help=True)
@@ -136,8 +137,18 @@ def bus(
             help="Loop rate of a further event phase (repeat; default 25 and 50; 0 skips)."
         ),
     ] = None,
+    sweep: Annotated[
+        str | None,
+        typer.Option(
+            help="Only the cost sweep: a load window (--seconds) per fleet size, e.g. "
+            "4,8,16,32: CPU, RSS, overruns, messages and bytes per daemon, and their slope."
+        ),
+    ] = None,
 ) -> None:
     """Event propagation, c_k latency, CPU/RSS/overruns and bytes/s with real daemons."""
+    if sweep is not None:
+        run_sweep_command(sweep, seconds, json_output)
+        return
     if from_json is not None:
         # Render a report saved with --json again (its targets recomputed), no daemons.
         try:
@@ -164,6 +175,32 @@ def bus(
             raise UserError(f"--fast-rate-hz must be in [0, 100], got {rate}")
     report = run_bench(daemons, events, seconds, load, fast_rates)
     typer.echo(json.dumps(report, indent=2) if json_output else render(report))
+
+
+def run_sweep_command(text: str, seconds: float, json_output: bool) -> None:
+    try:
+        counts = parse_counts(text)
+    except ValueError as err:
+        raise UserError(str(err)) from None
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise UserError(f"--seconds must be > 0 for a sweep, got {seconds}")
+    started = time.monotonic()
+
+    def say(line: str) -> None:
+        typer.echo(f"[bench bus {time.monotonic() - started:5.1f} s] {line}", err=True)
+
+    root = Path(tempfile.mkdtemp(prefix="swarmd-bench-sweep-"))
+    try:
+        result = run_sweep(root, counts, seconds, say)
+    except UserError as err:
+        raise UserError(f"{err}\n(configs and daemon logs kept in {root})") from None
+    except BaseException:
+        shutil.rmtree(root, ignore_errors=True)
+        raise
+    shutil.rmtree(root, ignore_errors=True)
+    result["bench"] = "bus-sweep"
+    result["machine"] = {"cpus": os.cpu_count(), "python": platform.python_version()}
+    typer.echo(json.dumps(result, indent=2) if json_output else render_sweep(result))
 
 
 def main() -> None:

@@ -260,11 +260,13 @@ def track_event(
 # -- phase 3: load --------------------------------------------------------------------------
 
 
-def run_load(root: Path, daemons: int, seconds: float) -> dict[str, Any]:
+def run_load(root: Path, daemons: int, seconds: float, watch: bool = True) -> dict[str, Any]:
+    """The load window; `watch` False observes as a peer does (1 Hz sync states), so the
+    daemons run as with no operator watching."""
     fleet = BenchFleet(root, daemons, rate_hz=10.0, state_publish_hz=10.0)
     fleet.start()
     try:
-        with SwarmObserver(SWARM, fleet.endpoints) as observer:
+        with SwarmObserver(SWARM, fleet.endpoints, watch=watch) as observer:
             ready_s = wait_ready(fleet, observer)
             settle_end = time.monotonic() + SETTLE_S
             while time.monotonic() < settle_end:
@@ -310,6 +312,10 @@ def run_load(root: Path, daemons: int, seconds: float) -> dict[str, Any]:
             "overruns_since_start": final.overruns,
             "jitter_ms_p99": round(final.jitter_ms_p99, 3),
             "tick_work_ms": round(final.last_tick_ms, 3),
+            "received_hz": round((final.received - begin.received) / elapsed, 2),
+            "received_bytes_per_s": round(
+                (final.received_bytes - begin.received_bytes) / elapsed, 1
+            ),
         }
         for kind in ("ck", "state"):
             count = traffic.samples.get((agent, kind), 0)
@@ -348,6 +354,8 @@ def run_load(root: Path, daemons: int, seconds: float) -> dict[str, Any]:
             "state_payload_bytes",
             "state_hz",
             "tcp_sent_bytes_per_s",
+            "received_hz",
+            "received_bytes_per_s",
         )
         if column(name)
     }
@@ -356,6 +364,7 @@ def run_load(root: Path, daemons: int, seconds: float) -> dict[str, Any]:
         "rate_hz": 10.0,
         "ck_publish_hz": CK_PUBLISH_HZ,
         "state_publish_hz": 10.0,
+        "watched": watch,
         "seconds": round(elapsed, 2),
         "ready_s": round(ready_s, 2),
         "cpus": os.cpu_count(),

@@ -63,14 +63,25 @@ class SwarmObserver:
     """
 
     def __init__(
-        self, swarm: str, endpoints: Sequence[str], *, ck: bool = True, lease_ms: int = 1000
+        self,
+        swarm: str,
+        endpoints: Sequence[str],
+        *,
+        ck: bool = True,
+        lease_ms: int = 1000,
+        watch: bool = True,
     ) -> None:
+        """`watch`: every state at the full rate, as an operator sees it (the daemons put
+        their full-rate states only while someone subscribes); False hears the peers' 1 Hz
+        sync states only, so that the fleet runs as it does with nobody watching."""
         self.swarm = swarm
         self._inbox: collections.deque[Received] = collections.deque(maxlen=INBOX_LIMIT)
         config = observer_zenoh_config(endpoints, lease_ms)
         self.session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
         self._subscribers = [
-            self.session.declare_subscriber(keys.all_state(swarm), self._callback("state"))
+            self.session.declare_subscriber(
+                keys.all_state(swarm) if watch else keys.all_sync(swarm), self._callback("state")
+            )
         ]
         if ck:
             self._subscribers.append(

@@ -1,0 +1,102 @@
+"""`swarmctl bench bus --sweep 4,8,16,32`: how a daemon's cost grows with the fleet's size.
+
+For each N, a fresh fleet of N daemons at 10 Hz runs the load window of `bus_phases.run_load`
+with nobody watching (the observer hears the 1 Hz sync states, as a peer does), and per
+daemon we keep: CPU % of one core, RSS, tick overruns, the messages and payload bytes it took
+from the bus per second (its own counters, `LoopStats.received`) and the bytes its TCP
+sockets sent per second (kernel counters). The slope of each against N (least squares) is
+what one more robot costs every robot.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tools.bench.bus_phases import run_load
+
+COLUMNS = (
+    ("cpu_pct", "CPU %/daemon"),
+    ("rss_mb", "RSS MB"),
+    ("overrun_pct", "overrun %"),
+    ("received_hz", "msgs in/s"),
+    ("received_bytes_per_s", "payload B in/s"),
+    ("tcp_sent_bytes_per_s", "TCP B out/s"),
+)
+
+
+def parse_counts(text: str) -> list[int]:
+    """ "4,8,16,32" -> [4, 8, 16, 32]; raises ValueError naming a bad entry."""
+    counts = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part.isdigit() or not 2 <= int(part) <= 64:
+            raise ValueError(f"--sweep wants daemon counts in [2, 64] like 4,8,16,32, got {part!r}")
+        counts.append(int(part))
+    if len(set(counts)) < 2:
+        raise ValueError("--sweep wants at least two different daemon counts")
+    return sorted(set(counts))
+
+
+def run_sweep(
+    root: Path, counts: Sequence[int], seconds: float, say: Callable[[str], None]
+) -> dict[str, Any]:
+    rows: list[dict[str, Any]] = []
+    for count in counts:
+        say(f"sweep: {count} daemons @ 10 Hz for {seconds:g} s, nobody watching")
+        load = run_load(root / f"sweep-{count}", count, seconds, watch=False)
+        means = load["per_agent_summary"]
+        row: dict[str, Any] = {"daemons": count}
+        for name, _ in COLUMNS:
+            row[name] = means[name]["mean"] if name in means else None
+        row["cpu_pct_max"] = means["cpu_pct"]["max"]
+        row["rss_mb_max"] = means["rss_mb"]["max"]
+        row["overrun_pct"] = (
+            round(100.0 * load["overruns"] / load["ticks"], 3) if load["ticks"] else None
+        )
+        row["host"] = load["host"]
+        rows.append(row)
+    return {"seconds": seconds, "rows": rows, "slope_per_daemon": slopes(rows)}
+
+
+def slopes(rows: Sequence[dict[str, Any]]) -> dict[str, float | None]:
+    """Least-squares slope of each column against N (its unit per added daemon)."""
+    out: dict[str, float | None] = {}
+    for name, _ in COLUMNS:
+        points = [(r["daemons"], r[name]) for r in rows if r.get(name) is not None]
+        if len(points) < 2:
+            out[name] = None
+            continue
+        n, v = np.asarray(points, dtype=np.float64).T
+        out[name] = round(float(np.polyfit(n, v, 1)[0]), 4)
+    return out
+
+
+def render_sweep(sweep: dict[str, Any]) -> str:
+    head = f"{'N':>4} " + " ".join(f"{label:>15}" for _, label in COLUMNS)
+    head += f" {'load 1m':>8} {'host CPU %':>10}"
+    lines = [
+        f"sweep: per daemon, mean over the fleet, {sweep['seconds']:g} s window each,"
+        " nobody watching",
+        head,
+    ]
+    for row in sweep["rows"]:
+        cells = " ".join(
+            f"{'-' if row[name] is None else format(row[name], '.2f'):>15}" for name, _ in COLUMNS
+        )
+        host = row["host"]
+        load = f"{host['loadavg_1m_end']:>8.2f} {host['host_cpu_pct']:>10.1f}"
+        lines.append(f"{row['daemons']:>4} {cells} {load}")
+    slope = sweep["slope_per_daemon"]
+    lines.append(
+        "slope "
+        + " ".join(
+            f"{'-' if slope[name] is None else format(slope[name], '.3f'):>15}"
+            for name, _ in COLUMNS
+        )
+        + "   (per added daemon)"
+    )
+    return "\n".join(lines)
