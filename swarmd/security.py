@@ -19,16 +19,23 @@ import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, cast
-
-from cryptography import x509
-from cryptography.exceptions import InvalidSignature
-from cryptography.hazmat.primitives import hashes, serialization
-from cryptography.hazmat.primitives.asymmetric import ec
-from cryptography.hazmat.primitives.asymmetric.types import CertificatePublicKeyTypes
-from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 from swarmd.errors import DeploymentError
+from swarmd.lazy import lazy_module
+
+if TYPE_CHECKING:
+    from cryptography import exceptions as crypto_exceptions
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.hazmat.primitives.asymmetric.types import CertificatePublicKeyTypes
+else:  # loaded at first use (`swarmd.lazy`): an unsigned, plain-TCP robot never needs them
+    crypto_exceptions = lazy_module("cryptography.exceptions")
+    x509 = lazy_module("cryptography.x509")
+    hashes = lazy_module("cryptography.hazmat.primitives.hashes")
+    serialization = lazy_module("cryptography.hazmat.primitives.serialization")
+    ec = lazy_module("cryptography.hazmat.primitives.asymmetric.ec")
 
 __all__ = [
     "ACL_MESSAGES",
@@ -168,8 +175,8 @@ def generate_ca(
     start, end = _validity(days, now, None, None)
     name = x509.Name(
         [
-            x509.NameAttribute(NameOID.ORGANIZATION_NAME, _ORG),
-            x509.NameAttribute(NameOID.COMMON_NAME, common_name),
+            x509.NameAttribute(x509.NameOID.ORGANIZATION_NAME, _ORG),
+            x509.NameAttribute(x509.NameOID.COMMON_NAME, common_name),
         ]
     )
     ski = x509.SubjectKeyIdentifier.from_public_key(key.public_key())
@@ -229,9 +236,9 @@ def sign_leaf(
         raise ValueError("the CA key is not an EC key")
     subject = x509.Name(
         [
-            x509.NameAttribute(NameOID.ORGANIZATION_NAME, _ORG),
-            x509.NameAttribute(NameOID.ORGANIZATIONAL_UNIT_NAME, kind),
-            x509.NameAttribute(NameOID.COMMON_NAME, name),
+            x509.NameAttribute(x509.NameOID.ORGANIZATION_NAME, _ORG),
+            x509.NameAttribute(x509.NameOID.ORGANIZATIONAL_UNIT_NAME, kind),
+            x509.NameAttribute(x509.NameOID.COMMON_NAME, name),
         ]
     )
     ca_ski = ca_cert.extensions.get_extension_for_class(x509.SubjectKeyIdentifier).value
@@ -291,7 +298,7 @@ def issue_certificate(
     start, end = _validity(days, now, not_before, not_after)
     key = _new_key()
     # Every peer both accepts (server) and dials (client) TLS links.
-    usages = [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
+    usages = [x509.ExtendedKeyUsageOID.SERVER_AUTH, x509.ExtendedKeyUsageOID.CLIENT_AUTH]
     cert_pem = sign_leaf(
         ca,
         name,
@@ -333,7 +340,7 @@ def _load_cert(source: PemSource) -> tuple[x509.Certificate, str]:
 
 
 def _cn(cert: x509.Certificate) -> str:
-    attrs = cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)
+    attrs = cert.subject.get_attributes_for_oid(x509.NameOID.COMMON_NAME)
     return str(attrs[0].value) if attrs else ""
 
 
@@ -341,7 +348,8 @@ def identity_kind(cert_pem: PemSource) -> IdentityKind:
     """The kind ("robot", "operator", "router") from the OU and the URI SAN, which must agree."""
     cert, label = _load_cert(cert_pem)
     kinds: set[str] = {
-        str(a.value) for a in cert.subject.get_attributes_for_oid(NameOID.ORGANIZATIONAL_UNIT_NAME)
+        str(a.value)
+        for a in cert.subject.get_attributes_for_oid(x509.NameOID.ORGANIZATIONAL_UNIT_NAME)
     }
     try:
         san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
@@ -396,7 +404,7 @@ def check_certificate(
         )
     try:
         leaf.verify_directly_issued_by(ca_cert)
-    except (ValueError, TypeError, InvalidSignature) as exc:
+    except (ValueError, TypeError, crypto_exceptions.InvalidSignature) as exc:
         raise CertificateError(f"{label} is not signed by the swarm CA {ca_label}") from exc
 
     if now > leaf.not_valid_after_utc:

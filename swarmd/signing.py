@@ -37,13 +37,9 @@ import hashlib
 from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
-from typing import Final, Literal, cast
-
-from cryptography import x509
-from cryptography.exceptions import InvalidSignature
-from cryptography.hazmat.primitives import serialization
-from cryptography.hazmat.primitives.asymmetric import ed25519
+from typing import TYPE_CHECKING, Final, Literal, cast
 
 from protocol import codec
 from protocol.models import (
@@ -57,6 +53,7 @@ from protocol.models import (
 from protocol.signed import SignedEnvelope, decode_signed, encode_signed, is_signed
 from swarmd.config import DaemonConfig
 from swarmd.errors import SwarmdError
+from swarmd.lazy import lazy_module
 from swarmd.security import (
     CertificateError,
     IdentityKind,
@@ -68,10 +65,20 @@ from swarmd.security import (
     validity_window,
 )
 
+if TYPE_CHECKING:
+    from cryptography import exceptions as crypto_exceptions
+    from cryptography import x509
+    from cryptography.hazmat.primitives import serialization
+    from cryptography.hazmat.primitives.asymmetric import ed25519
+else:  # loaded at first use (`swarmd.lazy`): an unsigned swarm never needs them
+    crypto_exceptions = lazy_module("cryptography.exceptions")
+    x509 = lazy_module("cryptography.x509")
+    serialization = lazy_module("cryptography.hazmat.primitives.serialization")
+    ed25519 = lazy_module("cryptography.hazmat.primitives.asymmetric.ed25519")
+
 __all__ = [
     "ORIGINATORS",
     "REJECTIONS",
-    "SIGNING_EKU",
     "UNSIGNED_WARNING",
     "NodeSecurity",
     "Opened",
@@ -86,8 +93,21 @@ __all__ = [
     "wire",
 ]
 
-SIGNING_EKU: Final = x509.ObjectIdentifier("2.25.248524179878397050919749688485926012359")
+SIGNING_EKU_OID: Final = "2.25.248524179878397050919749688485926012359"
 """Extended key usage "swarmd message signing" (a UUID OID, no registry needed)."""
+
+
+@cache
+def signing_eku() -> x509.ObjectIdentifier:
+    """`SIGNING_EKU_OID` as cryptography's object (built at first use: see `swarmd.lazy`)."""
+    return x509.ObjectIdentifier(SIGNING_EKU_OID)
+
+
+def __getattr__(name: str) -> object:
+    if name == "SIGNING_EKU":  # the name it had when cryptography loaded at import
+        return signing_eku()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 RejectionCode = Literal[
     "unsigned",
@@ -179,7 +199,7 @@ def issue_signing_certificate(
         key.public_key(),
         start,
         end,
-        usages=[SIGNING_EKU],
+        usages=[signing_eku()],
         usages_critical=True,
         content_commitment=True,
     )
@@ -213,7 +233,7 @@ class Signer:
             public.public_bytes(*raw) != key.public_key().public_bytes(*raw)
         ):
             raise CertificateError("signing key does not belong to the signing certificate")
-        if SIGNING_EKU not in _usages(cert):
+        if signing_eku() not in _usages(cert):
             raise CertificateError("certificate is not a swarmd signing certificate")
         self.name = common_name(cert)
         self.kind = identity_kind(cert_pem)
@@ -345,7 +365,7 @@ class Verifier:
         else:
             try:
                 identity.key.verify(envelope.signature, envelope.payload())
-            except InvalidSignature:
+            except crypto_exceptions.InvalidSignature:
                 raise SignatureError(
                     "bad_signature", f"signature of {envelope.signer!r} does not verify"
                 ) from None
@@ -388,10 +408,10 @@ class Verifier:
         cert = x509.load_der_x509_certificate(certificate)
         try:
             cert.verify_directly_issued_by(self._ca)
-        except (ValueError, TypeError, InvalidSignature):
+        except (ValueError, TypeError, crypto_exceptions.InvalidSignature):
             return SignatureError("unknown_signer", "certificate is not from the swarm CA")
         public = cert.public_key()
-        if not isinstance(public, ed25519.Ed25519PublicKey) or SIGNING_EKU not in _usages(cert):
+        if not isinstance(public, ed25519.Ed25519PublicKey) or signing_eku() not in _usages(cert):
             return SignatureError("unknown_signer", "not a swarmd signing certificate")
         try:
             role = identity_kind(cert.public_bytes(serialization.Encoding.PEM))
