@@ -21,6 +21,7 @@ from tools.bench.bus_fleet import (
     CK_PUBLISH_HZ,
     EVENT_TIMEOUT_S,
     POLL_S,
+    READY_TIMEOUT_S,
     SETTLE_S,
     SWARM,
     BenchFleet,
@@ -260,14 +261,20 @@ def track_event(
 # -- phase 3: load --------------------------------------------------------------------------
 
 
-def run_load(root: Path, daemons: int, seconds: float, watch: bool = True) -> dict[str, Any]:
+def run_load(
+    root: Path,
+    daemons: int,
+    seconds: float,
+    watch: bool = True,
+    ready_timeout: float = READY_TIMEOUT_S,
+) -> dict[str, Any]:
     """The load window; `watch` False observes as a peer does (1 Hz sync states), so the
     daemons run as with no operator watching."""
     fleet = BenchFleet(root, daemons, rate_hz=10.0, state_publish_hz=10.0)
     fleet.start()
     try:
         with SwarmObserver(SWARM, fleet.endpoints, watch=watch) as observer:
-            ready_s = wait_ready(fleet, observer)
+            ready_s = wait_ready(fleet, observer, ready_timeout)
             settle_end = time.monotonic() + SETTLE_S
             while time.monotonic() < settle_end:
                 observer.drain()

@@ -16,7 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from tools.bench.bus_fleet import READY_TIMEOUT_S
 from tools.bench.bus_phases import run_load
+from tools.errors import UserError
 
 COLUMNS = (
     ("cpu_pct", "CPU %/daemon"),
@@ -47,7 +49,19 @@ def run_sweep(
     rows: list[dict[str, Any]] = []
     for count in counts:
         say(f"sweep: {count} daemons @ 10 Hz for {seconds:g} s, nobody watching")
-        load = run_load(root / f"sweep-{count}", count, seconds, watch=False)
+        try:
+            # Starting N Python processes on a shared 2-core machine takes a while.
+            load = run_load(
+                root / f"sweep-{count}",
+                count,
+                seconds,
+                watch=False,
+                ready_timeout=max(READY_TIMEOUT_S, 6.0 * count),
+            )
+        except UserError as err:
+            say(f"sweep: {count} daemons failed: {str(err).splitlines()[0]}")
+            rows.append({"daemons": count, "error": str(err).splitlines()[0]})
+            continue
         means = load["per_agent_summary"]
         row: dict[str, Any] = {"daemons": count}
         for name, _ in COLUMNS:
@@ -59,6 +73,7 @@ def run_sweep(
         )
         row["host"] = load["host"]
         rows.append(row)
+        say("sweep: " + ", ".join(f"{k} {v}" for k, v in row.items() if k != "host"))
     return {"seconds": seconds, "rows": rows, "slope_per_daemon": slopes(rows)}
 
 
@@ -84,6 +99,9 @@ def render_sweep(sweep: dict[str, Any]) -> str:
         head,
     ]
     for row in sweep["rows"]:
+        if "error" in row:
+            lines.append(f"{row['daemons']:>4} failed: {row['error']}")
+            continue
         cells = " ".join(
             f"{'-' if row[name] is None else format(row[name], '.2f'):>15}" for name, _ in COLUMNS
         )
