@@ -8,26 +8,31 @@ touched.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
+import importlib
 from types import ModuleType
+from typing import Any
+
+
+class _LazyModule(ModuleType):
+    """Stands for module `name` and imports it at the first attribute asked for.
+
+    Never put in `sys.modules` (tools that walk it, such as hypothesis, would load
+    everything, and a real import of the same name must find the real module).
+    """
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+
+    def __getattr__(self, attribute: str) -> Any:
+        # Only called for what is not found the normal way: before the first import.
+        module = importlib.import_module(self.__name__)
+        self.__dict__.update(module.__dict__)
+        return getattr(module, attribute)
 
 
 def lazy_module(name: str) -> ModuleType:
-    """The module `name`, executed at its first attribute access (its parent packages now).
+    """A stand-in for module `name` that imports it when first used.
 
-    Raises:
-        ModuleNotFoundError: no module `name` is installed.
+    A missing module raises `ModuleNotFoundError` at that first use, not here.
     """
-    loaded = sys.modules.get(name)
-    if loaded is not None:
-        return loaded
-    spec = importlib.util.find_spec(name)
-    if spec is None or spec.loader is None:
-        raise ModuleNotFoundError(f"no module named {name!r}", name=name)
-    loader = importlib.util.LazyLoader(spec.loader)
-    spec.loader = loader
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    loader.exec_module(module)
-    return module
+    return _LazyModule(name)

@@ -92,7 +92,7 @@ def slopes(rows: Sequence[dict[str, Any]]) -> dict[str, float | None]:
 
 def render_sweep(sweep: dict[str, Any]) -> str:
     head = f"{'N':>4} " + " ".join(f"{label:>15}" for _, label in COLUMNS)
-    head += f" {'load 1m':>8} {'host CPU %':>10}"
+    head += f" {'load 1m':>8} {'host CPU %':>10} {'others CPU %':>12}"
     lines = [
         f"sweep: per daemon, mean over the fleet, {sweep['seconds']:g} s window each,"
         " nobody watching",
@@ -106,7 +106,10 @@ def render_sweep(sweep: dict[str, Any]) -> str:
             f"{'-' if row[name] is None else format(row[name], '.2f'):>15}" for name, _ in COLUMNS
         )
         host = row["host"]
-        load = f"{host['loadavg_1m_end']:>8.2f} {host['host_cpu_pct']:>10.1f}"
+        load = (
+            f"{host['loadavg_1m_end']:>8.2f} {host['host_cpu_pct']:>10.1f}"
+            f" {host['other_cpu_pct']:>12.1f}"
+        )
         lines.append(f"{row['daemons']:>4} {cells} {load}")
     slope = sweep["slope_per_daemon"]
     lines.append(
