@@ -1,0 +1,47 @@
+"""`swarmctl bench bus --sweep`: the parts that need no fleet (parsing, slopes, rendering)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from tools.bench.bus_sweep import parse_counts, render_sweep, slopes
+
+HOST = {"loadavg_1m_end": 1.0, "host_cpu_pct": 50.0, "other_cpu_pct": 5.0}
+
+
+def row(n: int, cpu: float) -> dict[str, Any]:
+    return {
+        "daemons": n,
+        "cpu_pct": cpu,
+        "rss_mb": 70.0,
+        "overrun_pct": 0.0,
+        "received_hz": 3.0 * (n - 1),
+        "received_bytes_per_s": 1000.0 * n,
+        "tcp_sent_bytes_per_s": None,
+        "host": HOST,
+    }
+
+
+def test_parse_counts() -> None:
+    assert parse_counts("16, 4,8,32,8") == [4, 8, 16, 32]
+    for bad in ("4", "4,x", "1,8", "4,65", "4,,8"):
+        with pytest.raises(ValueError):
+            parse_counts(bad)
+
+
+def test_slopes_are_per_added_daemon() -> None:
+    rows = [row(4, 2.0), row(8, 3.0), row(16, 5.0)]
+    fitted = slopes(rows)
+    assert fitted["cpu_pct"] == pytest.approx(0.25)
+    assert fitted["received_hz"] == pytest.approx(3.0)
+    assert fitted["rss_mb"] == pytest.approx(0.0, abs=1e-9)
+    assert fitted["tcp_sent_bytes_per_s"] is None  # no kernel counters: no slope
+
+
+def test_render_keeps_a_failed_size() -> None:
+    rows = [row(4, 2.0), {"daemons": 32, "error": "did not start"}, row(8, 3.0)]
+    text = render_sweep({"seconds": 5.0, "rows": rows, "slope_per_daemon": slopes(rows)})
+    assert "32 failed: did not start" in text
+    assert "slope" in text and "0.250" in text
