@@ -77,11 +77,24 @@ def run_sweep(
     return {"seconds": seconds, "rows": rows, "slope_per_daemon": slopes(rows)}
 
 
+MAX_FIT_OVERRUN_PCT = 5.0
+"""A fleet that overran more of its ticks than this was starved of CPU (it publishes and
+takes less than it would): it is left out of the fit, unless fewer than two sizes remain."""
+
+
+def fitted_rows(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The sizes the slopes are fitted over: those that ran, and kept their rate."""
+    ran = [r for r in rows if "error" not in r]
+    kept = [r for r in ran if (r.get("overrun_pct") or 0.0) < MAX_FIT_OVERRUN_PCT]
+    return kept if len(kept) >= 2 else ran
+
+
 def slopes(rows: Sequence[dict[str, Any]]) -> dict[str, float | None]:
-    """Least-squares slope of each column against N (its unit per added daemon)."""
+    """Least-squares slope of each column against N (its unit per added daemon), over
+    `fitted_rows`."""
     out: dict[str, float | None] = {}
     for name, _ in COLUMNS:
-        points = [(r["daemons"], r[name]) for r in rows if r.get(name) is not None]
+        points = [(r["daemons"], r[name]) for r in fitted_rows(rows) if r.get(name) is not None]
         if len(points) < 2:
             out[name] = None
             continue
@@ -118,6 +131,8 @@ def render_sweep(sweep: dict[str, Any]) -> str:
             f"{'-' if slope[name] is None else format(slope[name], '.3f'):>15}"
             for name, _ in COLUMNS
         )
-        + "   (per added daemon)"
+        + "   (per added daemon, fitted over N = "
+        + ", ".join(str(r["daemons"]) for r in fitted_rows(sweep["rows"]))
+        + ")"
     )
     return "\n".join(lines)
