@@ -19,6 +19,7 @@ can hang), never close it from a callback, never fork after opening it.
 from __future__ import annotations
 
 import collections
+import contextlib
 import json
 import logging
 import threading
@@ -28,10 +29,12 @@ from typing import Any
 
 import zenoh
 
-from protocol import keys
+from protocol import codec, keys
+from protocol.models import AgentState, Message
 from swarmd import zenoh_runtime
 from swarmd.admission import relay_payload
 from swarmd.config import ZenohConfig
+from swarmd.fanout import NEAR_CELL, StateFanout, StateInbox
 
 log = logging.getLogger("swarmd.bus")
 
@@ -137,6 +140,7 @@ class Outbox:
         self._queue: collections.deque[tuple[str, bytes, Any]] = collections.deque()
         self._ready = threading.Condition()
         self._closing = False
+        self._held = False
         self._thread = threading.Thread(target=self._run, name="swarmd-outbox", daemon=True)
         self._thread.start()
 
@@ -148,7 +152,21 @@ class Outbox:
                 self._queue.popleft()
                 self.dropped += 1
             self._queue.append((key, payload, publisher))
-            self._ready.notify()
+            if not self._held:
+                self._ready.notify()
+
+    @contextlib.contextmanager
+    def batch(self) -> Iterator[None]:
+        """Puts inside wake the sending thread once, at the end: a wake-up per put cost
+        the loop more than the put itself (`swarmctl bench bus` profile)."""
+        self._held = True
+        try:
+            yield
+        finally:
+            with self._ready:
+                self._held = False
+                if self._queue:
+                    self._ready.notify()
 
     def pending(self) -> int:
         return len(self._queue)
@@ -256,7 +274,9 @@ class WakingInbox:
 class SwarmBus:
     """The declarations one agent needs, over one session."""
 
-    def __init__(self, session: zenoh.Session, swarm: str, agent: str) -> None:
+    def __init__(
+        self, session: zenoh.Session, swarm: str, agent: str, near_cell: float = NEAR_CELL
+    ) -> None:
         self.session = session
         self.swarm = swarm
         self.agent = agent
@@ -269,9 +289,9 @@ class SwarmBus:
         self.ck_sub = session.declare_subscriber(
             keys.all_ck(swarm), ring(RING_SIZE), allowed_origin=remote
         )
-        self.state_sub = session.declare_subscriber(
-            keys.all_state(swarm), ring(RING_SIZE), allowed_origin=remote
-        )
+        # Peers' states: everyone's at a low rate, the neighbours' at the full rate
+        # (`swarmd.fanout`); nobody's on the operators' full-rate key.
+        self.state_sub = StateInbox(session, swarm, RING_SIZE)
         self.event_sub = session.declare_subscriber(keys.all_events(swarm), self.event_inbox)
         self.relay_sub = session.declare_subscriber(
             keys.all_relay(swarm), self.event_inbox, allowed_origin=remote
@@ -288,9 +308,6 @@ class SwarmBus:
         self.ctl_queryable = session.declare_queryable(keys.control_key(swarm, agent), ring(64))
         drop = zenoh.CongestionControl.DROP
         self.ck_pub = session.declare_publisher(keys.ck_key(swarm, agent), congestion_control=drop)
-        self.state_pub = session.declare_publisher(
-            keys.state_key(swarm, agent), congestion_control=drop
-        )
         self.token = session.liveliness().declare_token(keys.alive_key(swarm, agent))
         self.replies = ReplyBox()
         self.relay_pub = session.declare_publisher(
@@ -298,9 +315,11 @@ class SwarmBus:
         )
         self._publishers = {
             keys.ck_key(swarm, agent): self.ck_pub,
-            keys.state_key(swarm, agent): self.state_pub,
         }
         self.outbox = Outbox(session)
+        self.fanout = StateFanout(
+            session, swarm, agent, self.outbox.put, self.state_sub, cell=near_cell
+        )
 
     def drain(self, subscriber: Any, limit: int) -> Iterator[Inbound]:
         liveliness = subscriber is self.alive_sub
@@ -318,10 +337,17 @@ class SwarmBus:
                 liveliness=liveliness,
             )
 
-    def publish(self, key: str, payload: bytes) -> None:
-        """Queue a put (our c_k or state on its publisher, or a relayed message); returns at
-        once, whatever the network does."""
-        self.outbox.put(key, payload, self._publishers.get(key))
+    def publish(self, key: str, message: Message, now: float) -> None:
+        """Queue a put of our c_k, or of our state on the routes that want it now
+        (`swarmd.fanout`); returns at once, whatever the network does."""
+        if isinstance(message, AgentState):
+            self.fanout.send(message, now)
+            return
+        self.outbox.put(key, codec.encode(message), self._publishers.get(key))
+
+    def batch(self) -> contextlib.AbstractContextManager[None]:
+        """Queue the puts made inside, send them together at the end (`Outbox.batch`)."""
+        return self.outbox.batch()
 
     def relay(self, key: str, payload: bytes) -> None:
         """Re-announce an event or command on our relay publisher (queued, never blocks)."""
@@ -343,6 +369,7 @@ class SwarmBus:
 
     def undeclare(self) -> None:
         self.outbox.close()
+        self.fanout.undeclare()
         for name in (
             "token",
             "ck_sub",
@@ -358,7 +385,6 @@ class SwarmBus:
             "zone_queryable",
             "ctl_queryable",
             "ck_pub",
-            "state_pub",
         ):
             entity = getattr(self, name, None)
             if entity is not None:
