@@ -41,6 +41,8 @@ def report() -> dict[str, Any]:
             "2",
             "--fast-rate-hz",
             "0",
+            "--blackhole-events",
+            "3",
         ],
     )
     assert result.exit_code == 0, result.output
@@ -78,6 +80,19 @@ def test_event_propagation(report: dict[str, Any]) -> None:
     # Events are taken between ticks, so five of them can pass before a c_k is published:
     # c_k latency is checked in the load phase.
     assert phase["host"]["fleet_cpu_pct"] > 0
+
+
+def test_events_reach_the_live_daemons_while_one_is_a_black_hole(
+    report: dict[str, Any],
+) -> None:
+    phase = report["blackhole"]
+    assert phase["daemons"] == 3 and phase["events"] == 3
+    assert phase["black_hole"] == "r02"
+    assert phase["missing"] == 0
+    _ordered(phase["live_daemons_ms"]["store_write"], 3)
+    _ordered(phase["live_daemons_ms"]["phi_state"], 3)
+    # Thawed, the frozen daemon fetches what it missed (anti-entropy after its return).
+    assert phase["caught_up_after_thaw_s"] is not None
 
 
 def test_load(report: dict[str, Any]) -> None:

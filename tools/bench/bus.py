@@ -44,6 +44,7 @@ from typing import Annotated, Any
 
 import typer
 
+from tools.bench.bus_blackhole import run_blackhole
 from tools.bench.bus_fleet import CK_PUBLISH_HZ
 from tools.bench.bus_phases import run_events, run_load
 from tools.bench.bus_report import estimate_rate, notes, render, targets
@@ -61,6 +62,7 @@ def run_bench(
     fast_rates_hz: Sequence[float],
     seed: int = 1,
     progress: bool = True,
+    blackhole_events: int = 0,
 ) -> dict[str, Any]:
     rng = random.Random(seed)
     started = time.monotonic()
@@ -84,10 +86,12 @@ def run_bench(
             "seconds": seconds,
             "load_daemons": load_daemons,
             "fast_rates_hz": list(fast_rates_hz),
+            "blackhole_events": blackhole_events,
             "ck_publish_hz": CK_PUBLISH_HZ,
             "seed": seed,
         },
         "event_propagation": [],
+        "blackhole": None,
         "load": None,
     }
     try:
@@ -96,6 +100,11 @@ def run_bench(
             say(f"events: {daemons} daemons @ {rate:g} Hz, {events} events")
             report["event_propagation"].append(
                 run_events(root / f"events-{rate:g}hz", daemons, events, rate, rng)
+            )
+        if blackhole_events > 0:
+            say(f"black hole: {daemons} daemons, one frozen, {blackhole_events} events")
+            report["blackhole"] = run_blackhole(
+                root / "blackhole", max(3, daemons), blackhole_events, 10.0, rng
             )
         if seconds > 0 and load_daemons > 0:
             say(f"load: {load_daemons} daemons @ 10 Hz for {seconds:g} s")
@@ -137,6 +146,10 @@ def bus(
             help="Loop rate of a further event phase (repeat; default 25 and 50; 0 skips)."
         ),
     ] = None,
+    blackhole_events: Annotated[
+        int,
+        typer.Option(help="Events while one daemon is frozen (SIGSTOP), timed to the others."),
+    ] = 20,
     sweep: Annotated[
         str | None,
         typer.Option(
@@ -173,7 +186,11 @@ def bus(
     for rate in fast_rates:
         if not (math.isfinite(rate) and 0 <= rate <= 100):
             raise UserError(f"--fast-rate-hz must be in [0, 100], got {rate}")
-    report = run_bench(daemons, events, seconds, load, fast_rates)
+    if blackhole_events < 0:
+        raise UserError(f"--blackhole-events must be >= 0, got {blackhole_events}")
+    report = run_bench(
+        daemons, events, seconds, load, fast_rates, blackhole_events=blackhole_events
+    )
     typer.echo(json.dumps(report, indent=2) if json_output else render(report))
 
 

@@ -100,11 +100,30 @@ def _fmt(value: Any, digits: int = 1) -> str:
     return str(value)
 
 
+def render_blackhole(phase: dict[str, Any] | None) -> list[str]:
+    """The black-hole phase's lines (none when it did not run)."""
+    if phase is None:
+        return []
+    store, phi = phase["live_daemons_ms"]["store_write"], phase["live_daemons_ms"]["phi_state"]
+    caught = phase["caught_up_after_thaw_s"]
+    return [
+        "",
+        f"one peer black-holed ({phase['black_hole']} frozen by SIGSTOP), "
+        f"{phase['daemons'] - 1} live daemons, {phase['events']} events, ms from publish "
+        f"until every live daemon has it (missing: {phase['missing']}):",
+        f"  stored p50 {_fmt(store['p50'])} p99 {_fmt(store['p99'])}; "
+        f"phi updated p50 {_fmt(phi['p50'])} p99 {_fmt(phi['p99'])}",
+        "  the frozen daemon held every event "
+        + ("never (within 30 s)" if caught is None else f"{caught:.2f} s after it was thawed"),
+    ]
+
+
 def render(report: dict[str, Any]) -> str:
     lines = [
         f"swarmctl bench bus: {report['machine']['cpus']} CPUs, zenoh "
         f"{report['machine']['zenoh']}, {report['total_s']:.0f} s"
     ]
+    lines.extend(render_blackhole(report.get("blackhole")))
     for phase in report["event_propagation"]:
         lines.append("")
         lines.append(
