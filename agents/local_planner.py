@@ -1,0 +1,411 @@
+"""The local planner between the ergodic plan and the vehicle: a sampled arc search.
+
+The paper's rovers ran the ergodic plan through RT-RRT*. Ours is a deterministic search over
+a fixed set of held controls (a dynamic-window search): every candidate is rolled out over
+`horizon` seconds with the vehicle's limits (turn rate, acceleration and braking, skid-steer
+mixing), each rollout is checked against the field's edges, the no-go zones and the peers,
+and of the rollouts that break no constraint the one that follows the ergodic plan best is
+taken. A fixed candidate set, no random numbers: the same inputs give the same command, and
+the cost is bounded (about 50 rollouts of 20 steps, well under a millisecond).
+
+Hard constraints, each for every rollout point and the point where the vehicle would stop if
+it braked at the rollout's end (its braking distance along its heading):
+
+* edges: the robot's body (`radius` + `margin`) stays inside [0, L1] x [0, L2];
+* zones: the body stays outside every no-go polygon;
+* peers: the centres stay `separation` + `margin` apart.
+
+A constraint already broken (a robot started inside a zone's margin, a peer came too close)
+may not get worse: the rollout's worst penetration must not exceed the current one, so the
+robot always has a lawful move (standing still, for the static constraints) and backs out.
+
+The priority rule (`yields_to`): of two robots, the one with the smaller id keeps its right of
+way. The other yields: it keeps clear of where the first is going (its shared intended path,
+or its velocity held), with an extra `yield_margin`. The one with the right of way keeps
+clear only of where the other is now. Both prefer to pass a peer coming at them on its left
+(keep right), so a head-on meeting resolves to one side, and the yielder makes the room.
+
+Units: any one length unit (the core uses workspace units) and seconds; angles in radians,
+counter-clockwise from the x axis.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "LocalPlan",
+    "PeerMotion",
+    "PlannerLimits",
+    "World",
+    "plan_motion",
+    "polygon_signed_distance",
+    "predict_peer",
+    "yields_to",
+]
+
+# Candidate grid: speeds as fractions of the top speed, turn rates as fractions of the limit.
+_SPEED_FRACTIONS = (1.0, 0.75, 0.5, 0.25, 0.0)
+_TURN_FRACTIONS = (-1.0, -0.6, -0.3, -0.1, 0.0, 0.1, 0.3, 0.6, 1.0)
+_DIRECTIONS = 16  # holonomic candidates: headings around the circle
+# Cost weights (dimensionless; each term is normalised to about 0..1).
+_W_TRACK = 4.0
+_W_COMMAND = 1.0
+_W_SLOW = 0.4
+_W_CLEAR = 0.6
+_W_RIGHT = 0.3
+_CLEAR_BUFFER = 1.5  # soft clearance reaches this many `margin + radius` beyond the hard one
+_APPROACH_RANGE = 4.0  # keep right when a peer is coming within this many separations
+
+
+@dataclass(frozen=True)
+class PlannerLimits:
+    """What the vehicle can do and how much room it needs (lengths in the planner's unit).
+
+    speed: top speed (unit/s); turn_rate: rad/s (unicycle); accel, decel: unit/s^2;
+    radius: the robot's body; separation: least distance between two robots' centres;
+    margin: slack added to every hard clearance; yield_margin: extra room a yielder keeps
+    from a peer with the right of way; skid_steer: forward speed and turn share the motors
+    (|v|/speed + |omega|/turn_rate <= 1, and the robot may turn in place); horizon: rollout
+    length (s); dt: rollout step (s).
+
+    Raises ValueError for a non-positive speed, turn rate, acceleration, deceleration,
+    horizon or step, or a negative radius, separation or margin.
+    """
+
+    speed: float
+    turn_rate: float = 3.0
+    accel: float = 1e9
+    decel: float = 1e9
+    radius: float = 0.0
+    separation: float = 0.0
+    margin: float = 0.0
+    yield_margin: float = 0.0
+    skid_steer: bool = False
+    horizon: float = 2.0
+    dt: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("speed", "turn_rate", "accel", "decel", "horizon", "dt"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"planner {name} must be a positive finite number, got {value!r}")
+        for name in ("radius", "separation", "margin", "yield_margin"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"planner {name} must be a finite number >= 0, got {value!r}")
+
+    @property
+    def steps(self) -> int:
+        return max(1, round(self.horizon / self.dt))
+
+
+@dataclass(frozen=True)
+class PeerMotion:
+    """What one peer shared: position (2,), velocity (2,) (unit/s), `age` (s) of that state,
+    and optionally its intended path (P, 2), one point every `path_dt` s, its first point
+    `path_age` s old."""
+
+    agent: str
+    position: tuple[float, float]
+    velocity: tuple[float, float] = (0.0, 0.0)
+    age: float = 0.0
+    path: FloatArray | None = None
+    path_dt: float = 0.1
+    path_age: float = 0.0
+
+
+@dataclass(frozen=True)
+class World:
+    """The field [0, L1] x [0, L2], the no-go polygons ((M, 2) each) and the peers."""
+
+    lengths: tuple[float, float]
+    zones: tuple[FloatArray, ...] = ()
+    peers: tuple[PeerMotion, ...] = ()
+
+
+@dataclass(frozen=True)
+class LocalPlan:
+    """The chosen control (the dynamics' own: (v, omega) or (vx, vy)), its rollout (S, 2),
+    whether it differs from the controller's, the worst penetration it accepts (0 when every
+    constraint holds with room) and the peers this robot yielded to."""
+
+    control: FloatArray
+    path: FloatArray
+    intervened: bool
+    penetration: float
+    yielded: tuple[str, ...] = field(default=())
+
+
+def yields_to(agent: str, other: str) -> bool:
+    """Whether `agent` gives way to `other`: the smaller id keeps the right of way."""
+    return other < agent
+
+
+def polygon_signed_distance(points: FloatArray, polygon: FloatArray) -> FloatArray:
+    """Signed distance (N,) from points (N, 2) to a simple polygon (M, 2): < 0 inside.
+
+    Raises ValueError for a polygon of fewer than 3 vertices or arrays of the wrong shape.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    v = np.asarray(polygon, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"points must have shape (N, 2), got {p.shape}")
+    if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] < 3:
+        raise ValueError(f"polygon must have shape (M >= 3, 2), got {v.shape}")
+    a = v
+    b = np.roll(v, -1, axis=0)
+    ab = b - a
+    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    ap = p[:, None, :] - a[None, :, :]
+    t = np.clip(np.einsum("nmj,mj->nm", ap, ab) / length2, 0.0, 1.0)
+    gap = ap - t[..., None] * ab[None, :, :]
+    distance = np.sqrt(np.min(np.einsum("nmj,nmj->nm", gap, gap), axis=1))
+    py = p[:, 1:2]
+    straddles = (a[None, :, 1] > py) != (b[None, :, 1] > py)
+    dy = np.where(ab[:, 1] == 0.0, 1.0, ab[:, 1])
+    crossing_x = a[None, :, 0] + (py - a[None, :, 1]) * ab[None, :, 0] / dy[None, :]
+    inside = np.count_nonzero(straddles & (p[:, 0:1] < crossing_x), axis=1) % 2 == 1
+    return np.asarray(np.where(inside, -distance, distance))
+
+
+def predict_peer(peer: PeerMotion, times: FloatArray, use_path: bool = True) -> FloatArray:
+    """Where the peer will be at `times` (S,) seconds from now: (S, 2).
+
+    Along its intended path while that covers the time (interpolated), else its velocity
+    held from its last state; `use_path=False` holds its last position.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    here = np.asarray(peer.position, dtype=np.float64)
+    if not use_path:
+        return np.broadcast_to(here, (t.size, 2)).copy()
+    path = peer.path
+    if path is not None and len(path) >= 2:
+        along = (t + peer.path_age) / peer.path_dt
+        span = len(path) - 1
+        if along[0] <= span:
+            index = np.clip(along, 0.0, span)
+            low = np.minimum(np.floor(index).astype(np.int64), span - 1)
+            frac = (index - low)[:, None]
+            return np.asarray(path[low] * (1.0 - frac) + path[low + 1] * frac)
+    velocity = np.asarray(peer.velocity, dtype=np.float64)
+    return np.asarray(here + (t[:, None] + peer.age) * velocity)
+
+
+def _unicycle_candidates(
+    desired: FloatArray, limits: PlannerLimits, min_speed: float
+) -> FloatArray:
+    """(C, 2) held controls (v, omega): a grid, the controller's own, and standing still."""
+    speeds = [f * limits.speed for f in _SPEED_FRACTIONS]
+    if min_speed < 0.0:
+        speeds.append(max(min_speed, -0.5 * limits.speed))
+    grid = [(v, f * limits.turn_rate) for v in speeds for f in _TURN_FRACTIONS]
+    controls = np.array([tuple(desired[:2]), *grid], dtype=np.float64)
+    controls[:, 0] = np.clip(controls[:, 0], min_speed, limits.speed)
+    controls[:, 1] = np.clip(controls[:, 1], -limits.turn_rate, limits.turn_rate)
+    if limits.skid_steer:
+        # The motors' shared output: a turn takes speed away (scale the speed, keep the turn).
+        room = np.maximum(0.0, 1.0 - np.abs(controls[:, 1]) / limits.turn_rate)
+        controls[:, 0] = np.sign(controls[:, 0]) * np.minimum(
+            np.abs(controls[:, 0]), room * limits.speed
+        )
+    return controls
+
+
+def _unicycle_rollouts(
+    state: FloatArray, speed_now: float, controls: FloatArray, limits: PlannerLimits
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Positions (C, S, 2), speeds (C, S) and headings (C, S) of held (v, omega) controls,
+    the speed ramping to v at the acceleration (or braking) limit."""
+    steps, dt = limits.steps, limits.dt
+    k = np.arange(1, steps + 1, dtype=np.float64)
+    target = controls[:, 0:1]
+    gap = target - speed_now
+    rate = np.where(np.abs(target) > abs(speed_now), limits.accel, limits.decel)
+    speeds = speed_now + np.sign(gap) * np.minimum(np.abs(gap), rate * k * dt)
+    previous = np.hstack([np.full((len(controls), 1), speed_now), speeds[:, :-1]])
+    omega = controls[:, 1:2]
+    headings = state[2] + omega * k * dt
+    mid = headings - 0.5 * omega * dt
+    travel = 0.5 * (previous + speeds) * dt
+    steps_xy = np.stack([travel * np.cos(mid), travel * np.sin(mid)], axis=-1)
+    positions = state[None, None, 0:2] + np.cumsum(steps_xy, axis=1)
+    return positions, speeds, headings
+
+
+def _holonomic_candidates(desired: FloatArray, limits: PlannerLimits) -> FloatArray:
+    """(C, 2) held velocities: the controller's own, a fan of directions and speeds, zero."""
+    angles = 2.0 * math.pi * np.arange(_DIRECTIONS) / _DIRECTIONS
+    rows = [tuple(desired[:2])]
+    for fraction in _SPEED_FRACTIONS[:-1]:
+        s = fraction * limits.speed
+        rows += [(s * math.cos(a), s * math.sin(a)) for a in angles]
+    rows.append((0.0, 0.0))
+    controls = np.array(rows, dtype=np.float64)
+    norms = np.linalg.norm(controls, axis=1, keepdims=True)
+    return np.asarray(controls * np.minimum(1.0, limits.speed / np.maximum(norms, 1e-300)))
+
+
+def _holonomic_rollouts(
+    state: FloatArray, velocity_now: FloatArray, controls: FloatArray, limits: PlannerLimits
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    steps, dt = limits.steps, limits.dt
+    k = np.arange(1, steps + 1, dtype=np.float64)[None, :, None]
+    gap = controls[:, None, :] - velocity_now[None, None, :]
+    size = np.linalg.norm(gap, axis=-1, keepdims=True)
+    reach = np.minimum(size, limits.accel * k * dt)
+    velocities = velocity_now + gap * (reach / np.maximum(size, 1e-300))
+    previous = np.concatenate(
+        [np.broadcast_to(velocity_now, (len(controls), 1, 2)), velocities[:, :-1]], axis=1
+    )
+    positions = state[None, None, 0:2] + np.cumsum(0.5 * (previous + velocities) * dt, axis=1)
+    speeds = np.linalg.norm(velocities, axis=-1)
+    headings = np.arctan2(velocities[..., 1], velocities[..., 0])
+    return positions, speeds, headings
+
+
+def _wall_clearance(points: FloatArray, lengths: tuple[float, float]) -> FloatArray:
+    x, y = points[..., 0], points[..., 1]
+    return np.asarray(np.minimum(np.minimum(x, lengths[0] - x), np.minimum(y, lengths[1] - y)))
+
+
+def plan_motion(
+    agent: str,
+    state: FloatArray,
+    velocity: tuple[float, float],
+    desired: FloatArray,
+    plan: FloatArray,
+    world: World,
+    limits: PlannerLimits,
+    min_speed: float = 0.0,
+) -> LocalPlan:
+    """The control to drive now: safe against edges, zones and peers, closest to the plan.
+
+    agent: this robot's id (for the priority rule); state: (x, y, heading) for a unicycle
+    (3,) or (x, y) for a holonomic robot (2,); velocity: its planar velocity (unit/s);
+    desired: the controller's control ((v, omega) or (vx, vy)); plan: the controller's
+    planned positions (H, 2), one per `limits.dt`; min_speed: the unicycle's least forward
+    speed (< 0 allows reversing).
+
+    Returns the `LocalPlan`; when no candidate keeps every constraint, the one that breaks
+    them least (it never makes a broken one worse if standing still does not).
+
+    Raises ValueError for a state that is neither (2,) nor (3,), a desired control that is
+    not (2,), or a plan that is not (H, 2).
+    """
+    s = np.asarray(state, dtype=np.float64).reshape(-1)
+    u = np.asarray(desired, dtype=np.float64).reshape(-1)
+    planned = np.asarray(plan, dtype=np.float64)
+    if s.shape not in ((2,), (3,)):
+        raise ValueError(f"state must have shape (2,) or (3,), got {s.shape}")
+    if u.shape != (2,):
+        raise ValueError(f"desired control must have shape (2,), got {u.shape}")
+    if planned.size and (planned.ndim != 2 or planned.shape[1] != 2):
+        raise ValueError(f"plan must have shape (H, 2), got {planned.shape}")
+    v_now = np.asarray(velocity, dtype=np.float64)
+    unicycle = s.shape == (3,)
+    if unicycle:
+        controls = _unicycle_candidates(u, limits, min_speed)
+        forward = float(v_now @ np.array([math.cos(s[2]), math.sin(s[2])]))
+        positions, speeds, headings = _unicycle_rollouts(s, forward, controls, limits)
+    else:
+        controls = _holonomic_candidates(u, limits)
+        positions, speeds, headings = _holonomic_rollouts(s, v_now, controls, limits)
+    count, steps = speeds.shape
+    # Where each rollout would come to rest if it braked at its end.
+    brake = speeds[:, -1] ** 2 / (2.0 * limits.decel)
+    rest = positions[:, -1] + brake[:, None] * np.stack(
+        [np.cos(headings[:, -1]), np.sin(headings[:, -1])], axis=-1
+    ) * np.sign(speeds[:, -1:])
+    checked = np.concatenate([positions, rest[:, None, :]], axis=1)  # (C, S + 1, 2)
+    here = s[None, 0:2]
+
+    body = limits.radius + limits.margin
+    soft_room = _CLEAR_BUFFER * max(body, 1e-9)
+    penetration = np.zeros(count)
+    current = 0.0
+    closeness = np.zeros(count)
+
+    def constrain(clearance: FloatArray, clearance_now: float, required: float) -> None:
+        nonlocal penetration, current
+        worst = np.max(np.maximum(0.0, required - clearance), axis=1)
+        now_pen = max(0.0, required - clearance_now)
+        current = max(current, now_pen)
+        # Not worse than now: only what exceeds the current penetration counts.
+        penetration = np.maximum(penetration, np.maximum(0.0, worst - now_pen - 1e-12))
+        closeness[:] += np.max(
+            np.clip(1.0 - (clearance - required) / soft_room, 0.0, 1.0) ** 2, axis=1
+        )
+
+    constrain(_wall_clearance(checked, world.lengths), float(_wall_clearance(here, world.lengths)[0]), body)
+    flat = checked.reshape(-1, 2)
+    for zone in world.zones:
+        signed = polygon_signed_distance(flat, zone).reshape(count, steps + 1)
+        constrain(signed, float(polygon_signed_distance(here, zone)[0]), body)
+
+    times = limits.dt * np.arange(1, steps + 1, dtype=np.float64)
+    reach = limits.speed * limits.horizon
+    yielded: list[str] = []
+    approach = np.zeros(count)
+    for peer in world.peers:
+        gap_now = float(np.hypot(peer.position[0] - s[0], peer.position[1] - s[1]))
+        peer_speed = float(np.hypot(*peer.velocity))
+        if gap_now > 2.0 * reach + peer_speed * (limits.horizon + peer.age) + limits.separation:
+            continue
+        give_way = yields_to(agent, peer.agent)
+        required = limits.separation + limits.margin
+        if give_way:
+            required += limits.yield_margin
+            yielded.append(peer.agent)
+        future = predict_peer(peer, times, use_path=give_way)
+        apart = np.linalg.norm(positions - future[None, :, :], axis=-1)
+        constrain(apart, gap_now, required)
+        # Coming at us, within range: prefer turning right (negative omega).
+        relative = np.asarray(peer.position) - s[0:2]
+        closing = float(relative @ (np.asarray(peer.velocity) - v_now))
+        if gap_now < _APPROACH_RANGE * max(limits.separation, 1e-9) and closing < 0.0:
+            approach += 1.0
+
+    # -- cost: follow the plan ----------------------------------------------------------
+    cost = np.zeros(count)
+    if planned.size:
+        n = min(len(planned), steps)
+        scale = max(limits.speed * limits.dt * n, 1e-12)
+        error = positions[:, :n] - planned[None, :n]
+        cost += _W_TRACK * np.mean(np.sum(error * error, axis=-1), axis=1) / scale**2
+    if unicycle:
+        cost += _W_COMMAND * (
+            ((controls[:, 0] - u[0]) / limits.speed) ** 2
+            + 0.2 * ((controls[:, 1] - u[1]) / limits.turn_rate) ** 2
+        )
+        cost += _W_SLOW * (1.0 - np.clip(controls[:, 0], 0.0, None) / limits.speed)
+        cost += _W_RIGHT * np.minimum(approach, 1.0) * controls[:, 1] / limits.turn_rate
+    else:
+        cost += _W_COMMAND * np.sum((controls - u) ** 2, axis=1) / limits.speed**2
+        cost += _W_SLOW * (1.0 - np.linalg.norm(controls, axis=1) / limits.speed)
+        if np.any(approach):
+            # Keep right: a sideways component to the right of the own velocity.
+            ahead = v_now / max(float(np.linalg.norm(v_now)), 1e-12)
+            right = np.array([ahead[1], -ahead[0]])
+            cost -= _W_RIGHT * (controls @ right) / limits.speed
+    cost += _W_CLEAR * closeness
+
+    lawful = penetration <= 0.0
+    if np.any(lawful):
+        best = int(np.argmin(np.where(lawful, cost, np.inf)))
+    else:
+        best = int(np.lexsort((cost, penetration))[0])
+    chosen = controls[best].copy()
+    return LocalPlan(
+        control=chosen,
+        path=positions[best].copy(),
+        intervened=best != 0 or not np.allclose(chosen, u),
+        penetration=float(current + penetration[best]),
+        yielded=tuple(sorted(yielded)),
+    )
