@@ -270,6 +270,13 @@ def _holonomic_rollouts(
     return positions, speeds, headings
 
 
+def _box_gap(point: FloatArray, polygon: FloatArray) -> float:
+    """Distance from a point (2,) to a polygon's bounding box (0 inside it)."""
+    low = np.min(polygon, axis=0)
+    high = np.max(polygon, axis=0)
+    return float(np.linalg.norm(np.maximum(0.0, np.maximum(low - point, point - high))))
+
+
 def _wall_clearance(points: FloatArray, lengths: tuple[float, float]) -> FloatArray:
     x, y = points[..., 0], points[..., 1]
     return np.asarray(np.minimum(np.minimum(x, lengths[0] - x), np.minimum(y, lengths[1] - y)))
@@ -328,31 +335,33 @@ def plan_motion(
 
     body = limits.radius + limits.margin
     soft_room = _CLEAR_BUFFER * max(body, 1e-9)
-    penetration = np.zeros(count)
-    current = 0.0
-    closeness = np.zeros(count)
-
-    def constrain(clearance: FloatArray, clearance_now: float, required: float) -> None:
-        nonlocal penetration, current
-        worst = np.max(np.maximum(0.0, required - clearance), axis=1)
-        now_pen = max(0.0, required - clearance_now)
-        current = max(current, now_pen)
-        # Not worse than now: only what exceeds the current penetration counts.
-        penetration = np.maximum(penetration, np.maximum(0.0, worst - now_pen - 1e-12))
-        closeness[:] += np.max(
-            np.clip(1.0 - (clearance - required) / soft_room, 0.0, 1.0) ** 2, axis=1
+    # Each hazard: clearances (C, Q, S'), its clearance now (Q,), the clearance it needs (Q,).
+    hazards: list[tuple[FloatArray, FloatArray, FloatArray]] = [
+        (
+            _wall_clearance(checked, world.lengths)[:, None, :],
+            _wall_clearance(here, world.lengths),
+            np.array([body]),
+        )
+    ]
+    reach = limits.speed * limits.horizon + float(np.max(brake, initial=0.0))
+    near = [zone for zone in world.zones if _box_gap(s[0:2], zone) <= reach + body + soft_room]
+    if near:
+        flat = checked.reshape(-1, 2)
+        signed = np.stack([polygon_signed_distance(flat, z) for z in near], axis=1)
+        hazards.append(
+            (
+                signed.reshape(count, steps + 1, len(near)).transpose(0, 2, 1),
+                np.array([polygon_signed_distance(here, z)[0] for z in near]),
+                np.full(len(near), body),
+            )
         )
 
-    constrain(_wall_clearance(checked, world.lengths), float(_wall_clearance(here, world.lengths)[0]), body)
-    flat = checked.reshape(-1, 2)
-    for zone in world.zones:
-        signed = polygon_signed_distance(flat, zone).reshape(count, steps + 1)
-        constrain(signed, float(polygon_signed_distance(here, zone)[0]), body)
-
     times = limits.dt * np.arange(1, steps + 1, dtype=np.float64)
-    reach = limits.speed * limits.horizon
     yielded: list[str] = []
-    approach = np.zeros(count)
+    futures: list[FloatArray] = []
+    gaps: list[float] = []
+    needs: list[float] = []
+    approach = 0.0
     for peer in world.peers:
         gap_now = float(np.hypot(peer.position[0] - s[0], peer.position[1] - s[1]))
         peer_speed = float(np.hypot(*peer.velocity))
@@ -363,14 +372,31 @@ def plan_motion(
         if give_way:
             required += limits.yield_margin
             yielded.append(peer.agent)
-        future = predict_peer(peer, times, use_path=give_way)
-        apart = np.linalg.norm(positions - future[None, :, :], axis=-1)
-        constrain(apart, gap_now, required)
+        futures.append(predict_peer(peer, times, use_path=give_way))
+        gaps.append(gap_now)
+        needs.append(required)
         # Coming at us, within range: prefer turning right (negative omega).
         relative = np.asarray(peer.position) - s[0:2]
         closing = float(relative @ (np.asarray(peer.velocity) - v_now))
         if gap_now < _APPROACH_RANGE * max(limits.separation, 1e-9) and closing < 0.0:
-            approach += 1.0
+            approach = 1.0
+    if futures:
+        ahead_of = np.stack(futures)  # (P, S, 2)
+        apart = np.linalg.norm(positions[:, None, :, :] - ahead_of[None, :, :, :], axis=-1)
+        hazards.append((apart, np.array(gaps), np.array(needs)))
+
+    penetration = np.zeros(count)
+    current = 0.0
+    closeness = np.zeros(count)
+    for clearance, clearance_now, required in hazards:
+        now_pen = np.maximum(0.0, required - clearance_now)  # (Q,)
+        worst = np.max(np.maximum(0.0, required[None, :, None] - clearance), axis=2)  # (C, Q)
+        current = max(current, float(np.max(now_pen)))
+        # Not worse than now: only what exceeds the current penetration counts.
+        excess = np.maximum(0.0, worst - now_pen[None, :] - 1e-12)
+        penetration = np.maximum(penetration, np.max(excess, axis=1))
+        soft = np.clip(1.0 - (clearance - required[None, :, None]) / soft_room, 0.0, 1.0)
+        closeness += np.sum(np.max(soft, axis=2) ** 2, axis=1)
 
     # -- cost: follow the plan ----------------------------------------------------------
     cost = np.zeros(count)
@@ -385,7 +411,7 @@ def plan_motion(
             + 0.2 * ((controls[:, 1] - u[1]) / limits.turn_rate) ** 2
         )
         cost += _W_SLOW * (1.0 - np.clip(controls[:, 0], 0.0, None) / limits.speed)
-        cost += _W_RIGHT * np.minimum(approach, 1.0) * controls[:, 1] / limits.turn_rate
+        cost += _W_RIGHT * approach * controls[:, 1] / limits.turn_rate
     else:
         cost += _W_COMMAND * np.sum((controls - u) ** 2, axis=1) / limits.speed**2
         cost += _W_SLOW * (1.0 - np.linalg.norm(controls, axis=1) / limits.speed)

@@ -22,6 +22,7 @@ from agents.swarm_sum import SwarmSum
 from protocol import limits
 from protocol.models import AgentState, CkUpdate, LoopStats, VehicleInfo
 from swarmd.books import CommandBook, EventBook
+from swarmd.local_planning import LocalPlanning
 from swarmd.peers import PeerTable
 from swarmd.settings import CoreSettings
 from swarmd.vehicle.base import VehicleCommand, VehicleState
@@ -76,8 +77,13 @@ class ControlStep:
     _last_ck_publish: float
     _tick_index: int
     _plan: tuple[tuple[float, float], FloatArray] | None
+    """Where the agent was and its planned positions (H, 2) units, for the intended path."""
+    planning: LocalPlanning
 
     def digest(self) -> str:
+        raise NotImplementedError
+
+    def no_go_zones(self) -> tuple[FloatArray, ...]:
         raise NotImplementedError
 
     def _update_statistics(self, position: tuple[float, float], now: float) -> None:
@@ -91,11 +97,18 @@ class ControlStep:
             self.stats.add(position, now - self._last_fresh)
         self._last_fresh = now
 
-    def _take_into_sum(self, message: CkUpdate) -> None:
+    def _take_into_sum(self, message: CkUpdate, now: float) -> None:
         """A taken c_k (and the sender's intended path) replaces the sender's part of the sum."""
         plan = None
         if message.plan and abs(message.plan_dt - self.settings.dt) <= 1e-6 * self.settings.dt:
             plan = dequantize_path(message.plan, self.basis.lengths)
+        if message.plan:
+            self.planning.motion.note_path(
+                message.agent,
+                dequantize_path(message.plan, self.basis.lengths),
+                message.plan_dt,
+                now,
+            )
         self._into_sum(message.agent, message.as_array(), message.weight, plan)
 
     def _into_sum(
@@ -181,8 +194,16 @@ class ControlStep:
                 self.phik,
                 self._peers_ahead(len(peer_ids)),
             )
-            command = self._vehicle_command(state, output.control, output.plan)
-            self._plan = (position, output.plan)
+            control = output.control
+            planned = settings.dynamics.position(output.plan) if len(output.plan) else output.plan
+            local = self.planning.plan(
+                state, velocity, control, planned.reshape(-1, 2), self.no_go_zones(), now
+            )
+            if local is not None:
+                # The planner's choice, and its rollout as the path the peers are told.
+                control, planned = local.control, local.path
+            command = self._vehicle_command(state, control, planned)
+            self._plan = (position, planned)
         else:
             command = VehicleCommand(stop=True)
             self._plan = None
@@ -203,7 +224,7 @@ class ControlStep:
                 here, plan = self._plan
                 path = intended_path(
                     np.asarray(here),
-                    settings.dynamics.position(plan),
+                    plan,
                     settings.plan_points,
                     self.basis.lengths,
                 )
@@ -268,8 +289,10 @@ class ControlStep:
         )
 
     def _vehicle_command(
-        self, state: FloatArray, control: FloatArray, plan: FloatArray
+        self, state: FloatArray, control: FloatArray, planned: FloatArray
     ) -> VehicleCommand:
+        """The command for the vehicle: `control` held for a tick, and the planned positions
+        (H, 2) units ahead as the path (metres)."""
         settings = self.settings
         dynamics = settings.dynamics
         workspace = settings.workspace
@@ -281,11 +304,8 @@ class ControlStep:
         vx = (ahead[0] - here[0]) / dt
         vy = (ahead[1] - here[1]) / dt
         path = (
-            tuple(
-                workspace.to_metres(workspace.clamp((float(p[0]), float(p[1]))))
-                for p in dynamics.position(plan)
-            )
-            if len(plan)
+            tuple(workspace.to_metres(workspace.clamp((float(p[0]), float(p[1])))) for p in planned)
+            if len(planned)
             else ()
         )
         scale = workspace.scale

@@ -71,6 +71,7 @@ from swarmd.effects import (
     Relay,
     Reply,
 )
+from swarmd.local_planning import LocalPlanning
 from swarmd.inputs import CoreInput, LinkChange, Received, Tick
 from swarmd.peers import MAX_PEERS, PeerTable
 from swarmd.settings import CoreSettings
@@ -138,6 +139,11 @@ class AgentCore(ControlStep):
         self._tick_index = 0
         # Where the agent is and its controller's plan, for the intended path sent with c_k.
         self._plan: tuple[tuple[float, float], FloatArray] | None = None
+        # The local planner between the controller and the vehicle, with the peers' motion.
+        self.planning = LocalPlanning(settings)
+        self._config_zones = tuple(
+            np.array(zone, dtype=np.float64).reshape(-1, 2) for zone in settings.no_go_zones
+        )
         self.controller = make_controller(
             settings.controller,
             self.basis,
@@ -237,6 +243,9 @@ class AgentCore(ControlStep):
                 return self._take_ck(message, item.now)
             case StateIn(message):
                 self.peers.note_state(message.agent, message.role, message.position, item.now)
+                self.planning.motion.note_state(
+                    message.agent, message.position, message.heading, message.speed, item.now
+                )
                 self._compare_digest(message.agent, message.digest, item.now)
                 return []
             case EventIn(message, key, payload, relay):
@@ -267,6 +276,11 @@ class AgentCore(ControlStep):
             effects.insert(1, Relay(key, payload))
         return effects
 
+    def no_go_zones(self) -> tuple[FloatArray, ...]:
+        """The no-go polygons in force, each (M, 2) workspace units: the config's zones (and
+        the operator's active zones)."""
+        return self._config_zones
+
     def digest(self) -> str:
         """The digest of this agent's books (`swarmd.books.books_digest`, kept per change)."""
         return self._digest.text
@@ -284,7 +298,7 @@ class AgentCore(ControlStep):
             message.agent, message.seq, message.time, message.weight, message.as_array(), now
         )
         if reason is None:
-            self._take_into_sum(message)
+            self._take_into_sum(message, now)
         if reason is not None:
             return [Rejected(f"ck:{reason}", f"c_k from {message.agent} seq {message.seq}")]
         return []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from agents.dynamics import Dynamics
@@ -35,6 +36,47 @@ class CoreSettings:
     clock_offset: float = 0.0
     """Wall clock minus the shell's monotonic clock at start (s); every tick refines it.
     Certificate validity is judged on the wall clock."""
+
+    no_go_zones: tuple[tuple[tuple[float, float], ...], ...] = ()
+    """No-go polygons from the config (workspace units), each at least 3 vertices; the
+    operator's run-time zones join them in `AgentCore.no_go_zones()`."""
+    local_planner: bool = True
+    """Run the controller's control through the local planner (zones, edges, separation)."""
+    min_separation_m: float = 1.0
+    """Least distance between two robots' centres (m)."""
+    robot_radius_m: float = 0.3
+    """The robot's body, kept clear of the edges and the zones (m)."""
+    planner_margin_m: float = 0.1
+    """Slack added to every clearance the planner keeps (m)."""
+    yield_margin_m: float = 0.3
+    """Extra room a robot keeps from a peer with the right of way (m)."""
+    accel_mps2: float = 1.0
+    decel_mps2: float = 1.2
+    """The vehicle's acceleration and braking limits (m/s/s), as in `[vehicle.model]`."""
+    skid_steer: bool = False
+    """Plan for skid-steer mixing (a turn takes forward speed away)."""
+    planner_horizon_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("min_separation_m", "robot_radius_m", "planner_margin_m", "yield_margin_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        for name in ("accel_mps2", "decel_mps2", "planner_horizon_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        zones = []
+        for index, zone in enumerate(self.no_go_zones):
+            if len(zone) < 3 or not all(
+                len(p) == 2 and all(math.isfinite(c) for c in p) for p in zone
+            ):
+                raise ValueError(
+                    f"no_go_zones[{index}] must be at least 3 finite (x, y) vertices, got {zone!r}"
+                )
+            zones.append(tuple((float(p[0]), float(p[1])) for p in zone))
+        # Tuples of floats whatever came in (JSON lists): settings compare equal after a trip.
+        object.__setattr__(self, "no_go_zones", tuple(zones))
 
     @property
     def dt(self) -> float:

@@ -139,8 +139,14 @@ def test_edited_input_reports_divergence(tmp_path: Path) -> None:
 
     # A log with an admitted input missing does not replay as if nothing happened: what the
     # missing input changed shows as a divergence.
+    # (A c_k: a peer's state far off may change nothing the planner does.)
     gappy = tmp_path / "gap.mcap"
-    rewrite(source, gappy, lambda e: None if e.is_input and e.sequence == 40 else e.data)
+    missing = next(
+        e.sequence
+        for e in LogFile.open(source).entries()
+        if e.is_input and e.sequence >= 40 and b"/ck" in e.data
+    )
+    rewrite(source, gappy, lambda e: None if e.is_input and e.sequence == missing else e.data)
     report = replay_logs([gappy])[0]
     assert not report.ok and report.divergence is not None, report.describe()
 

@@ -20,7 +20,7 @@ import numpy as np
 from agents.dynamics import make_dynamics
 from agents.roles import DEFAULT_ROLES, Role
 from protocol import codec, keys
-from protocol.models import CkUpdate, Event, LoopStats, OperatorCommand
+from protocol.models import AgentState, CkUpdate, Event, LoopStats, OperatorCommand
 from swarmd.core import AgentCore, CoreSettings
 from swarmd.effects import Drive, Publish
 from swarmd.inputs import Received, Tick, Via
@@ -243,7 +243,11 @@ class InProcessSwarm:
                 for effect in effects:
                     if isinstance(effect, Drive) and n < steps:
                         vehicle.send(effect.command, now)
-                    elif isinstance(effect, Publish) and isinstance(effect.message, CkUpdate):
+                    elif isinstance(effect, Publish) and isinstance(
+                        effect.message, CkUpdate | AgentState
+                    ):
+                        # c_k and states both reach the peers (states carry the positions and
+                        # velocities their local planners keep clear of).
                         payload = codec.encode(effect.message)
                         for peer in sorted(self.online - {agent}):
                             if self.rng.random() >= scenario.network.loss:

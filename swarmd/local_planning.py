@@ -1,0 +1,156 @@
+"""The core's local planning: what the peers shared about their motion, and the planner's call.
+
+`PeerMotionBook` keeps, per peer, its last shared state (position, heading and speed, in
+workspace units) and the intended path of its last c_k, stamped with the core's clock when
+they arrived. `LocalPlanning.plan` turns the controller's control into one that keeps the
+robot out of the no-go zones, inside the field and `min_separation_m` from every peer
+(`agents.local_planner`). Pure: no I/O, no clock; `now` comes with every call. Physical
+settings (metres) are converted to workspace units here, once.
+"""
+
+from __future__ import annotations
+
+import math
+import numpy as np
+
+from agents.basis import FloatArray
+from agents.local_planner import LocalPlan, PeerMotion, PlannerLimits, World, plan_motion
+from swarmd.settings import CoreSettings
+
+PLANNED_MODELS = ("unicycle", "single_integrator")
+"""Dynamics the planner searches controls for; others drive the controller's control."""
+
+
+# Plain tuples, not objects: the recorder's snapshot writes and restores them as they are.
+# A state: (position (2,), velocity (2,), received at); a path: ((P, 2) points, dt, received).
+_Shared = tuple[tuple[float, float], tuple[float, float], float]
+_SharedPath = tuple[FloatArray, float, float]
+
+
+class PeerMotionBook:
+    """The peers' last shared states and intended paths (workspace units, core clock).
+
+    Entries older than `timeout` seconds are dropped; at most `max_peers` are kept (the
+    newest win), so a flood of made-up ids costs bounded memory.
+    """
+
+    def __init__(self, own_agent: str, timeout: float, max_peers: int = 256) -> None:
+        self.own_agent = own_agent
+        self.timeout = timeout
+        self.max_peers = max_peers
+        self._states: dict[str, _Shared] = {}
+        self._paths: dict[str, _SharedPath] = {}
+
+    def note_state(
+        self,
+        agent: str,
+        position: tuple[float, float],
+        heading: float,
+        speed: float,
+        now: float,
+    ) -> None:
+        """A peer's shared state: position (units), heading (rad), speed (units/s)."""
+        if agent == self.own_agent:
+            return
+        velocity = (speed * math.cos(heading), speed * math.sin(heading))
+        self._states[agent] = ((float(position[0]), float(position[1])), velocity, now)
+        self._trim(self._states)
+
+    def note_path(self, agent: str, path: FloatArray, dt: float, now: float) -> None:
+        """A peer's intended path (P, 2) units, one point every `dt` s from when it was sent."""
+        if agent == self.own_agent or len(path) < 2:
+            return
+        self._paths[agent] = (np.asarray(path, dtype=np.float64), dt, now)
+        self._trim(self._paths)
+
+    def _trim(self, table: dict[str, _Shared] | dict[str, _SharedPath]) -> None:
+        if len(table) > self.max_peers:
+            oldest = min(table, key=lambda a: (table[a][2], a))
+            del table[oldest]
+
+    def peers(self, now: float) -> tuple[PeerMotion, ...]:
+        """The peers heard from within the timeout, sorted by id, as the planner takes them."""
+        for table in (self._states, self._paths):
+            for agent in [a for a, e in table.items() if now - e[2] > self.timeout]:
+                del table[agent]
+        out = []
+        for agent in sorted(self._states):
+            position, velocity, at = self._states[agent]
+            shared = self._paths.get(agent)
+            out.append(
+                PeerMotion(
+                    agent=agent,
+                    position=position,
+                    velocity=velocity,
+                    age=max(0.0, now - at),
+                    path=shared[0] if shared is not None else None,
+                    path_dt=shared[1] if shared is not None else 0.1,
+                    path_age=max(0.0, now - shared[2]) if shared is not None else 0.0,
+                )
+            )
+        return tuple(out)
+
+
+def planner_limits(settings: CoreSettings) -> PlannerLimits:
+    """The planner's limits in workspace units from the core's settings (metres, seconds)."""
+    scale = settings.workspace.scale
+    dynamics = settings.dynamics
+    return PlannerLimits(
+        speed=dynamics.max_speed,
+        turn_rate=float(getattr(dynamics, "turn_rate", 3.0)),
+        accel=settings.accel_mps2 * scale,
+        decel=settings.decel_mps2 * scale,
+        radius=settings.robot_radius_m * scale,
+        separation=settings.min_separation_m * scale,
+        margin=settings.planner_margin_m * scale,
+        yield_margin=settings.yield_margin_m * scale,
+        skid_steer=settings.skid_steer,
+        horizon=settings.planner_horizon_s,
+        dt=settings.dt,
+    )
+
+
+class LocalPlanning:
+    """The planner as the core calls it once a tick (after the controller, before Drive)."""
+
+    def __init__(self, settings: CoreSettings) -> None:
+        self.settings = settings
+        self.enabled = settings.local_planner and settings.dynamics.name in PLANNED_MODELS
+        self.limits = planner_limits(settings)
+        self.motion = PeerMotionBook(settings.agent, settings.peer_timeout)
+        self.interventions = 0
+        """Ticks the planner changed the controller's control (a counter for logs)."""
+        self.last_penetration = 0.0
+
+    def plan(
+        self,
+        state: FloatArray,
+        velocity: tuple[float, float],
+        control: FloatArray,
+        plan_positions: FloatArray,
+        zones: tuple[FloatArray, ...],
+        now: float,
+    ) -> LocalPlan | None:
+        """The planner's choice for this tick, or None when it does not apply (disabled, or
+        a dynamics model it does not search)."""
+        if not self.enabled:
+            return None
+        world = World(self.settings.workspace.lengths, zones, self.motion.peers(now))
+        min_speed = float(getattr(self.settings.dynamics, "min_speed", 0.0))
+        local = plan_motion(
+            self.settings.agent,
+            state,
+            velocity,
+            control,
+            plan_positions,
+            world,
+            self.limits,
+            min_speed,
+        )
+        if local.intervened:
+            self.interventions += 1
+        self.last_penetration = local.penetration
+        return local
+
+
+__all__ = ["PLANNED_MODELS", "LocalPlanning", "PeerMotionBook", "planner_limits"]
