@@ -71,8 +71,8 @@ from swarmd.effects import (
     Relay,
     Reply,
 )
-from swarmd.local_planning import LocalPlanning
 from swarmd.inputs import CoreInput, LinkChange, Received, Tick
+from swarmd.local_planning import LocalPlanning
 from swarmd.peers import MAX_PEERS, PeerTable
 from swarmd.settings import CoreSettings
 from swarmd.signing import Verifier

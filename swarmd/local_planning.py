@@ -11,6 +11,7 @@ settings (metres) are converted to workspace units here, once.
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
 from agents.basis import FloatArray
