@@ -60,6 +60,7 @@ _W_COMMAND = 1.0
 _W_SLOW = 0.4
 _W_CLEAR = 0.6
 _W_RIGHT = 0.3
+_W_STALL = 1.5  # standing still: turn (fast) towards a way out rather than wait
 _CLEAR_BUFFER = 1.5  # soft clearance reaches this many `margin + radius` beyond the hard one
 _APPROACH_RANGE = 4.0  # keep right when a peer is coming within this many separations
 
@@ -412,6 +413,8 @@ def plan_motion(
         )
         cost += _W_SLOW * (1.0 - np.clip(controls[:, 0], 0.0, None) / limits.speed)
         cost += _W_RIGHT * approach * controls[:, 1] / limits.turn_rate
+        still = np.abs(controls[:, 0]) < 1e-9
+        cost += _W_STALL * still * (1.0 - np.abs(controls[:, 1]) / limits.turn_rate)
     else:
         cost += _W_COMMAND * np.sum((controls - u) ** 2, axis=1) / limits.speed**2
         cost += _W_SLOW * (1.0 - np.linalg.norm(controls, axis=1) / limits.speed)
@@ -423,7 +426,10 @@ def plan_motion(
     cost += _W_CLEAR * closeness
 
     lawful = penetration <= 0.0
-    if np.any(lawful):
+    if lawful[0] and closeness[0] <= 0.0:
+        # The controller's own control keeps clear of everything with room: drive it as is.
+        best = 0
+    elif np.any(lawful):
         best = int(np.argmin(np.where(lawful, cost, np.inf)))
     else:
         best = int(np.lexsort((cost, penetration))[0])

@@ -136,7 +136,7 @@ class InProcessSwarm:
             a.id: SimVehicle(
                 make_dynamics(a.dynamics.model, **a.dynamics.limits()),
                 self.workspace,
-                self.workspace.to_metres(a.start),
+                a.start,  # workspace units, as the vehicle integrates them
                 a.heading,
             )
             for a in self.agents

@@ -1,0 +1,189 @@
+"""`swarmctl bench ground`: obstacles, separation and edges on the ground, and a DD's avoidance.
+
+Part 1 (issue #16's target): N = 12 unicycle rovers (1.5 m/s, 0.8 rad/s, as the rover's
+`[vehicle.model]`) in a 20 m x 20 m field with two no-go zones, 10 seeds, 300 s, through the
+in-process simulator (the daemons' own cores, their local planners, states and c_k over the
+simulated network). Counted over every 10 Hz sample: obstacle entries (a centre inside a
+zone; and a body, `robot_radius_m`, overlapping one), pairs closer than `min_separation_m`,
+samples outside the field (centre; and body over the edge), robots stationary for more than
+5 s (every robot is commanded all the time in the simulator). All must be 0. The swarm's
+ergodic metric of the whole run on the free space (the uniform target on the field less the
+zones), against the same seeds without zones (there the free space is the whole field).
+
+The target with zones: the uniform density on the free space, set as each core's phi_k
+before the run (what the books compose once the zones are part of the target).
+
+Part 2: a DD's avoidance at 1 m/s in a 25 m field (3 rovers, as on the real rovers): the
+swarm's share of time within 3.75 m of the DD in a sliding 10 s window, from the DD's
+arrival, against the share over the 60 s before it; how long until it halves.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from multiprocessing import get_context
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+
+from agents.basis import CosineBasis, FloatArray, ergodic_metric
+from agents.local_planner import polygon_signed_distance
+from tools.bench.coverage import machine_load
+from tools.sim.inprocess import InProcessSwarm
+from tools.sim.scenario import AgentSpec, DynamicsSpec, Scenario, Step, SwarmSpec, WorkspaceSpec
+
+FIELD_M = 20.0
+SPEED_MPS = 1.5
+TURN_RATE = 0.8
+MIN_SEPARATION_M = 1.0
+ROBOT_RADIUS_M = 0.3
+STATIONARY_S = 5.0
+STATIONARY_M = 0.25
+# Two obstacles (metres in the 20 m field): a 3 m x 3 m block and a 4 m x 2 m slab.
+ZONES_M: tuple[tuple[tuple[float, float], ...], ...] = (
+    ((5.0, 11.0), (8.0, 11.0), (8.0, 14.0), (5.0, 14.0)),
+    ((12.0, 5.0), (16.0, 5.0), (16.0, 7.0), (12.0, 7.0)),
+)
+DD_FIELD_M = 25.0
+DD_RADIUS_M = 3.75
+DD_WINDOW_S = 10.0
+
+
+@dataclass(frozen=True)
+class GroundResult:
+    seed: int
+    zones: bool
+    zone_entries: int
+    body_zone_entries: int
+    close_pairs: int
+    min_distance_m: float
+    outside: int
+    body_outside: int
+    stationary: int
+    metric_free: float
+    interventions: int
+    seconds: float
+
+
+def _starts(seed: int, count: int, field_m: float, zones: Sequence[FloatArray]) -> list[Any]:
+    """Seeded starts (metres) >= 2 separations apart, 1.5 m from the edges and the zones."""
+    rng = np.random.default_rng(10_000 + seed)
+    chosen: list[FloatArray] = []
+    while len(chosen) < count:
+        p = rng.uniform(1.5, field_m - 1.5, 2)
+        if any(np.linalg.norm(p - q) < 2.0 * MIN_SEPARATION_M for q in chosen):
+            continue
+        if any(polygon_signed_distance(p[None], z)[0] < 1.5 for z in zones):
+            continue
+        chosen.append(p)
+    return chosen
+
+
+def _free_target(basis: CosineBasis, zones: Sequence[FloatArray], resolution: int = 200) -> Any:
+    gx, gy = basis.grid_axes(resolution)
+    x, y = np.meshgrid(gx, gy, indexing="ij")
+    points = np.stack([x.ravel(), y.ravel()], axis=1)
+    free = np.ones(points.shape[0])
+    for zone in zones:
+        free[polygon_signed_distance(points, zone) < 0.0] = 0.0
+    density = free.reshape(x.shape)
+    return basis.project(density / density.mean()), free.reshape(x.shape)
+
+
+def _scenario(seed: int, count: int, duration: float, field_m: float, speed: float) -> Scenario:
+    scale = 1.0 / field_m
+    zones = [np.array(z) for z in ZONES_M]
+    agents = tuple(
+        AgentSpec(
+            id=f"r{i + 1:02d}",
+            start=(float(p[0] * scale), float(p[1] * scale)),
+            heading=float(np.random.default_rng(seed * 97 + i).uniform(-math.pi, math.pi)),
+        )
+        for i, p in enumerate(_starts(seed, count, field_m, zones))
+    )
+    return Scenario(
+        name="ground",
+        duration=duration,
+        seed=seed,
+        workspace=WorkspaceSpec(width=field_m, height=field_m),
+        swarm=SwarmSpec(
+            count=0,
+            dynamics=DynamicsSpec(model="unicycle", speed=speed * scale, turn_rate=TURN_RATE),
+        ),
+        agents=agents,
+    )
+
+
+def _stationary_episodes(track: FloatArray, dt: float) -> int:
+    """Runs of samples from which the robot stays within STATIONARY_M for STATIONARY_S."""
+    window = round(STATIONARY_S / dt)
+    if len(track) <= window:
+        return 0
+    views = np.lib.stride_tricks.sliding_window_view(track, (window + 1, 2))[:, 0]
+    spread = np.max(np.linalg.norm(views - views[:, :1, :], axis=-1), axis=1)
+    still = spread < STATIONARY_M
+    return int(np.count_nonzero(still[1:] & ~still[:-1]) + int(still[0]))
+
+
+def ground_run(job: tuple[int, bool, int, float, float]) -> GroundResult:
+    """One seeded run, with or without the zones; counts in metres."""
+    seed, with_zones, count, duration, speed = job
+    started = time.perf_counter()
+    field_m = FIELD_M
+    scale = 1.0 / field_m
+    zones_units = tuple(tuple((x * scale, y * scale) for x, y in z) for z in ZONES_M)
+    scenario = _scenario(seed, count, duration, field_m, speed)
+    overrides: dict[str, Any] = {
+        "min_separation_m": MIN_SEPARATION_M,
+        "robot_radius_m": ROBOT_RADIUS_M,
+        "no_go_zones": zones_units if with_zones else (),
+    }
+    swarm = InProcessSwarm(scenario, overrides=overrides)
+    zone_arrays = [np.array(z) for z in zones_units]
+    first = next(iter(swarm.cores.values()))
+    phik, _ = _free_target(first.basis, zone_arrays if with_zones else [])
+    for core in swarm.cores.values():
+        core.recompose()
+        core.phik = phik.copy()
+    record = swarm.run()
+    tracks = {a: t[:, 1:3] / scale for a, t in record.trajectories().items()}
+    zones_m = [np.array(z) for z in ZONES_M]
+    entries = body = outside = body_out = stationary = 0
+    for track in tracks.values():
+        if with_zones:
+            for zone in zones_m:
+                signed = polygon_signed_distance(track, zone)
+                entries += int(np.count_nonzero(signed < 0.0))
+                body += int(np.count_nonzero(signed < ROBOT_RADIUS_M))
+        edge = np.minimum(np.minimum(track[:, 0], field_m - track[:, 0]), np.minimum(
+            track[:, 1], field_m - track[:, 1]
+        ))
+        outside += int(np.count_nonzero(edge < 0.0))
+        body_out += int(np.count_nonzero(edge < ROBOT_RADIUS_M))
+        stationary += _stationary_episodes(track, scenario.dt)
+    stacked = np.stack([tracks[a] for a in sorted(tracks)])  # (N, T, 2)
+    gaps = np.linalg.norm(stacked[:, None] - stacked[None, :], axis=-1)
+    upper = np.triu_indices(len(tracks), 1)
+    pair_gaps = gaps[upper[0], upper[1]]
+    close = int(np.count_nonzero(pair_gaps < MIN_SEPARATION_M))
+    positions = stacked.reshape(-1, 2) * scale
+    ck = np.mean(first.basis.values(positions), axis=0)
+    return GroundResult(
+        seed=seed,
+        zones=with_zones,
+        zone_entries=entries,
+        body_zone_entries=body,
+        close_pairs=close,
+        min_distance_m=float(np.min(pair_gaps)) if pair_gaps.size else math.inf,
+        outside=outside,
+        body_outside=body_out,
+        stationary=stationary,
+        metric_free=float(ergodic_metric(first.basis, ck, phik)),
+        interventions=sum(c.planning.interventions for c in swarm.cores.values()),
+        seconds=time.perf_counter() - started,
+    )
