@@ -105,12 +105,14 @@ def _mount() -> None:
     from tools.bench import controller as bench_controller
     from tools.bench import coverage as bench
     from tools.bench import figures as bench_figures
+    from tools.bench import ground as bench_ground
     from tools.bench import recorder as bench_recorder
     from tools.ops import keys, operate
 
     bench.app.command("controller")(bench_controller.controller)
     bench.app.command("figures")(bench_figures.figures)
     bench.app.command("bus")(bench_bus.bus)
+    bench.app.command("ground")(bench_ground.ground)
     bench.app.command("recorder")(bench_recorder.recorder)
     app.add_typer(bench.app, name="bench", help="Benchmarks that print numbers.")
     app.add_typer(keys.app, name="keys", help="Make the swarm's CA and certificates.")

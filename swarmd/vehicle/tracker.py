@@ -6,6 +6,9 @@ Frames: EN metres in the workspace, heading and yaw rate CCW from East (rad, rad
 - Turn rates are cut to the vehicle's (never command a turn it cannot make).
 - Speed towards an edge is cut to what still stops `edge_margin_m` short of it at the braking
   limit: v <= sqrt(2 * decel_max * (distance - margin)).
+- A planned path (`path_en`, the local planner's safe rollout) is followed by pure pursuit:
+  the turn rate that puts the vehicle on the arc through the path's point `_LOOKAHEAD_M`
+  ahead (so a slow turn does not leave the planned path), far off it a turn in place first.
 - Progress watchdog: commanded to move (speed or turn) but moved less than `progress_m` for
   `watchdog_s`, or outside the workspace: a recovery manoeuvre drives (forwards or in reverse,
   whichever needs less turning) to a point `recovery_m` inside the field, then hands back.
@@ -25,6 +28,8 @@ _MOVING = 0.1  # m/s or rad/s: a command below this asks for no motion
 _ARRIVED_M = 0.3
 _STEER_GAIN = 2.0  # rad/s per rad of heading error
 _TURN_PROGRESS = 0.3  # rad of heading error gone: progress when turning in place
+_LOOKAHEAD_M = 1.0  # pure pursuit aims at the first path point at least this far
+_PIVOT_RAD = math.pi / 3  # a path point further off the heading: turn in place towards it
 
 
 @dataclass(frozen=True)
@@ -88,15 +93,43 @@ class Tracker:
                 1
             ] * math.sin(heading)
             forward = max(-m.speed_max, min(m.speed_max, forward))
+            rate = command.yaw_rate
+            followed = self._pursue(command.path_en, pos, heading, forward)
+            if followed is not None:
+                forward, rate = followed
             ve, vn = self.brake_cut((forward * math.cos(heading), forward * math.sin(heading)), pos)
             forward = ve * math.cos(heading) + vn * math.sin(heading)
-            rate = max(-m.turn_rate_max, min(m.turn_rate_max, command.yaw_rate))
+            rate = max(-m.turn_rate_max, min(m.turn_rate_max, rate))
             return Tracked(forward=forward, yaw_rate=rate)
         ve, vn = command.velocity_en
         speed = math.hypot(ve, vn)
         if speed > m.speed_max:
             ve, vn = ve * m.speed_max / speed, vn * m.speed_max / speed
         return Tracked(velocity_en=self.brake_cut((ve, vn), pos))
+
+    def _pursue(
+        self,
+        path: tuple[tuple[float, float], ...],
+        pos: tuple[float, float],
+        heading: float,
+        forward: float,
+    ) -> tuple[float, float] | None:
+        """(forward m/s, yaw rate rad/s) onto the planned path, or None to drive the command
+        as it is (no path, reversing, or the path ends here)."""
+        if not path or forward <= 0.0:
+            return None
+        finite = [p for p in path if math.isfinite(p[0]) and math.isfinite(p[1])]
+        if not finite:
+            return None
+        aim = next((p for p in finite if math.dist(p, pos) >= _LOOKAHEAD_M), finite[-1])
+        distance = math.dist(aim, pos)
+        if distance < 0.5 * self.model.progress_m:
+            return None
+        alpha = wrap_pi(math.atan2(aim[1] - pos[1], aim[0] - pos[0]) - heading)
+        if abs(alpha) > _PIVOT_RAD:
+            return 0.0, math.copysign(self.model.turn_rate_max, alpha)
+        # The arc through the aim point: curvature 2 sin(alpha) / distance.
+        return forward * math.cos(alpha), 2.0 * forward * math.sin(alpha) / distance
 
     def _needs_recovery(
         self, command: VehicleCommand, pos: tuple[float, float], heading: float, now: float

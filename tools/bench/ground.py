@@ -160,9 +160,10 @@ def ground_run(job: tuple[int, bool, int, float, float]) -> GroundResult:
                 signed = polygon_signed_distance(track, zone)
                 entries += int(np.count_nonzero(signed < 0.0))
                 body += int(np.count_nonzero(signed < ROBOT_RADIUS_M))
-        edge = np.minimum(np.minimum(track[:, 0], field_m - track[:, 0]), np.minimum(
-            track[:, 1], field_m - track[:, 1]
-        ))
+        edge = np.minimum(
+            np.minimum(track[:, 0], field_m - track[:, 0]),
+            np.minimum(track[:, 1], field_m - track[:, 1]),
+        )
         outside += int(np.count_nonzero(edge < 0.0))
         body_out += int(np.count_nonzero(edge < ROBOT_RADIUS_M))
         stationary += _stationary_episodes(track, scenario.dt)
@@ -187,3 +188,166 @@ def ground_run(job: tuple[int, bool, int, float, float]) -> GroundResult:
         interventions=sum(c.planning.interventions for c in swarm.cores.values()),
         seconds=time.perf_counter() - started,
     )
+
+
+# -- DD avoidance timing ------------------------------------------------------------------
+
+
+def dd_run(job: tuple[int, int, float, float, float, float, float]) -> tuple[FloatArray, float]:
+    """One seeded DD run: the share of samples within DD_RADIUS_M of the DD in each sliding
+    window after its arrival (one value per tick), and the share over the `before` s before.
+
+    job: (seed, agents, before (s), after (s), speed (m/s), sigma (units), weight).
+    """
+    seed, count, before, after, speed, sigma, weight = job
+    field_m = DD_FIELD_M
+    scale = 1.0 / field_m
+    dd = (0.5, 0.5)
+    scenario = Scenario(
+        name="dd-timing",
+        duration=before + after,
+        seed=seed,
+        workspace=WorkspaceSpec(width=field_m, height=field_m),
+        swarm=SwarmSpec(
+            count=count,
+            dynamics=DynamicsSpec(model="unicycle", speed=speed * scale, turn_rate=TURN_RATE),
+        ),
+        timeline=(
+            Step(
+                at=before,
+                do="event",
+                id="dd1",
+                kind="dd",
+                position=dd,
+                sigma=(sigma, sigma),
+                weight=weight,
+            ),
+        ),
+    )
+    record = InProcessSwarm(scenario).run()
+    tracks = np.stack([t[:, 1:3] for t in record.trajectories().values()])  # (N, T, 2)
+    near = np.linalg.norm(tracks - np.array(dd), axis=-1) < DD_RADIUS_M * scale  # (N, T)
+    per_tick = near.mean(axis=0)
+    split = round(before / scenario.dt)
+    window = round(DD_WINDOW_S / scenario.dt)
+    after_ticks = per_tick[split:]
+    sliding = np.convolve(after_ticks, np.ones(window) / window, mode="full")[: len(after_ticks)]
+    counts = np.minimum(np.arange(1, len(after_ticks) + 1), window)
+    sliding = sliding * window / counts
+    return sliding, float(per_tick[:split].mean())
+
+
+def halving_time(sliding: FloatArray, baseline: float, dt: float) -> float:
+    """Seconds from the DD's arrival until the sliding share is at most half the baseline
+    (the window's end), for the first full window; inf if never."""
+    window = round(DD_WINDOW_S / dt)
+    below = np.nonzero(sliding[window - 1 :] <= 0.5 * baseline)[0]
+    return float((below[0] + window) * dt) if below.size else math.inf
+
+
+# -- the command ----------------------------------------------------------------------------
+
+
+def _pool_map(function: Any, jobs: list[Any], processes: int) -> list[Any]:
+    if processes <= 1 or len(jobs) <= 1:
+        return [function(job) for job in jobs]
+    with get_context("spawn").Pool(processes) as pool:
+        return pool.map(function, jobs, chunksize=1)
+
+
+def ground(
+    quick: Annotated[bool, typer.Option(help="3 seeds x 60 s, and 4 DD seeds.")] = False,
+    seeds: Annotated[int, typer.Option(min=1, help="Seeds of the obstacle runs.")] = 10,
+    duration: Annotated[float, typer.Option(min=1.0, help="Seconds per obstacle run.")] = 300.0,
+    agents: Annotated[int, typer.Option(min=1, help="Rovers in the obstacle runs.")] = 12,
+    speed: Annotated[float, typer.Option(min=0.1, help="Top speed (m/s).")] = SPEED_MPS,
+    dd_seeds: Annotated[int, typer.Option(min=0, help="Seeds of the DD timing (0: skip).")] = 10,
+    dd_agents: Annotated[int, typer.Option(min=1, help="Rovers in the DD timing.")] = 3,
+    dd_sigma: Annotated[float, typer.Option(min=1e-4, help="DD sigma (units).")] = 0.01,
+    dd_weight: Annotated[float, typer.Option(min=1e-3, help="DD weight.")] = 1.0,
+    processes: Annotated[int, typer.Option(min=1, help="Worker processes.")] = 2,
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON only.")] = False,
+) -> None:
+    """Obstacles, separation, edges and stalls of N rovers on the ground, and DD timing."""
+    if quick:
+        seeds, duration, dd_seeds = min(seeds, 3), min(duration, 60.0), min(dd_seeds, 4)
+    started = time.perf_counter()
+    jobs = [(s, z, agents, duration, speed) for z in (True, False) for s in range(seeds)]
+    results: list[GroundResult] = _pool_map(ground_run, jobs, processes)
+    with_zones = [r for r in results if r.zones]
+    without = [r for r in results if not r.zones]
+    counts = {
+        name: sum(getattr(r, name) for r in with_zones)
+        for name in (
+            "zone_entries",
+            "body_zone_entries",
+            "close_pairs",
+            "outside",
+            "body_outside",
+            "stationary",
+        )
+    }
+    counts["close_pairs_without_zones"] = sum(r.close_pairs for r in without)
+    counts["stationary_without_zones"] = sum(r.stationary for r in without)
+    ratios = [a.metric_free / b.metric_free for a, b in zip(with_zones, without, strict=True)]
+    summary: dict[str, Any] = {
+        "setup": (
+            f"N={agents}, {FIELD_M:g} m field, {speed:g} m/s unicycle ({TURN_RATE} rad/s), "
+            f"2 zones, {seeds} seeds x {duration:g} s, min_separation {MIN_SEPARATION_M} m, "
+            f"radius {ROBOT_RADIUS_M} m"
+        ),
+        "counts": counts,
+        "min_distance_m": min(r.min_distance_m for r in results),
+        "metric_free_with_zones": [round(r.metric_free, 6) for r in with_zones],
+        "metric_without_zones": [round(r.metric_free, 6) for r in without],
+        "metric_ratio_geomean": float(np.exp(np.mean(np.log(ratios)))),
+        "planner_interventions_share": sum(r.interventions for r in with_zones)
+        / (agents * (duration * 10 + 1) * seeds),
+        "run_seconds_mean": float(np.mean([r.seconds for r in results])),
+    }
+    if dd_seeds:
+        before, after = 60.0, 60.0
+        dd_jobs = [(s, dd_agents, before, after, 1.0, dd_sigma, dd_weight) for s in range(dd_seeds)]
+        runs = _pool_map(dd_run, dd_jobs, processes)
+        dt = 0.1
+        per_seed = [halving_time(sliding, base, dt) for sliding, base in runs]
+        mean_sliding = np.mean([sliding for sliding, _ in runs], axis=0)
+        mean_base = float(np.mean([base for _, base in runs]))
+        summary["dd"] = {
+            "setup": (
+                f"{dd_agents} rovers, {DD_FIELD_M:g} m field, 1 m/s, DD at the centre after "
+                f"{before:g} s, sigma {dd_sigma}, weight {dd_weight}, radius {DD_RADIUS_M} m, "
+                f"{DD_WINDOW_S:g} s window, {dd_seeds} seeds"
+            ),
+            "share_before": round(mean_base, 4),
+            "share_after_10_20_30_60s": [
+                round(float(mean_sliding[min(len(mean_sliding) - 1, round(t / dt) - 1)]), 4)
+                for t in (10, 20, 30, 60)
+            ],
+            "halving_s_mean_curve": halving_time(mean_sliding, mean_base, dt),
+            "halving_s_per_seed": per_seed,
+        }
+    summary["elapsed_s"] = round(time.perf_counter() - started, 1)
+    summary["machine"] = machine_load()
+    if json_out:
+        typer.echo(json.dumps(summary))
+        return
+    typer.echo(f"bench ground: {summary['setup']}")
+    for name, value in counts.items():
+        typer.echo(f"  {name:28s} {value}")
+    typer.echo(f"  {'min distance (m)':28s} {summary['min_distance_m']:.3f}")
+    typer.echo(
+        f"  metric on free space with zones / without: geomean ratio "
+        f"{summary['metric_ratio_geomean']:.3f} (with {summary['metric_free_with_zones']}, "
+        f"without {summary['metric_without_zones']})"
+    )
+    typer.echo(f"  planner intervened on {summary['planner_interventions_share']:.1%} of ticks")
+    if "dd" in summary:
+        dd = summary["dd"]
+        typer.echo(f"DD timing: {dd['setup']}")
+        typer.echo(
+            f"  share within {DD_RADIUS_M} m: before {dd['share_before']}, after 10/20/30/60 s "
+            f"{dd['share_after_10_20_30_60s']}; halved after {dd['halving_s_mean_curve']:.1f} s "
+            f"(mean curve); per seed {dd['halving_s_per_seed']}"
+        )
+    typer.echo(f"  {summary['elapsed_s']} s, {summary['machine']}")

@@ -1,0 +1,212 @@
+"""The local planner's properties in closed loop: robots that aim at goals (or straight into
+zones, walls and each other) through `plan_motion`, moved by the unicycle's exact arcs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.dynamics import Unicycle
+from agents.local_planner import (
+    PeerMotion,
+    PlannerLimits,
+    World,
+    plan_motion,
+    polygon_signed_distance,
+    predict_peer,
+    yields_to,
+)
+
+FIELD = (20.0, 20.0)
+LIMITS = PlannerLimits(
+    speed=1.5,
+    turn_rate=0.8,
+    accel=1.0,
+    decel=1.2,
+    radius=0.3,
+    separation=1.0,
+    margin=0.1,
+    yield_margin=0.3,
+)
+BLOCK = np.array([[8.0, 8.0], [12.0, 8.0], [12.0, 12.0], [8.0, 12.0]])
+TRIANGLE = np.array([[3.0, 14.0], [6.0, 14.0], [5.0, 17.0]])
+
+
+def _aim(state: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A naive controller: full speed at the goal, turning towards it; its plan straight on."""
+    d = goal - state[:2]
+    err = math.atan2(d[1], d[0]) - state[2]
+    err = math.atan2(math.sin(err), math.cos(err))
+    speed = LIMITS.speed if np.linalg.norm(d) > 0.5 else 0.0
+    u = np.array([speed, float(np.clip(2.0 * err, -LIMITS.turn_rate, LIMITS.turn_rate))])
+    ahead = np.arange(1, 9)[:, None] * 0.1 * speed
+    plan = state[None, :2] + ahead * np.array([math.cos(state[2]), math.sin(state[2])])
+    return u, plan
+
+
+def _run(
+    starts: dict[str, tuple[float, float]],
+    goals: dict[str, tuple[float, float]],
+    seconds: float,
+    zones: tuple[np.ndarray, ...] = (),
+) -> dict[str, list[np.ndarray]]:
+    """Closed loop at 10 Hz; every robot sees the others' state and last rollout."""
+    model = Unicycle(speed=LIMITS.speed, turn_rate=LIMITS.turn_rate)
+    states = {}
+    for agent, start in starts.items():
+        d = np.subtract(goals[agent], start)
+        states[agent] = np.array([*start, math.atan2(d[1], d[0])])
+    velocity = {a: (0.0, 0.0) for a in starts}
+    paths: dict[str, np.ndarray | None] = {a: None for a in starts}
+    tracks: dict[str, list[np.ndarray]] = {a: [states[a][:2].copy()] for a in starts}
+    for _ in range(round(seconds / 0.1)):
+        chosen = {}
+        for agent in sorted(states):
+            u, plan = _aim(states[agent], np.asarray(goals[agent]))
+            peers = tuple(
+                PeerMotion(
+                    other,
+                    (float(states[other][0]), float(states[other][1])),
+                    velocity[other],
+                    path=paths[other],
+                )
+                for other in sorted(states)
+                if other != agent
+            )
+            local = plan_motion(
+                agent, states[agent], velocity[agent], u, plan, World(FIELD, zones, peers), LIMITS
+            )
+            chosen[agent] = local
+        for agent, local in chosen.items():
+            states[agent] = model.step(states[agent], local.control, 0.1)
+            v = float(local.control[0])
+            velocity[agent] = (v * math.cos(states[agent][2]), v * math.sin(states[agent][2]))
+            here = states[agent][None, :2]
+            paths[agent] = np.vstack([here, local.path[1:]])
+            tracks[agent].append(states[agent][:2].copy())
+    return tracks
+
+
+def _min_gap(tracks: dict[str, list[np.ndarray]]) -> float:
+    stacked = np.stack([np.array(tracks[a]) for a in sorted(tracks)])
+    gaps = np.linalg.norm(stacked[:, None] - stacked[None, :], axis=-1)
+    upper = np.triu_indices(len(tracks), 1)
+    return float(np.min(gaps[upper[0], upper[1]]))
+
+
+def test_signed_distance_is_negative_inside_and_exact_outside() -> None:
+    points = np.array([[10.0, 10.0], [13.0, 10.0], [14.0, 15.0], [9.0, 8.5]])
+    d = polygon_signed_distance(points, BLOCK)
+    np.testing.assert_allclose(d, [-2.0, 1.0, math.hypot(2.0, 3.0), -0.5])
+    with pytest.raises(ValueError, match="polygon"):
+        polygon_signed_distance(points, BLOCK[:2])
+    with pytest.raises(ValueError, match="points"):
+        polygon_signed_distance(np.zeros(3), BLOCK)
+
+
+def test_limits_are_validated() -> None:
+    with pytest.raises(ValueError, match="turn_rate"):
+        PlannerLimits(speed=1.0, turn_rate=0.0)
+    with pytest.raises(ValueError, match="separation"):
+        PlannerLimits(speed=1.0, separation=-1.0)
+
+
+def test_bad_shapes_raise() -> None:
+    with pytest.raises(ValueError, match="state"):
+        plan_motion("a", np.zeros(4), (0, 0), np.zeros(2), np.zeros((0, 2)), World(FIELD), LIMITS)
+    with pytest.raises(ValueError, match="desired"):
+        plan_motion("a", np.zeros(3), (0, 0), np.zeros(3), np.zeros((0, 2)), World(FIELD), LIMITS)
+
+
+def test_a_clear_command_passes_through_unchanged() -> None:
+    state = np.array([3.0, 3.0, 0.0])
+    u = np.array([0.7, 0.2])
+    local = plan_motion("a", state, (0.7, 0.0), u, np.zeros((0, 2)), World(FIELD), LIMITS)
+    assert not local.intervened
+    np.testing.assert_allclose(local.control, u)
+
+
+def test_priority_and_prediction() -> None:
+    assert yields_to("b", "a") and not yields_to("a", "b")
+    peer = PeerMotion("p", (1.0, 1.0), (1.0, 0.0), age=0.5)
+    np.testing.assert_allclose(predict_peer(peer, np.array([0.5])), [[2.0, 1.0]])
+    np.testing.assert_allclose(predict_peer(peer, np.array([0.5]), use_path=False), [[1.0, 1.0]])
+    path = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    along = PeerMotion("p", (0.0, 0.0), (0.0, 0.0), path=path, path_dt=0.5, path_age=0.25)
+    np.testing.assert_allclose(predict_peer(along, np.array([0.5])), [[1.5, 0.0]])
+
+
+@pytest.mark.parametrize(
+    ("start", "goal"),
+    [((2.0, 10.0), (18.0, 10.0)), ((10.0, 2.0), (10.0, 18.0)), ((2.0, 2.0), (18.0, 18.0))],
+)
+def test_never_enters_an_inflated_zone(
+    start: tuple[float, float], goal: tuple[float, float]
+) -> None:
+    tracks = _run({"a": start}, {"a": goal}, 40.0, zones=(BLOCK, TRIANGLE))
+    track = np.array(tracks["a"])
+    for zone in (BLOCK, TRIANGLE):
+        assert np.min(polygon_signed_distance(track, zone)) >= LIMITS.radius
+    # ... and still gets round it.
+    assert np.linalg.norm(track[-1] - goal) < 1.5
+
+
+@pytest.mark.parametrize("goal", [(25.0, 10.0), (-5.0, 3.0), (10.0, 30.0), (4.0, -8.0)])
+def test_never_leaves_the_field_when_driven_at_an_edge(goal: tuple[float, float]) -> None:
+    track = np.array(_run({"a": (10.0, 10.0)}, {"a": goal}, 20.0)["a"])
+    edge = np.minimum(
+        np.minimum(track[:, 0], 20.0 - track[:, 0]), np.minimum(track[:, 1], 20.0 - track[:, 1])
+    )
+    assert np.min(edge) >= LIMITS.radius
+
+
+def test_head_on_robots_keep_apart_and_both_arrive() -> None:
+    starts = {"a": (2.0, 10.0), "b": (18.0, 10.0)}
+    goals = {"a": (18.0, 10.0), "b": (2.0, 10.0)}
+    tracks = _run(starts, goals, 40.0)
+    assert _min_gap(tracks) >= LIMITS.separation
+    for agent, goal in goals.items():
+        assert np.linalg.norm(tracks[agent][-1] - goal) < 1.0, agent
+
+
+def test_symmetric_four_robot_crossing_has_no_deadlock() -> None:
+    starts = {"a": (2.0, 10.0), "b": (18.0, 10.0), "c": (10.0, 2.0), "d": (10.0, 18.0)}
+    goals = {"a": (18.0, 10.0), "b": (2.0, 10.0), "c": (10.0, 18.0), "d": (10.0, 2.0)}
+    tracks = _run(starts, goals, 60.0)
+    assert _min_gap(tracks) >= LIMITS.separation
+    for agent, goal in goals.items():
+        assert np.linalg.norm(tracks[agent][-1] - goal) < 1.0, agent
+
+
+def test_diagonal_four_robot_crossing_around_a_zone() -> None:
+    starts = {"a": (3.0, 3.0), "b": (17.0, 17.0), "c": (17.0, 3.0), "d": (3.0, 17.0)}
+    goals = {"a": (17.0, 17.0), "b": (3.0, 3.0), "c": (3.0, 17.0), "d": (17.0, 3.0)}
+    tracks = _run(starts, goals, 60.0, zones=(BLOCK,))
+    assert _min_gap(tracks) >= LIMITS.separation
+    for agent, goal in goals.items():
+        track = np.array(tracks[agent])
+        assert np.min(polygon_signed_distance(track, BLOCK)) >= LIMITS.radius
+        assert np.linalg.norm(track[-1] - goal) < 1.0, agent
+
+
+def test_too_close_already_backs_out_rather_than_closer() -> None:
+    # Started 0.6 apart, facing each other: neither may get closer than that.
+    tracks = _run({"a": (9.7, 10.0), "b": (10.3, 10.0)}, {"a": (18.0, 10.0), "b": (2.0, 10.0)}, 1.0)
+    gaps = np.linalg.norm(np.array(tracks["a"]) - np.array(tracks["b"]), axis=1)
+    assert np.all(gaps >= gaps[0] - 1e-9)
+
+
+def test_same_inputs_same_command() -> None:
+    state = np.array([9.0, 10.0, 0.3])
+    peers = (PeerMotion("a", (11.0, 10.2), (-1.0, 0.0)),)
+    world = World(FIELD, (BLOCK,), peers)
+    first = plan_motion(
+        "b", state, (1.0, 0.3), np.array([1.5, 0.0]), np.zeros((0, 2)), world, LIMITS
+    )
+    again = plan_motion(
+        "b", state, (1.0, 0.3), np.array([1.5, 0.0]), np.zeros((0, 2)), world, LIMITS
+    )
+    np.testing.assert_array_equal(first.control, again.control)
+    np.testing.assert_array_equal(first.path, again.path)
