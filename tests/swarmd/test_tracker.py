@@ -81,3 +81,49 @@ def test_a_stop_or_no_command_is_never_stuck() -> None:
     tracker = Tracker(MODEL, WS)
     for k in range(50):
         assert not tracker.track(VehicleCommand(), (10.0, 10.0), 0.0, k * 0.1).recovering
+
+
+def _arc(radius: float, speed: float, points: int) -> tuple[tuple[float, float], ...]:
+    """A left arc from (10, 10) heading East, one point per 0.1 s at `speed`."""
+    out = []
+    for i in range(1, points + 1):
+        angle = speed * 0.1 * i / radius
+        out.append((10.0 + radius * math.sin(angle), 10.0 + radius * (1.0 - math.cos(angle))))
+    return tuple(out)
+
+
+def test_a_planned_path_is_followed_not_ignored() -> None:
+    # The command says straight on (yaw rate 0) but the planned path bends left: the path
+    # is what the planner cleared, so the tracker turns onto it at the arc's own rate.
+    tracker = Tracker(MODEL, WS)
+    command = VehicleCommand(velocity_en=(1.0, 0.0), path_en=_arc(4.0, 1.0, 20), yaw_rate=0.0)
+    out = tracker.track(command, (10.0, 10.0), 0.0, 0.0)
+    assert out.yaw_rate == pytest.approx(1.0 / 4.0, rel=0.05)
+    assert 0.9 < out.forward <= 1.0
+    # A path point far behind: turn in place towards it first.
+    back = VehicleCommand(velocity_en=(1.0, 0.0), path_en=((8.0, 10.5), (7.0, 11.0)), yaw_rate=0.0)
+    out = tracker.track(back, (10.0, 10.0), 0.0, 0.1)
+    assert out.forward == 0.0 and out.yaw_rate == pytest.approx(MODEL.turn_rate_max)
+
+
+def test_following_a_path_in_closed_loop_stays_on_it() -> None:
+    tracker = Tracker(MODEL, WS)
+    path = _arc(4.0, 1.0, 60)
+    pos, heading = (10.0, 10.0), 0.0
+    worst = 0.0
+    for step in range(40):
+        # The path as the planner would re-send it: what is left of it past the nearest point.
+        nearest = min(range(len(path)), key=lambda i: math.dist(path[i], pos))
+        command = VehicleCommand(
+            velocity_en=(math.cos(heading), math.sin(heading)),
+            path_en=path[nearest + 1 :],
+            yaw_rate=0.0,
+        )
+        out = tracker.track(command, pos, heading, step * 0.1)
+        heading += out.yaw_rate * 0.1
+        pos = (
+            pos[0] + out.forward * 0.1 * math.cos(heading),
+            pos[1] + out.forward * 0.1 * math.sin(heading),
+        )
+        worst = max(worst, abs(math.dist(pos, (10.0, 14.0)) - 4.0))
+    assert worst < 0.15
