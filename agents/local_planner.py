@@ -2,11 +2,12 @@
 
 The paper's rovers ran the ergodic plan through RT-RRT*. Ours is a deterministic search over
 a fixed set of held controls (a dynamic-window search): every candidate is rolled out over
-`horizon` seconds with the vehicle's limits (turn rate, acceleration and braking, skid-steer
-mixing), each rollout is checked against the field's edges, the no-go zones and the peers,
-and of the rollouts that break no constraint the one that follows the ergodic plan best is
-taken. A fixed candidate set, no random numbers: the same inputs give the same command, and
-the cost is bounded (about 50 rollouts of 20 steps, well under a millisecond).
+`horizon` seconds with the vehicle's limits (turn rate, braking, skid-steer mixing; speeding
+up is taken as instant, the side that never travels less far than the vehicle), each
+rollout is checked against the field's edges, the no-go zones and the peers, and of the
+rollouts that break no constraint the one that follows the ergodic plan best is taken. A
+fixed candidate set, no random numbers: the same inputs give the same command, and the cost
+is bounded (about 50 rollouts of 20 steps, about a millisecond).
 
 Hard constraints, each for every rollout point and the point where the vehicle would stop if
 it braked at the rollout's end (its braking distance along its heading):
@@ -69,20 +70,20 @@ _APPROACH_RANGE = 4.0  # keep right when a peer is coming within this many separ
 class PlannerLimits:
     """What the vehicle can do and how much room it needs (lengths in the planner's unit).
 
-    speed: top speed (unit/s); turn_rate: rad/s (unicycle); accel, decel: unit/s^2;
+    speed: top speed (unit/s); turn_rate: rad/s (unicycle); decel: braking, unit/s^2 (the
+    rollouts take speeding up as instant, the conservative side for any acceleration);
     radius: the robot's body; separation: least distance between two robots' centres;
     margin: slack added to every hard clearance; yield_margin: extra room a yielder keeps
     from a peer with the right of way; skid_steer: forward speed and turn share the motors
     (|v|/speed + |omega|/turn_rate <= 1, and the robot may turn in place); horizon: rollout
     length (s); dt: rollout step (s).
 
-    Raises ValueError for a non-positive speed, turn rate, acceleration, deceleration,
+    Raises ValueError for a non-positive speed, turn rate, deceleration,
     horizon or step, or a negative radius, separation or margin.
     """
 
     speed: float
     turn_rate: float = 3.0
-    accel: float = 1e9
     decel: float = 1e9
     radius: float = 0.0
     separation: float = 0.0
@@ -93,7 +94,7 @@ class PlannerLimits:
     dt: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("speed", "turn_rate", "accel", "decel", "horizon", "dt"):
+        for name in ("speed", "turn_rate", "decel", "horizon", "dt"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"planner {name} must be a positive finite number, got {value!r}")
@@ -222,14 +223,17 @@ def _unicycle_candidates(
 def _unicycle_rollouts(
     state: FloatArray, speed_now: float, controls: FloatArray, limits: PlannerLimits
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Positions (C, S, 2), speeds (C, S) and headings (C, S) of held (v, omega) controls,
-    the speed ramping to v at the acceleration (or braking) limit."""
+    """Positions (C, S, 2), speeds (C, S) and headings (C, S) of held (v, omega) controls:
+    a higher speed at once, a lower one at the braking limit."""
     steps, dt = limits.steps, limits.dt
     k = np.arange(1, steps + 1, dtype=np.float64)
     target = controls[:, 0:1]
     gap = target - speed_now
-    rate = np.where(np.abs(target) > abs(speed_now), limits.accel, limits.decel)
-    speeds = speed_now + np.sign(gap) * np.minimum(np.abs(gap), rate * k * dt)
+    # Slowing down takes the braking limit; speeding up is taken as instant: the rollout
+    # never travels less far than the vehicle might, whatever its acceleration.
+    slowing = np.abs(target) < abs(speed_now)
+    ramp = np.sign(gap) * np.minimum(np.abs(gap), limits.decel * k * dt)
+    speeds = np.where(slowing, speed_now + ramp, np.broadcast_to(target, ramp.shape))
     previous = np.hstack([np.full((len(controls), 1), speed_now), speeds[:, :-1]])
     omega = controls[:, 1:2]
     headings = state[2] + omega * k * dt
@@ -258,10 +262,10 @@ def _holonomic_rollouts(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     steps, dt = limits.steps, limits.dt
     k = np.arange(1, steps + 1, dtype=np.float64)[None, :, None]
-    gap = controls[:, None, :] - velocity_now[None, None, :]
-    size = np.linalg.norm(gap, axis=-1, keepdims=True)
-    reach = np.minimum(size, limits.accel * k * dt)
-    velocities = velocity_now + gap * (reach / np.maximum(size, 1e-300))
+    # The velocity changes at once (a holonomic robot steers by its velocity; the braking
+    # limit enters at the rollout's end, in the point where it would come to rest).
+    velocities = np.broadcast_to(controls[:, None, :], (len(controls), steps, 2))
+    del k
     previous = np.concatenate(
         [np.broadcast_to(velocity_now, (len(controls), 1, 2)), velocities[:, :-1]], axis=1
     )
@@ -381,15 +385,19 @@ def plan_motion(
         closing = float(relative @ (np.asarray(peer.velocity) - v_now))
         if gap_now < _APPROACH_RANGE * max(limits.separation, 1e-9) and closing < 0.0:
             approach = 1.0
+    statics = len(hazards)  # edges and zones first; the peers' hazard (if any) after them
     if futures:
         ahead_of = np.stack(futures)  # (P, S, 2)
         apart = np.linalg.norm(positions[:, None, :, :] - ahead_of[None, :, :, :], axis=-1)
         hazards.append((apart, np.array(gaps), np.array(needs)))
 
     penetration = np.zeros(count)
+    fixed = np.zeros(count)  # penetration of the static hazards alone
     current = 0.0
     closeness = np.zeros(count)
-    for clearance, clearance_now, required in hazards:
+    for index, (clearance, clearance_now, required) in enumerate(hazards):
+        if index == statics:
+            fixed = penetration.copy()
         now_pen = np.maximum(0.0, required - clearance_now)  # (Q,)
         worst = np.max(np.maximum(0.0, required[None, :, None] - clearance), axis=2)  # (C, Q)
         current = max(current, float(np.max(now_pen)))
@@ -398,6 +406,8 @@ def plan_motion(
         penetration = np.maximum(penetration, np.max(excess, axis=1))
         soft = np.clip(1.0 - (clearance - required[None, :, None]) / soft_room, 0.0, 1.0)
         closeness += np.sum(np.max(soft, axis=2) ** 2, axis=1)
+    if statics == len(hazards):
+        fixed = penetration.copy()
 
     # -- cost: follow the plan ----------------------------------------------------------
     cost = np.zeros(count)
@@ -432,7 +442,9 @@ def plan_motion(
     elif np.any(lawful):
         best = int(np.argmin(np.where(lawful, cost, np.inf)))
     else:
-        best = int(np.lexsort((cost, penetration))[0])
+        # Edges and zones before peers: with room to stop, the static hazards always leave a
+        # lawful choice, so a crowd never pushes a robot into a zone or over the edge.
+        best = int(np.lexsort((cost, penetration, fixed))[0])
     chosen = controls[best].copy()
     return LocalPlan(
         control=chosen,

@@ -99,7 +99,6 @@ def planner_limits(settings: CoreSettings) -> PlannerLimits:
     return PlannerLimits(
         speed=dynamics.max_speed,
         turn_rate=float(getattr(dynamics, "turn_rate", 3.0)),
-        accel=settings.accel_mps2 * scale,
         decel=settings.decel_mps2 * scale,
         radius=settings.robot_radius_m * scale,
         separation=settings.min_separation_m * scale,

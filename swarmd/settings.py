@@ -50,9 +50,8 @@ class CoreSettings:
     """Slack added to every clearance the planner keeps (m)."""
     yield_margin_m: float = 0.3
     """Extra room a robot keeps from a peer with the right of way (m)."""
-    accel_mps2: float = 1.0
     decel_mps2: float = 1.2
-    """The vehicle's acceleration and braking limits (m/s/s), as in `[vehicle.model]`."""
+    """The vehicle's braking limit (m/s/s), as `[vehicle.model] decel_max`."""
     skid_steer: bool = False
     """Plan for skid-steer mixing (a turn takes forward speed away)."""
     planner_horizon_s: float = 2.0
@@ -62,7 +61,7 @@ class CoreSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        for name in ("accel_mps2", "decel_mps2", "planner_horizon_s"):
+        for name in ("decel_mps2", "planner_horizon_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")

@@ -23,7 +23,6 @@ FIELD = (20.0, 20.0)
 LIMITS = PlannerLimits(
     speed=1.5,
     turn_rate=0.8,
-    accel=1.0,
     decel=1.2,
     radius=0.3,
     separation=1.0,
