@@ -395,16 +395,16 @@ def plan_motion(
     fixed = np.zeros(count)  # penetration of the static hazards alone
     current = 0.0
     closeness = np.zeros(count)
-    for index, (clearance, clearance_now, required) in enumerate(hazards):
+    for index, (clearance, clearance_now, needed) in enumerate(hazards):
         if index == statics:
             fixed = penetration.copy()
-        now_pen = np.maximum(0.0, required - clearance_now)  # (Q,)
-        worst = np.max(np.maximum(0.0, required[None, :, None] - clearance), axis=2)  # (C, Q)
+        now_pen = np.maximum(0.0, needed - clearance_now)  # (Q,)
+        worst = np.max(np.maximum(0.0, needed[None, :, None] - clearance), axis=2)  # (C, Q)
         current = max(current, float(np.max(now_pen)))
         # Not worse than now: only what exceeds the current penetration counts.
         excess = np.maximum(0.0, worst - now_pen[None, :] - 1e-12)
         penetration = np.maximum(penetration, np.max(excess, axis=1))
-        soft = np.clip(1.0 - (clearance - required[None, :, None]) / soft_room, 0.0, 1.0)
+        soft = np.clip(1.0 - (clearance - needed[None, :, None]) / soft_room, 0.0, 1.0)
         closeness += np.sum(np.max(soft, axis=2) ** 2, axis=1)
     if statics == len(hazards):
         fixed = penetration.copy()

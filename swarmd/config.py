@@ -219,6 +219,17 @@ class RecordConfig(Section):
     foxglove_port: int | None = Field(None, ge=1, le=65535)
 
 
+class PlannerConfig(Section):
+    """`[planner]`: the local planner between the controller and the vehicle (metres)."""
+
+    enabled: bool = True
+    min_separation_m: float = Field(1.0, ge=0.0)
+    robot_radius_m: float = Field(0.3, ge=0.0)
+    margin_m: float = Field(0.1, ge=0.0)
+    yield_margin_m: float = Field(0.3, ge=0.0)
+    horizon_s: float = Field(2.0, gt=0.0, le=10.0)
+
+
 class DaemonConfig(Section):
     swarm: Identifier
     agent: Identifier
@@ -235,6 +246,7 @@ class DaemonConfig(Section):
     vehicle: VehicleConfig = VehicleConfig()
     record: RecordConfig = RecordConfig()
     security: SecurityConfig = SecurityConfig()
+    planner: PlannerConfig = PlannerConfig()
 
     @model_validator(mode="after")
     def _role_known(self) -> DaemonConfig:

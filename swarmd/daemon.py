@@ -165,6 +165,13 @@ class Daemon:
             sync_period=config.loop.sync_period_s,
             trust_anchor=trust_anchor(config),
             clock_offset=time.time() - time.monotonic(),
+            local_planner=config.planner.enabled,
+            min_separation_m=config.planner.min_separation_m,
+            robot_radius_m=config.planner.robot_radius_m,
+            planner_margin_m=config.planner.margin_m,
+            yield_margin_m=config.planner.yield_margin_m,
+            planner_horizon_s=config.planner.horizon_s,
+            decel_mps2=config.vehicle.model.decel_max,
         )
         self.core = AgentCore(self.settings)
         self._restoring = False
