@@ -33,7 +33,7 @@ counter-clockwise from the x axis.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -377,9 +377,16 @@ def plan_motion(
         if give_way:
             required += limits.yield_margin
             yielded.append(peer.agent)
-        futures.append(predict_peer(peer, times, use_path=give_way))
-        gaps.append(gap_now)
-        needs.append(required)
+        # The yielder keeps clear of where the peer says it goes, where its velocity takes it
+        # (a path can be half a second old) and where it is; the other only of where it is.
+        guesses = [predict_peer(peer, times, use_path=False)]
+        if give_way:
+            guesses.append(predict_peer(peer, times))
+            guesses.append(predict_peer(replace(peer, path=None), times))
+        for guess in guesses:
+            futures.append(guess)
+            gaps.append(gap_now)
+            needs.append(required)
         # Coming at us, within range: prefer turning right (negative omega).
         relative = np.asarray(peer.position) - s[0:2]
         closing = float(relative @ (np.asarray(peer.velocity) - v_now))
