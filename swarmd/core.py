@@ -74,6 +74,7 @@ from swarmd.effects import (
     Reply,
 )
 from swarmd.inputs import CoreInput, LinkChange, Received, Tick
+from swarmd.local_planning import LocalPlanning
 from swarmd.peers import MAX_PEERS, PeerTable
 from swarmd.settings import CoreSettings
 from swarmd.signing import Verifier
@@ -146,6 +147,8 @@ class AgentCore(ControlStep):
         self._tick_index = 0
         # Where the agent is and its controller's plan, for the intended path sent with c_k.
         self._plan: tuple[tuple[float, float], FloatArray] | None = None
+        # The local planner between the controller and the vehicle, with the peers' motion.
+        self.planning = LocalPlanning(settings)
         self.controller = make_controller(
             settings.controller,
             self.basis,
@@ -258,6 +261,9 @@ class AgentCore(ControlStep):
                 return self._take_ck(message, item.now)
             case StateIn(message):
                 self.peers.note_state(message.agent, message.role, message.position, item.now)
+                self.planning.motion.note_state(
+                    message.agent, message.position, message.heading, message.speed, item.now
+                )
                 self._compare_digest(message.agent, message.digest, item.now)
                 return []
             case EventIn(message, key, payload, relay):
@@ -308,7 +314,7 @@ class AgentCore(ControlStep):
             message.agent, message.seq, message.time, message.weight, message.as_array(), now
         )
         if reason is None:
-            self._take_into_sum(message)
+            self._take_into_sum(message, now)
         if reason is not None:
             return [Rejected(f"ck:{reason}", f"c_k from {message.agent} seq {message.seq}")]
         return []

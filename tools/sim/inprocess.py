@@ -20,7 +20,7 @@ import numpy as np
 from agents.dynamics import make_dynamics
 from agents.roles import DEFAULT_ROLES, Role
 from protocol import codec, keys
-from protocol.models import CkUpdate, Event, LoopStats, OperatorCommand, Zone
+from protocol.models import AgentState, CkUpdate, Event, LoopStats, OperatorCommand, Zone
 from swarmd.core import AgentCore, CoreSettings
 from swarmd.effects import Drive, Publish
 from swarmd.inputs import Received, Tick, Via
@@ -94,6 +94,9 @@ def core_settings(
         memory=scenario.memory,
         controller=scenario.controller,
         use_liveliness=use_liveliness,
+        local_planner=scenario.planner.enabled,
+        min_separation_m=scenario.planner.min_separation_m,
+        robot_radius_m=scenario.planner.robot_radius_m,
     )
     return dataclasses.replace(settings, **overrides) if overrides else settings
 
@@ -138,7 +141,7 @@ class InProcessSwarm:
             a.id: SimVehicle(
                 make_dynamics(a.dynamics.model, **a.dynamics.limits()),
                 self.workspace,
-                self.workspace.to_metres(a.start),
+                a.start,  # workspace units, as the vehicle integrates them
                 a.heading,
             )
             for a in self.agents
@@ -249,7 +252,11 @@ class InProcessSwarm:
                 for effect in effects:
                     if isinstance(effect, Drive) and n < steps:
                         vehicle.send(effect.command, now)
-                    elif isinstance(effect, Publish) and isinstance(effect.message, CkUpdate):
+                    elif isinstance(effect, Publish) and isinstance(
+                        effect.message, CkUpdate | AgentState
+                    ):
+                        # c_k and states both reach the peers (states carry the positions and
+                        # velocities their local planners keep clear of).
                         payload = codec.encode(effect.message)
                         for peer in sorted(self.online - {agent}):
                             if self.rng.random() >= scenario.network.loss:

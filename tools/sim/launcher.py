@@ -96,6 +96,11 @@ def daemon_config(
         },
         "dynamics": dynamics,
         "workspace": {"width_m": workspace.width, "height_m": workspace.height},
+        "planner": {
+            "enabled": scenario.planner.enabled,
+            "min_separation_m": scenario.planner.min_separation_m,
+            "robot_radius_m": scenario.planner.robot_radius_m,
+        },
         "zenoh": mesh_zenoh(port, peers),
         "vehicle": {
             "backend": vehicle,

@@ -83,6 +83,17 @@ class WorkspaceSpec(Strict):
     height: float = Field(1.0, gt=0)
 
 
+class PlannerSpec(Strict):
+    """The local planner (`agents.local_planner`) in a scenario's robots. Off by default:
+    the built-in scenarios are the paper's unit field (1 m x 1 m at 1 m/s), where the
+    planner's physical clearances (a 1 m separation, a 0.3 m body) leave no room to move;
+    a scenario on a real field size turns it on (`swarmctl bench ground` does)."""
+
+    enabled: bool = False
+    min_separation_m: float = Field(1.0, ge=0, le=100)
+    robot_radius_m: float = Field(0.3, ge=0, le=10)
+
+
 class RegionEntry(Strict):
     points: tuple[Point, ...] | None = None
     polygon: tuple[Point, ...] | None = None
@@ -153,6 +164,7 @@ class Scenario(Strict):
     memory: float | None = Field(defaults.MEMORY_S, gt=0)
     controller: Literal["ergodic", "smc"] = "ergodic"
     workspace: WorkspaceSpec = WorkspaceSpec()
+    planner: PlannerSpec = PlannerSpec()
     network: NetworkSpec = NetworkSpec()
     swarm: SwarmSpec = SwarmSpec()
     agents: tuple[AgentSpec, ...] = ()
