@@ -64,6 +64,10 @@ def finite_array(name: str, value: object, shape: tuple[int, ...]) -> FloatArray
     return array
 
 
+_F64 = np.dtype(np.float64)
+_sum = np.add.reduce
+
+
 class Inputs(NamedTuple):
     """One tick's checked inputs (a tuple: cheaper to build every tick than a dataclass)."""
 
@@ -88,6 +92,32 @@ def check_inputs(
     phik: object,
 ) -> Inputs:
     shape = basis.shape
+    # The common case, checked in one pass: float64 arrays of the right shapes whose sums
+    # are finite (NaN and inf both survive a sum). Anything else takes the naming checks.
+    if (
+        type(state) is np.ndarray
+        and type(own_ck) is np.ndarray
+        and type(swarm_ck) is np.ndarray
+        and type(phik) is np.ndarray
+        and state.dtype == _F64
+        and own_ck.dtype == _F64
+        and swarm_ck.dtype == _F64
+        and phik.dtype == _F64
+        and state.shape == (n,)
+        and own_ck.shape == shape
+        and swarm_ck.shape == shape
+        and phik.shape == shape
+        and type(own_weight) is float
+        and type(swarm_weight) is float
+        and type(agents) is int
+        and 0.0 <= own_weight < math.inf
+        and 0.0 <= swarm_weight < math.inf
+        and agents >= 1
+        and math.isfinite(
+            _sum(state, None) + _sum(own_ck, None) + _sum(swarm_ck, None) + _sum(phik, None)
+        )
+    ):
+        return Inputs(state, own_ck, own_weight, swarm_ck, swarm_weight, agents, phik)
     x = finite_array("state", state, (n,))
     own = finite_array("own_ck", own_ck, shape)
     own_w = check_nonnegative("own_weight", own_weight)

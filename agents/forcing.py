@@ -12,6 +12,11 @@ from agents.checks import Inputs
 
 __all__ = ["Forcing", "Terms"]
 
+# The reductions without ndarray.sum's wrapper (this runs every tick on tiny arrays).
+_add = np.add.reduce
+_max = np.maximum.reduce
+_min = np.minimum.reduce
+
 # Weights of the swarm's c_k, phi_k and the others' recent rate in S_k.
 Terms = tuple[float, float, float]
 
@@ -92,10 +97,9 @@ class Forcing:
         """
         h, k = self.horizon, self.k
         coefficients = self.coefficients
-        coefficients[0] = weights
-        coefficients[1] = shares
+        coefficients[:] = (weights, shares)
         np.matmul(self.time_terms, coefficients, out=self.mix[:, h:])
-        np.multiply(points[:, :, None], self.wave, out=self.angles)
+        np.multiply(points.reshape(h, 2, 1), self.wave, out=self.angles)
         np.cos(self.angles, out=self.cos)
         np.sin(self.angles, out=self.sin)
         self.sin *= self.wave
@@ -112,9 +116,9 @@ class Forcing:
         np.matmul(cx[:, None, :], m3, out=partial[:, 1, None, :])
         partial *= self.sin
         g = self.gradient
-        np.sum(partial, axis=2, out=g)
+        _add(partial, 2, out=g)
         # d cos(a x)/dx = -a sin(a x); normalization makes dt a pure convention here.
-        scale = max(float(g.max()), -float(g.min()))
+        scale = max(float(_max(g, None)), -float(_min(g, None)))
         if scale > 0.0 and math.isfinite(scale):
             g *= -1.0 / scale
         else:

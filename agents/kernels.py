@@ -59,37 +59,43 @@ class Kernel(Protocol):
 
 
 class SingleIntegratorKernel:
-    """x = (px, py), u = velocity. The plan lives in the unfolded (mirrored) plane."""
+    """x = (px, py), u = velocity. The plan lives in the unfolded (mirrored) plane.
+
+    The plan is a flat list of floats (ux, uy per step) and the rollout, adjoint and
+    folding run on plain floats: with a horizon of a few steps, numpy's per-call overhead
+    is what costs, not the arithmetic. Only the forcing (K^2 work per point) uses numpy.
+    """
 
     def __init__(self, owner: KernelOwner, model: SingleIntegrator) -> None:
         self.o = owner
         h = owner.horizon
         self.speed = model.speed
-        self.u = np.zeros((h, 2))
-        self.points = np.empty((h + 1, 2))
-        self.rho = np.empty((h, 2))
-        self.target = np.empty((h, 2))
-        self.norms = np.empty(h)
+        self.u: list[float] = [0.0] * (2 * h)
+        self.points = np.empty((h, 2))
+        self._points_flat = self.points.reshape(-1)
         # u = -R^-1 rho, rho = dt * (reverse cumsum of the forcing): one (2, 2) product.
-        self.gain = np.ascontiguousarray(-owner.dt * owner.R_inv.T)
+        gain = -owner.dt * owner.R_inv.T
+        self.gain = (float(gain[0, 0]), float(gain[0, 1]), float(gain[1, 0]), float(gain[1, 1]))
         self.length = np.array(owner.lengths)
-        self.period = 2.0 * self.length
         self.fresh = True
         self.last: tuple[float, float] | None = None
 
     def reset(self) -> None:
-        self.u.fill(0.0)
+        self.u = [0.0] * (2 * self.o.horizon)
         self.fresh = True
         self.last = None
 
-    def _rollout(self, state: FloatArray) -> FloatArray:
-        pts = self.points
-        pts[0] = state
-        ahead = pts[1:]
-        np.cumsum(self.u, axis=0, out=ahead)
-        ahead *= self.o.dt
-        ahead += state
-        return pts
+    def _rollout(self, x: float, y: float) -> list[float]:
+        """x0, y0, x1, y1, ...: the start and the H planned points (unfolded), flat."""
+        dt = self.o.dt
+        out = [x, y]
+        u = self.u
+        for i in range(0, len(u), 2):
+            x += dt * u[i]
+            y += dt * u[i + 1]
+            out.append(x)
+            out.append(y)
+        return out
 
     def step(self, inputs: Inputs, weights: Terms, shares: Terms) -> ControlOutput:
         o = self.o
@@ -97,36 +103,38 @@ class SingleIntegratorKernel:
         state = inputs.state
         u = self.u
         if not self.fresh:
-            u[:-1] = u[1:]
-        pts = self._rollout(state)
-        g = o.forcing(pts[:h], weights, shares)
-        if o.barrier_weight > 0.0:
-            g = g + self._barrier(pts[:h])
-        rho = self.rho
-        # Adjoint of x' = u (df/dx = 0): a reverse cumulative sum of the forcing.
-        np.cumsum(g[::-1], axis=0, out=rho[::-1])
-        target = self.target
-        np.matmul(rho, self.gain, out=target)
-        if o.blend < 1.0 and not self.fresh:
-            target *= o.blend
-            target += (1.0 - o.blend) * u
-        norms = self.norms
-        np.hypot(target[:, 0], target[:, 1], out=norms)
-        if float(norms.min()) > 1e-12:
-            # Full speed along each planned direction (agents that creep cover badly).
-            np.divide(self.speed, norms, out=norms)
-            np.multiply(target, norms[:, None], out=u)
-        else:
-            # Steps with no information keep the old plan (all of it at t = 0: no deviation).
-            for i in range(h):
-                if norms[i] > 1e-12:
-                    u[i] = target[i] * (self.speed / norms[i])
+            u[:-2] = u[2:]
         x, y = float(state[0]), float(state[1])
-        ux, uy = float(u[0, 0]), float(u[0, 1])
+        rolled = self._rollout(x, y)
+        self._points_flat[:] = rolled[: 2 * h]
+        g_array = o.forcing(self.points, weights, shares)
+        if o.barrier_weight > 0.0:
+            g_array = g_array + self._barrier(self.points)
+        g = g_array.reshape(-1).tolist()
+        g00, g01, g10, g11 = self.gain
+        blend = o.blend if not self.fresh else 1.0
+        speed = self.speed
+        # Adjoint of x' = u (df/dx = 0): a reverse cumulative sum of the forcing; each step's
+        # direction at full speed (a step with no information keeps its old control).
+        rx = ry = 0.0
+        for i in range(h - 1, -1, -1):
+            rx += g[2 * i]
+            ry += g[2 * i + 1]
+            tx = rx * g00 + ry * g10
+            ty = rx * g01 + ry * g11
+            if blend < 1.0:
+                tx = blend * tx + (1.0 - blend) * u[2 * i]
+                ty = blend * ty + (1.0 - blend) * u[2 * i + 1]
+            norm = math.hypot(tx, ty)
+            if norm > 1e-12:
+                scale = speed / norm
+                u[2 * i] = tx * scale
+                u[2 * i + 1] = ty * scale
+        ux, uy = u[0], u[1]
         if ux == 0.0 and uy == 0.0:
             fx, fy = fallback_direction(x, y, o.lengths)
-            u[:] = (self.speed * fx, self.speed * fy)
-            ux, uy = float(u[0, 0]), float(u[0, 1])
+            u[:] = [speed * fx, speed * fy] * h
+            ux, uy = u[0], u[1]
         if self.last is not None and o.max_turn < math.pi:
             lx, ly = self.last
             cross = lx * uy - ly * ux
@@ -140,18 +148,22 @@ class SingleIntegratorKernel:
         self.last = (ux, uy)
         # Mirror the rest of the plan with the agent, so it continues the reflected path.
         if flip_x:
-            u[:, 0] *= -1.0
+            u[0::2] = [-v for v in u[0::2]]
         if flip_y:
-            u[:, 1] *= -1.0
-        u[0, 0] = ux
-        u[0, 1] = uy
+            u[1::2] = [-v for v in u[1::2]]
+        u[0] = ux
+        u[1] = uy
         self.fresh = False
         # The predicted states, folded back into the workspace: |((p + L) mod 2L) - L|.
-        plan = self._rollout(state)[1:] + self.length
-        np.mod(plan, self.period, out=plan)
-        plan -= self.length
-        np.abs(plan, out=plan)
-        return ControlOutput(np.array((ux, uy)), plan, u.copy())
+        l1, l2 = o.lengths
+        p1, p2 = 2.0 * l1, 2.0 * l2
+        plan = self._rollout(x, y)[2:]
+        for i in range(0, 2 * h, 2):
+            plan[i] = abs((plan[i] + l1) % p1 - l1)
+            plan[i + 1] = abs((plan[i + 1] + l2) % p2 - l2)
+        return ControlOutput(
+            np.array((ux, uy)), np.array(plan).reshape(h, 2), np.array(u).reshape(h, 2)
+        )
 
     def _barrier(self, pts: FloatArray) -> FloatArray:
         o = self.o
