@@ -173,3 +173,27 @@ def test_tracks_place_jittered_states_on_every_tick() -> None:
     assert GAP_S < 1.5
     with pytest.raises(ValueError, match="dt must be > 0"):
         tracks.rows(0.0, 4.0)
+
+
+def test_tracks_interpolate_a_stall_but_not_a_kill() -> None:
+    # Known breaks: a 2-s stall (no states, no kill) is interpolated across; a kill at 5 s
+    # and a restart at 6 s leave the daemon down between its last and first states.
+    tracks = Tracks(t0_wall=1000.0, breaks={})
+    for n in range(80):
+        t = 0.05 + n * DT
+        if 1.0 < t < 3.0 or 5.0 < t < 6.5:
+            continue
+        tracks.add(_state("a", t, x=t / 10))
+    tracks.add_break("a", 5.0)
+    tracks.add_break("a", 6.0)
+    rows = tracks.rows(DT, 8.0)
+    ticks = {tick for tick, *_ in rows}
+    assert set(range(0, 50)) <= ticks  # through the stall, up to the last state before 5 s
+    assert not ticks & set(range(51, 65))  # down from the kill to the first state after
+    assert set(range(66, 81)) <= ticks
+    for tick, _, x, _, _ in rows:
+        if 11 <= tick <= 29:
+            assert x == pytest.approx(tick * DT / 10, abs=1e-9)
+    # Without recorded breaks the same stall counts as down (GAP_S).
+    legacy = Tracks(t0_wall=1000.0, states=tracks.states)
+    assert not {tick for tick, *_ in legacy.rows(DT, 8.0)} & set(range(12, 29))

@@ -273,7 +273,7 @@ def _play(
     pending = sorted(scenario.timeline, key=lambda s: s.at)
     joins = sorted((a.join_at, a.id) for a in agents if a.join_at > 0)
     t0 = time.monotonic()
-    tracks = Tracks(t0_wall=time.time())
+    tracks = Tracks(t0_wall=time.time(), breaks={})
     for state in latest.values():
         tracks.add(state)
     while True:
@@ -283,6 +283,7 @@ def _play(
         while joins and joins[0][0] <= now:
             _, agent_id = joins.pop(0)
             daemons[agent_id].start()
+            tracks.add_break(agent_id, now)
             record.note(now, f"{agent_id} joins")
             progress.say(f"t {now:5.1f} s: {agent_id} joins")
         while pending and pending[0].at <= now:
@@ -290,11 +291,13 @@ def _play(
             if step.do == "drop":
                 assert step.agent is not None
                 daemons[step.agent].kill()
+                tracks.add_break(step.agent, now)
                 record.note(now, f"{step.agent} drops (SIGKILL)")
                 progress.say(f"t {now:5.1f} s: {step.agent} drops (SIGKILL)")
             elif step.do == "join":
                 assert step.agent is not None
                 daemons[step.agent].start()
+                tracks.add_break(step.agent, now)
                 record.note(now, f"{step.agent} joins (restart)")
                 progress.say(f"t {now:5.1f} s: {step.agent} joins (restart)")
             else:

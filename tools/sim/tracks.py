@@ -6,6 +6,11 @@ others (714-754 of 801 rows per agent in the 80 s main job). Each state carries 
 of the tick that made it (one clock on one machine), so the launcher places every state on
 its own timeline and, at the end, reads each agent's position at every tick of the run in
 which that daemon ran: interpolated between the two states around the tick.
+
+A daemon is down only between the launcher's kill and its restart (`add_break`): a loop
+that stalls on a loaded machine (seconds without a state, its vehicle still moving) is
+interpolated across, so that every agent has a row at every tick it was running (a 2-s
+stall at a load of 40 on 2 cores cost 20 rows when any gap over 1 s counted as down).
 """
 
 from __future__ import annotations
@@ -20,7 +25,8 @@ from protocol.models import AgentState
 from tools.logs.record import RunRecord
 
 GAP_S = 1.0
-"""States of one daemon further apart than this: it was down in between (a drop, a join)."""
+"""Without a recorded break: states of one daemon further apart than this count as down
+(a `Tracks` used without `add_break`); with breaks, only a break between two states does."""
 
 
 @dataclass
@@ -31,16 +37,26 @@ class Tracks:
     """Wall time (`time.time()`) of the run's t = 0."""
     states: dict[str, dict[int, AgentState]] = field(default_factory=lambda: defaultdict(dict))
     """agent -> (tick time in ms since t = 0 -> state); duplicates of a tick collapse."""
+    breaks: dict[str, list[float]] | None = None
+    """agent -> run times (s) the launcher killed or (re)started its daemon; None: unknown,
+    then any gap over GAP_S counts as down."""
 
     def add(self, state: AgentState) -> None:
         self.states[state.agent][round((state.time - self.t0_wall) * 1e3)] = state
+
+    def add_break(self, agent: str, t: float) -> None:
+        """The launcher killed or started `agent`'s daemon at run time `t` (seconds)."""
+        if self.breaks is None:
+            self.breaks = {}
+        self.breaks.setdefault(agent, []).append(t)
 
     def rows(self, dt: float, duration: float) -> list[tuple[int, str, float, float, AgentState]]:
         """(tick, agent, x, y, the state standing for that tick), by tick then agent.
 
         One row per agent for each tick `n` (t = n * dt, 0 <= t <= duration) at which the
-        agent's daemon ran: between two of its states at most GAP_S apart, or within half a
-        tick of its first or last state. Positions are linear between the two states.
+        agent's daemon ran: between two of its states with no break of that daemon between
+        them (or, without recorded breaks, at most GAP_S apart), or within half a tick of
+        its first or last state. Positions are linear between the two states.
         """
         if dt <= 0 or duration < 0:
             raise ValueError(f"dt must be > 0 and duration >= 0, got {dt} and {duration}")
@@ -50,8 +66,9 @@ class Tracks:
             ordered = [by_time[k] for k in sorted(by_time)]
             times: FloatArray = np.array([s.time - self.t0_wall for s in ordered])
             xy: FloatArray = np.array([s.position for s in ordered], dtype=np.float64)
+            breaks = None if self.breaks is None else self.breaks.get(agent, [])
             for tick, t in enumerate(grid):
-                at = _sample_at(times, float(t), dt)
+                at = _sample_at(times, float(t), dt, breaks)
                 if at is None:
                     continue
                 before, after = at
@@ -69,16 +86,24 @@ class Tracks:
             record.sample(tick * dt, agent, (x, y), state.peers, state.metric, state.phi_revision)
 
 
-def _sample_at(times: FloatArray, t: float, dt: float) -> tuple[int, int | None] | None:
+def _sample_at(
+    times: FloatArray, t: float, dt: float, breaks: list[float] | None = None
+) -> tuple[int, int | None] | None:
     """Indices (before, after) of the states bracketing `t` in one daemon's life, (i, None)
     when `t` is within half a tick of a lone end state, None when the daemon was not running.
+    `breaks`: run times of the daemon's kills and starts (None: unknown, use GAP_S).
     """
     after = int(np.searchsorted(times, t, side="left"))
     if after < len(times) and times[after] == t:
         return after, None
     before = after - 1
-    if before >= 0 and after < len(times) and times[after] - times[before] <= GAP_S:
-        return before, after
+    if before >= 0 and after < len(times):
+        if breaks is None:
+            running = times[after] - times[before] <= GAP_S
+        else:
+            running = not any(times[before] < b <= times[after] for b in breaks)
+        if running:
+            return before, after
     if before >= 0 and t - times[before] <= dt / 2:
         return before, None
     if after < len(times) and times[after] - t <= dt / 2:
