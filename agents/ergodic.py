@@ -151,6 +151,14 @@ class ErgodicController:
     that differ only in floating-point summation order differ by up to 20 % in these means:
     single runs are chaotic.
 
+    The largest step after those was the statistics' memory, not the law: with a 60 s memory
+    over a 60 s run the swarm forgets a third of what it covered first, which the metric and
+    the oracle still count. Memory 300 s (the default since): 1.04 -> 0.74 [95% CI 0.55,
+    1.01] (uniform 0.69, bimodal 0.58, ee-dd 1.02; E / E_same-information 0.42 / 0.27 /
+    0.69); no memory at all: 0.72. Statistics gathered before the task (daemons that run
+    before the target is out) are the same kind of debt: 3 s under the uniform target
+    before ee-dd made E 15x the oracle's.
+
     Parameters (defaults per model in `DEFAULTS`)
     ----------
     horizon: steps of dt in the plan, >= 1.

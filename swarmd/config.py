@@ -194,6 +194,9 @@ class SecurityConfig(Section):
 class SimVehicleConfig(Section):
     start_m: tuple[float, float] | None = None
     heading: float = 0.0
+    # Wall time (s since the epoch) before which the sim vehicle stays put with no fix:
+    # `swarmctl sim --daemons` starts its fleet together with it.
+    hold_until_wall: float | None = None
 
 
 class VehicleConfig(Section):

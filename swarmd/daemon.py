@@ -102,11 +102,14 @@ def build_vehicle(config: DaemonConfig, workspace: Workspace, frame: object) -> 
             float(rng.uniform(0.1, 0.9) * workspace.width),
             float(rng.uniform(0.1, 0.9) * workspace.height),
         )
+    hold = config.vehicle.sim.hold_until_wall
     return SimVehicle(
         config.dynamics.build(workspace),
         workspace,
         workspace.to_units(start),
         config.vehicle.sim.heading,
+        # The vehicle runs on the loop's monotonic clock.
+        hold_until=None if hold is None else hold - (time.time() - time.monotonic()),
     )
 
 

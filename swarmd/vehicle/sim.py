@@ -25,6 +25,7 @@ class SimVehicle:
         start: tuple[float, float],
         heading: float = 0.0,
         step: float = 0.02,
+        hold_until: float | None = None,
     ) -> None:
         if not workspace.contains(start):
             raise ValueError(f"start {start} lies outside the workspace {workspace.lengths}")
@@ -34,6 +35,10 @@ class SimVehicle:
         self.state: FloatArray = dynamics.state_from(start, (0.0, 0.0), heading)
         self.control: FloatArray = np.zeros(dynamics.control_dim)
         self._time: float | None = None
+        # Until this time (the caller's clock) the vehicle stays put and reports no fix, so
+        # its agent neither moves nor gathers statistics: a simulated fleet whose processes
+        # come up one by one starts together, as the in-process simulator's does.
+        self.hold_until = hold_until
 
     def start(self, now: float) -> None:
         self._time = now
@@ -55,6 +60,9 @@ class SimVehicle:
         self._time = now
 
     def read(self, now: float) -> VehicleState:
+        held = self.hold_until is not None and now < self.hold_until
+        if held:
+            self._time = now
         self._advance(now)
         position = self.dynamics.position(self.state)[0]
         vx, vy = self.dynamics.velocity(self.state, self.control)
@@ -71,11 +79,13 @@ class SimVehicle:
             armed=True,
             mode="SIM",
             commanding=True,
+            fresh=not held,
         )
 
     def send(self, command: VehicleCommand, now: float) -> None:
         self._advance(now)
-        if command.stop or not command.control:
+        held = self.hold_until is not None and now < self.hold_until
+        if held or command.stop or not command.control:
             self.control = np.zeros(self.dynamics.control_dim)
             return
         self.control = self.dynamics.saturate(np.array(command.control, dtype=np.float64))

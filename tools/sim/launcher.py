@@ -40,6 +40,11 @@ log = logging.getLogger("swarmctl.launcher")
 SWARM_ID = "sim"
 READY_TIMEOUT_S = 60.0
 TAIL_S = 3.0  # after the run, how long the launcher may still wait for its last ticks' states
+# When the sim vehicles start moving (the run's t = 0), after the launch: long enough for
+# every daemon to come up and find its peers on a loaded machine (6 took 24 s at a load of
+# 12-40 on 2 cores).
+START_MARGIN_S = 20.0
+START_PER_AGENT_S = 2.0
 
 
 # MAVLink rovers are physical: the scenario's field is stretched so that its fastest agent
@@ -68,8 +73,12 @@ def daemon_config(
     vehicle: str,
     mavlink_port: int | None,
     stretch: float = 1.0,
+    hold_until_wall: float | None = None,
 ) -> dict[str, Any]:
-    """The daemon config (as a TOML tree) that runs `agent` of `scenario` on loopback."""
+    """The daemon config (as a TOML tree) that runs `agent` of `scenario` on loopback.
+
+    `hold_until_wall`: a sim vehicle stays put with no fix until then (the run's t = 0).
+    """
     workspace = Workspace(scenario.workspace.width * stretch, scenario.workspace.height * stretch)
     to_m = 1.0 / workspace.scale
     dyn = agent.dynamics
@@ -101,6 +110,8 @@ def daemon_config(
             "sim": {"start_m": list(workspace.to_metres(agent.start)), "heading": agent.heading},
         },
     }
+    if hold_until_wall is not None and vehicle == "sim":
+        config["vehicle"]["sim"]["hold_until_wall"] = hold_until_wall
     if scenario.memory is not None:
         config["memory_s"] = scenario.memory
     if vehicle == "mavlink":
@@ -166,6 +177,10 @@ def run_with_daemons(
     if vehicle == "mavlink":
         sims, mav_ports = start_mavsims(agents, scenario, run_dir, stretch)
     daemons: dict[str, DaemonProcess] = {}
+    # Sim vehicles hold still, with no fix, until the run's t = 0, so that no daemon moves
+    # or gathers statistics before the others are up and the scenario's target is out
+    # (3 s of that under the wrong target made E 15x the oracle's on ee-dd).
+    start_wall = time.time() + START_MARGIN_S + START_PER_AGENT_S * len(agents)
     for agent in agents:
         config = run_dir / f"{agent.id}.toml"
         data_dir = run_dir / f"{agent.id}-data"
@@ -189,6 +204,7 @@ def run_with_daemons(
                     vehicle,
                     mav_ports.get(agent.id),
                     stretch,
+                    start_wall,
                 )
             )
         )
@@ -217,7 +233,15 @@ def run_with_daemons(
         session = zenoh.open(zenoh.Config.from_json5(json.dumps(zconfig)))
         progress.start()
         try:
-            extra = _play(scenario, session, daemons, record, agents, progress)
+            extra = _play(
+                scenario,
+                session,
+                daemons,
+                record,
+                agents,
+                progress,
+                start_wall if vehicle == "sim" else None,
+            )
         finally:
             progress.stop()
             close_session(session)
@@ -242,7 +266,10 @@ def _play(
     record: RunRecord,
     agents: list[ResolvedAgent],
     progress: RunProgress,
+    start_wall: float | None = None,
 ) -> dict[str, object]:
+    """Play the timeline; t = 0 is `start_wall` (when the sim vehicles start moving) if
+    every daemon is up by then, else the moment they are (noted in the record)."""
     states = session.declare_subscriber(keys.all_state(SWARM_ID), zenoh.handlers.RingChannel(16384))
     initial = {a.id for a in agents if a.join_at <= 0}
     latest: dict[str, AgentState] = {}
@@ -272,8 +299,18 @@ def _play(
     operator = OperatorLog()
     pending = sorted(scenario.timeline, key=lambda s: s.at)
     joins = sorted((a.join_at, a.id) for a in agents if a.join_at > 0)
-    t0 = time.monotonic()
-    tracks = Tracks(t0_wall=time.time(), breaks={})
+    t0_wall = time.time()
+    if start_wall is not None and t0_wall < start_wall:
+        while time.time() < start_wall:
+            _drain_states(states, latest, None)
+            time.sleep(min(0.01, max(start_wall - time.time(), 0.0)))
+        t0_wall = start_wall
+    elif start_wall is not None:
+        late = t0_wall - start_wall
+        record.note(0.0, f"daemons up {late:.1f} s after their vehicles started: they moved first")
+        progress.say(f"daemons up {late:.1f} s after their vehicles started moving")
+    t0 = time.monotonic() - (time.time() - t0_wall)
+    tracks = Tracks(t0_wall=t0_wall, breaks={})
     for state in latest.values():
         tracks.add(state)
     while True:
