@@ -197,3 +197,19 @@ def test_tracks_interpolate_a_stall_but_not_a_kill() -> None:
     # Without recorded breaks the same stall counts as down (GAP_S).
     legacy = Tracks(t0_wall=1000.0, states=tracks.states)
     assert not {tick for tick, *_ in legacy.rows(DT, 8.0)} & set(range(12, 29))
+
+
+def test_tracks_write_every_state_at_its_own_time(tmp_path: Path) -> None:
+    tracks = Tracks(t0_wall=1000.0)
+    for t in (0.03, 0.13, 0.13, 0.24):
+        tracks.add(_state("b", t, x=t))
+    tracks.add(_state("a", 0.07, x=0.5))
+    tracks.write_states(tmp_path / "states.csv")
+    rows = list(csv.DictReader((tmp_path / "states.csv").open()))
+    assert [(r["agent"], float(r["t"])) for r in rows] == [
+        ("a", 0.07),
+        ("b", 0.03),
+        ("b", 0.13),
+        ("b", 0.24),
+    ]
+    assert float(rows[1]["x"]) == pytest.approx(0.03)

@@ -254,6 +254,9 @@ def run_with_daemons(
                 sim.wait(5)
             if sim.poll() is None:
                 sim.kill()
+    tracks = extra.pop("tracks", None)
+    if isinstance(tracks, Tracks):
+        tracks.write_states(run_dir / "states.csv")
     extra["exit_codes"] = {a: d.exits for a, d in daemons.items()}
     extra["clean_exit"] = all(d.exits and d.exits[-1] == 0 for d in daemons.values())
     return record, extra
@@ -368,6 +371,7 @@ def _play(
     )
     tracks.fill(record, scenario.dt, scenario.duration)
     return {
+        "tracks": tracks,
         "mode": "daemons",
         "final_states": {
             a: {

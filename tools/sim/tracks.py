@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -79,6 +80,18 @@ class Tracks:
                     x, y = (1.0 - w) * xy[before] + w * xy[after]
                 out.append((tick, agent, float(x), float(y), ordered[before]))
         return sorted(out, key=lambda r: (r[0], r[1]))
+
+    def write_states(self, path: Path) -> None:
+        """Every state as the daemon made it: t (s since t = 0, the tick's own time), agent,
+        x, y. The daemons' own samples, for scoring the path they drove rather than its
+        resampling on the run's ticks (a sampled path scores differently at other phases)."""
+        with path.open("w", encoding="utf-8") as out:
+            out.write("t,agent,x,y\n")
+            for agent, by_time in sorted(self.states.items()):
+                for key in sorted(by_time):
+                    state = by_time[key]
+                    x, y = state.position
+                    out.write(f"{state.time - self.t0_wall:.4f},{agent},{x:.6f},{y:.6f}\n")
 
     def fill(self, record: RunRecord, dt: float, duration: float) -> None:
         """Append `rows(dt, duration)` to `record` as its trajectory and own-view metric."""
