@@ -8,6 +8,11 @@ memory, delay and loss as the daemons: the same information for both), and a cen
 SMC oracle from the same starts, and scores all three with an independent metric
 (`tools.coverage_metric`): the geometric mean over seeds of per-seed ratios, with a
 bootstrap CI, since single runs are chaotic.
+
+The metric samples each path once per tick, where both laws decide; between the ticks both
+cover less well (E at the midpoints of the ticks is 1.4-8x E at the ticks). Finished runs,
+`--daemons` ones included (whose ticks are not the run's), are scored with paths sampled
+10 times per tick by `python -m tools.bench.coverage_runs RUN_DIR ...`.
 """
 
 from __future__ import annotations
