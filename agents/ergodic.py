@@ -155,9 +155,10 @@ class ErgodicController:
     over a 60 s run the swarm forgets a third of what it covered first, which the metric and
     the oracle still count. Memory 300 s (the default since): 1.04 -> 0.74 [95% CI 0.55,
     1.01] (uniform 0.69, bimodal 0.58, ee-dd 1.02; E / E_same-information 0.42 / 0.27 /
-    0.69); no memory at all: 0.72. Statistics gathered before the task (daemons that run
-    before the target is out) are the same kind of debt: 3 s under the uniform target
-    before ee-dd made E 15x the oracle's.
+    0.69); no memory at all: 0.72. N = 12 (seeds 0-9): 0.69 [0.52, 0.90] (0.73 / 0.45 /
+    1.00; was 1.37 over 5 seeds with the 60 s memory). Statistics gathered before the task
+    (daemons that run before the target is out) are the same kind of debt: 3 s under the
+    uniform target before ee-dd made E 15x the oracle's.
 
     Parameters (defaults per model in `DEFAULTS`)
     ----------
