@@ -471,7 +471,7 @@ class Target:
                 g_k, g_mass = gaussian_coefficients(basis, term.center, term.sigma, refine)
                 coef += share * g_k
                 mass += share * g_mass
-            _add_group(groups, 1.0, coef, mass)
+            add_group(groups, 1.0, coef, mass)
         if avoid:
             coef = np.zeros(basis.shape)
             mass = 0.0
@@ -479,14 +479,14 @@ class Target:
                 g_k, g_mass = gaussian_coefficients(basis, dd.center, dd.sigma, refine)
                 coef += share * (uniform_k - g_k)
                 mass += share * (area - g_mass)
-            _add_group(groups, 1.0, coef, mass, scale=area)
+            add_group(groups, 1.0, coef, mass, scale=area)
         for region in regions:
             raster = region.raster(basis, resolution)
             mass = float(raster.sum()) * area / raster.size
-            _add_group(groups, region.weight, basis.project(raster), mass)
+            add_group(groups, region.weight, basis.project(raster), mass)
         for uniform in uniforms:
             groups.append((uniform.weight, uniform_k / area))
-        return _combine(groups, uniform_k / area)
+        return combine_groups(groups, uniform_k / area)
 
     def density(self, basis: CosineBasis, resolution: int = DEFAULT_RESOLUTION) -> FloatArray:
         """The normalized phi at the cell centres of `basis.grid_axes(resolution)`: -> (G1, G2).
@@ -509,7 +509,7 @@ class Target:
                 _, g_mass = gaussian_coefficients(basis, term.center, term.sigma)
                 values += share * gaussian_grid(gx, gy, term.center, term.sigma)
                 mass += share * g_mass
-            _add_group(groups, 1.0, values, mass)
+            add_group(groups, 1.0, values, mass)
         if avoid:
             values = np.zeros(shape)
             mass = 0.0
@@ -517,16 +517,16 @@ class Target:
                 _, g_mass = gaussian_coefficients(basis, dd.center, dd.sigma)
                 values += share * (1.0 - gaussian_grid(gx, gy, dd.center, dd.sigma))
                 mass += share * (area - g_mass)
-            _add_group(groups, 1.0, values, mass, scale=area)
+            add_group(groups, 1.0, values, mass, scale=area)
         for region in regions:
             raster = region.raster(basis, resolution)
-            _add_group(groups, region.weight, raster, float(raster.sum()) * area / raster.size)
+            add_group(groups, region.weight, raster, float(raster.sum()) * area / raster.size)
         for uniform in uniforms:
             groups.append((uniform.weight, np.full(shape, 1.0 / area)))
-        return _combine(groups, np.full(shape, 1.0 / area))
+        return combine_groups(groups, np.full(shape, 1.0 / area))
 
 
-def _add_group(
+def add_group(
     groups: list[tuple[float, FloatArray]],
     weight: float,
     values: FloatArray,
@@ -546,7 +546,7 @@ def _add_group(
             groups.append((weight, normalized))
 
 
-def _combine(groups: Sequence[tuple[float, FloatArray]], uniform: FloatArray) -> FloatArray:
+def combine_groups(groups: Sequence[tuple[float, FloatArray]], uniform: FloatArray) -> FloatArray:
     """The weighted mean of normalized groups (weight, values); `uniform` if there are none.
 
     Shares come from `_shares`, so no weights, however large, overflow their sum.

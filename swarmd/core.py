@@ -28,6 +28,7 @@ from typing import ClassVar, assert_never
 import numpy as np
 
 from agents.basis import CosineBasis, FloatArray
+from agents.composition import TargetComposer
 from agents.stats import TimeAverage
 from agents.swarm_sum import SwarmSum
 from protocol import codec, keys
@@ -109,7 +110,7 @@ def max_statistics_weight(memory: float | None) -> float:
 class AgentCore(ControlStep):
     """One robot's mind. `feed` is its only door; read-only views serve tools and tests."""
 
-    snapshot_exclude: ClassVar[tuple[str, ...]] = ("last_output", "_admission")
+    snapshot_exclude: ClassVar[tuple[str, ...]] = ("last_output", "_admission", "_composer")
     """Attributes that are outputs, not state: a snapshot leaves them out."""
 
     def __init__(
@@ -160,6 +161,13 @@ class AgentCore(ControlStep):
         # Until the books compose (at the first tick), and if they ever fail to, fly the
         # uniform target: an isolated agent with no task still covers the whole field.
         self.phik: FloatArray = target_from_books(settings.role, (), ()).coefficients(self.basis)
+        # phi_k kept up to date per event (O(K^2) to compose, whatever the number of events);
+        # rebuilt from the books on restore, exactly (its sums do not depend on order).
+        self._composer = TargetComposer(self.basis, settings.role)
+        for event in self._events.all():
+            self._compose_event(event)
+        for command in self._commands.latest():
+            self._compose_command(command)
         self.phi_revision = 0
         self._phi_dirty = True
         self._phi_changed_since_tick = False
@@ -305,6 +313,7 @@ class AgentCore(ControlStep):
                 )
             ]
         self._events.offer(event)
+        self._compose_event(event)
         self._digest.put(event)
         self._wire[("event", event.id)] = wire
         effects: list[Effect] = [
@@ -326,6 +335,7 @@ class AgentCore(ControlStep):
                 Rejected("cmd:old_revision", f"{command.id} from {command.operator} is not newer")
             ]
         self._commands.offer(command)
+        self._compose_command(command)
         self._digest.put(command)
         self._wire[("cmd", command.operator)] = wire
         effects: list[Effect] = [
@@ -387,6 +397,14 @@ class AgentCore(ControlStep):
 
     # -- the target -----------------------------------------------------------------------
 
+    def _compose_event(self, event: Event) -> None:
+        """The composer follows the book: an active event counts, a cleared one no more."""
+        self._composer.set_event(event.id, event_spec(event) if event.status == "active" else None)
+
+    def _compose_command(self, command: OperatorCommand) -> None:
+        regions = region_specs(command) if command.action == "set" else []
+        self._composer.set_regions(command.operator, regions)
+
     def _recompose(self) -> list[Effect]:
         """Recompose phi from the books if they changed; on failure keep the last phi."""
         if not self._phi_dirty:
@@ -394,10 +412,8 @@ class AgentCore(ControlStep):
         self._phi_dirty = False
         self._recomposed_since_tick = True
         try:
-            target = target_from_books(
-                self.settings.role, self._events.active(), self._commands.active()
-            )
-            phik = target.coefficients(self.basis)
+            # Equal to target_from_books(...).coefficients(basis) up to rounding.
+            phik = self._composer.coefficients()
             if not np.all(np.isfinite(phik)):
                 raise ValueError("target coefficients are not finite")
         except (ValueError, ArithmeticError) as err:
