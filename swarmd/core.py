@@ -15,6 +15,10 @@ The rules `feed` keeps:
 * The target phi is recomposed at most once between two ticks: the first event or command
   after a tick acts at once (a DD is avoided a tick sooner), later ones wait for the tick,
   so a flood of valid events cannot stall the loop.
+* Pushes are rate limited per origin (`swarmd.rate_limits`): an event, command or control
+  request past its origin's bucket is rejected as ``<kind>:rate_limited`` and changes
+  nothing; replies to our own fetches and local inputs are not limited, so anything one
+  robot stored still reaches every robot.
 * Anti-entropy (`Fetch`) is asked for when a peer (re)appears, when a peer counts again
   after an outage, and every `sync_period` seconds.
 """
@@ -74,6 +78,7 @@ from swarmd.effects import (
 )
 from swarmd.inputs import CoreInput, LinkChange, Received, Tick
 from swarmd.peers import MAX_PEERS, PeerTable
+from swarmd.rate_limits import OriginLimiter, RateLimit
 from swarmd.settings import CoreSettings
 from swarmd.signing import Verifier
 from swarmd.vehicle.base import VehicleCommand
@@ -151,6 +156,14 @@ class AgentCore(ControlStep):
         )
         self._admission = AdmissionContext(
             settings.swarm, settings.agent, settings.workspace.lengths, verifier
+        )
+        # Pushes per origin (events) and per operator (commands, control): `swarmd.rate_limits`.
+        self._event_limiter = OriginLimiter(RateLimit(settings.event_rate_hz, settings.event_burst))
+        self._command_limiter = OriginLimiter(
+            RateLimit(settings.command_rate_hz, settings.command_burst)
+        )
+        self._control_limiter = OriginLimiter(
+            RateLimit(settings.control_rate_hz, settings.control_burst)
         )
         self._wire: dict[tuple[str, str], bytes] = {}
         """The bytes each event ("event", id) and command ("cmd", operator) came in, to
@@ -248,12 +261,19 @@ class AgentCore(ControlStep):
                 self._compare_digest(message.agent, message.digest, item.now)
                 return []
             case EventIn(message, key, payload, relay):
-                effects = self._take_event(message, payload, item.now)
+                # `relay`: it came from this robot or a fetch, never rate limited.
+                effects = self._take_event(message, payload, item.now, pushed=not relay)
                 return self._relayed(effects, key, payload) if relay else effects
             case CommandIn(message, key, payload, relay):
-                effects = self._take_command(message, payload, item.now)
+                effects = self._take_command(message, payload, item.now, pushed=not relay)
                 return self._relayed(effects, key, payload) if relay else effects
             case ControlIn(request):
+                if not self._control_limiter.take(request.operator, item.now):
+                    detail = f"operator {request.operator} sends control requests too fast"
+                    return [
+                        Rejected("ctl:rate_limited", detail),
+                        Reply(self._control_key, f"error: {detail}".encode()),
+                    ]
                 answer = "ok: resume requested" if request.action == "resume" else "ok: holding"
                 return [
                     Log("warning", f"operator {request.operator} asks to {request.action}"),
@@ -297,7 +317,9 @@ class AgentCore(ControlStep):
             return [Rejected(f"ck:{reason}", f"c_k from {message.agent} seq {message.seq}")]
         return []
 
-    def _take_event(self, event: Event, wire: bytes, now: float) -> list[Effect]:
+    def _take_event(
+        self, event: Event, wire: bytes, now: float, pushed: bool = False
+    ) -> list[Effect]:
         if not self.settings.workspace.contains(event.position, margin=1e-9):
             return [Rejected("event:outside_workspace", f"{event.id} at {event.position}")]
         outcome = self._events.preview(event)
@@ -312,6 +334,9 @@ class AgentCore(ControlStep):
                     f"{event.id} rev {event.revision} is older than rev {previous.revision}",
                 )
             ]
+        if pushed and not self._event_limiter.take(event.origin, now):
+            # Nothing stored changes; whoever stored it serves it to our next fetch.
+            return [Rejected("event:rate_limited", f"{event.id} from {event.origin}")]
         self._events.offer(event)
         self._compose_event(event)
         self._digest.put(event)
@@ -326,7 +351,9 @@ class AgentCore(ControlStep):
         ]
         return effects + self._books_changed(now)
 
-    def _take_command(self, command: OperatorCommand, wire: bytes, now: float) -> list[Effect]:
+    def _take_command(
+        self, command: OperatorCommand, wire: bytes, now: float, pushed: bool = False
+    ) -> list[Effect]:
         outcome = self._commands.preview(command)
         if outcome is Outcome.DUPLICATE:
             return []
@@ -334,6 +361,8 @@ class AgentCore(ControlStep):
             return [
                 Rejected("cmd:old_revision", f"{command.id} from {command.operator} is not newer")
             ]
+        if pushed and not self._command_limiter.take(command.operator, now):
+            return [Rejected("cmd:rate_limited", f"{command.id} from {command.operator}")]
         self._commands.offer(command)
         self._compose_command(command)
         self._digest.put(command)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from agents.dynamics import Dynamics
 from agents.roles import Role
-from swarmd import defaults
+from swarmd import defaults, rate_limits
 from swarmd.workspace import Workspace
 
 
@@ -35,6 +35,15 @@ class CoreSettings:
     clock_offset: float = 0.0
     """Wall clock minus the shell's monotonic clock at start (s); every tick refines it.
     Certificate validity is judged on the wall clock."""
+    event_rate_hz: float = rate_limits.EVENT_RATE_HZ
+    """Events one origin may push per second, sustained (`swarmd.rate_limits`)."""
+    event_burst: float = rate_limits.EVENT_BURST
+    command_rate_hz: float = rate_limits.COMMAND_RATE_HZ
+    """Commands one operator may push per second, sustained."""
+    command_burst: float = rate_limits.COMMAND_BURST
+    control_rate_hz: float = rate_limits.CONTROL_RATE_HZ
+    """Control requests one operator may send per second, sustained."""
+    control_burst: float = rate_limits.CONTROL_BURST
 
     @property
     def dt(self) -> float:
