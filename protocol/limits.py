@@ -165,6 +165,18 @@ def check_time(
     return None
 
 
+def max_statistics_weight(memory: float | None) -> float:
+    """The largest weight (seconds) a peer's c_k statistics can honestly carry.
+
+    With forgetting (`memory` seconds, every agent of a swarm runs the swarm's config) the
+    weight saturates at about the memory; without, at the longest mission we accept (a
+    week). Never more than `MAX_CK_WEIGHT_S`.
+    """
+    if memory is None or not math.isfinite(memory):
+        return min(7 * 24 * 3600.0, MAX_CK_WEIGHT_S)
+    return min(1.5 * max(memory, 0.0) + 10.0, MAX_CK_WEIGHT_S)
+
+
 def check_ck_weight(weight: float, alive_for: float, *, slack: float = 1.0) -> str | None:
     """Whether c_k statistics of `weight` seconds can come from a peer alive `alive_for` s.
 

@@ -35,7 +35,7 @@ from agents.basis import CosineBasis, FloatArray
 from agents.composition import TargetComposer
 from agents.stats import TimeAverage
 from agents.swarm_sum import SwarmSum
-from protocol import codec, keys
+from protocol import codec, keys, limits
 from protocol.models import (
     AgentState,
     CkUpdate,
@@ -44,6 +44,7 @@ from protocol.models import (
 )
 from swarmd.admission import (
     AdmissionContext,
+    Admitted,
     BooksQuery,
     CkIn,
     CommandIn,
@@ -96,20 +97,24 @@ RELAYS_PER_TICK = 16
 
 
 def coefficient_bound(basis: CosineBasis) -> float:
-    """The largest |c_k| any real trajectory can have: max |F_k| = 1/h_k (at a corner),
+    """The largest |c_k| any real trajectory can have (`protocol.limits.max_coefficient`),
     plus float32 rounding. A peer's c_k beyond it is not a time average of anything."""
-    return float(np.max(1.0 / basis.norms)) * (1 + 1e-6) + 1e-6
+    return limits.max_coefficient(basis.lengths) * (1 + 1e-6)
 
 
-def max_statistics_weight(memory: float | None) -> float:
-    """The largest weight (seconds) a peer's statistics can honestly carry.
+max_statistics_weight = limits.max_statistics_weight
 
-    With forgetting, the weight saturates at about the memory (every agent of a swarm runs
-    the swarm's config); without, at the longest mission we accept (a week).
-    """
-    if memory is None:
-        return 7 * 24 * 3600.0
-    return 1.5 * memory + 10.0
+
+def admitted_kind(admitted: Admitted) -> str:
+    """The reason-code prefix of an admitted message (``ck``, ``state``, ``event``, ...)."""
+    return {
+        CkIn: "ck",
+        StateIn: "state",
+        EventIn: "event",
+        CommandIn: "cmd",
+        ControlIn: "ctl",
+        BooksQuery: "query",
+    }[type(admitted)]
 
 
 class AgentCore(ControlStep):
@@ -193,6 +198,9 @@ class AgentCore(ControlStep):
         self._last_ck_publish = -math.inf
         self._last_state_publish = -math.inf
         self._wall_offset = settings.clock_offset
+        # Message times are checked against the wall clock once the core knows it: the
+        # daemon gives it at start, a core driven by hand learns it at its first tick.
+        self._wall_known = settings.clock_offset != 0.0
         self._counted: tuple[str, ...] = ()
         self._next_sync: float | None = None
         self._resync_at: float | None = None
@@ -253,6 +261,11 @@ class AgentCore(ControlStep):
             if item.via == "query" and item.key == self._control_key:
                 return [admitted, Reply(self._control_key, f"error: {admitted.detail}".encode())]
             return [admitted]
+        untimely = self._untimely(admitted, item.now)
+        if untimely is not None:
+            if isinstance(admitted, ControlIn):
+                return [untimely, Reply(self._control_key, f"error: {untimely.detail}".encode())]
+            return [untimely]
         match admitted:
             case CkIn(message):
                 return self._take_ck(message, item.now)
@@ -284,6 +297,26 @@ class AgentCore(ControlStep):
                 return self._answer(what)
             case _:
                 assert_never(admitted)
+
+    def _untimely(self, admitted: Admitted, now: float) -> Rejected | None:
+        """A message stamped outside the window around our wall clock
+        (`protocol.limits.check_time`): live ones (c_k, state, control) at most
+        `MAX_LIVE_AGE_S` old, and nothing more than `MAX_FUTURE_SKEW_S` ahead."""
+        if not self._wall_known or isinstance(admitted, BooksQuery):
+            return None
+        max_age: float | None = limits.MAX_LIVE_AGE_S
+        if isinstance(admitted, ControlIn):
+            stamp = admitted.request.time
+        else:
+            stamp = admitted.message.time
+            if isinstance(admitted, EventIn | CommandIn):
+                max_age = None  # a late joiner must learn old events and commands
+        kind = admitted_kind(admitted)
+        wall = now + self._wall_offset
+        reason = limits.check_time(stamp, wall, max_age=max_age)
+        if reason is None:
+            return None
+        return Rejected(f"{kind}:{reason}", f"stamped {stamp:.3f}, our clock {wall:.3f}")
 
     def _relayed(self, effects: list[Effect], key: str, payload: bytes) -> list[Effect]:
         """Re-announce, once, what this robot learned first-hand (from itself or a fetch):
@@ -467,6 +500,7 @@ class AgentCore(ControlStep):
         if self._phi_dirty:
             effects += self._recompose()
         self._wall_offset = item.wall_time - item.now
+        self._wall_known = True
         output = self.tick(item.now, item.wall_time, item.vehicle, item.loop)
         self.last_output = output
         self._recomposed_since_tick = False

@@ -22,13 +22,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.basis import FloatArray
+from protocol import limits
 
 MAX_PEERS = 256
 """Largest number of peers one agent tracks (the protocol's `MAX_PEERS`)."""
 
-MAX_SEQ_STEP = 100_000
-"""Largest forward jump of a fresh peer's sequence number between two of its messages; a
-bigger jump is a forged message trying to lock the real sender out."""
+MAX_SEQ_STEP = limits.MAX_SEQ_STEP
+"""Largest forward jump of a fresh peer's sequence number between two of its messages
+(`protocol.limits.check_seq`); a bigger jump is a forged message trying to lock the real
+sender out."""
 
 LEFT_GRACE_S = 0.5
 """After a peer's token goes away, c_k still in flight from it is refused this long."""
@@ -149,12 +151,10 @@ class PeerTable:
         current = self._peers.get(agent)
         if self.use_liveliness and current is not None and now - current.left_at < LEFT_GRACE_S:
             return "just_left"
-        if current is not None:
-            fresh = now - current.received <= self.timeout
-            if fresh and seq <= current.seq:
-                return "stale_seq"
-            if fresh and current.seq >= 0 and seq - current.seq > MAX_SEQ_STEP:
-                return "seq_jump"
+        if current is not None and current.seq >= 0 and now - current.received <= self.timeout:
+            step = limits.check_seq(current.seq, seq)
+            if step is not None:
+                return "stale_seq" if step == "stale" else step
         peer = self._peer(agent)
         if peer is None:
             return "table_full"

@@ -66,7 +66,10 @@ def command(revision: int = 0, operator: str = "op1", action: str = "set") -> Op
 
 def ck(agent: str = "a2", seq: int = 0, weight: float = 1.0, value: float = 0.0) -> CkUpdate:
     coefficients = (value,) * 100
-    return CkUpdate(agent=agent, seq=seq, time=1.0, weight=weight, k=10, coefficients=coefficients)
+    # Stamped at the wall clock of `tick` (1e6 + now): within the live window.
+    return CkUpdate(
+        agent=agent, seq=seq, time=1_000_000.0, weight=weight, k=10, coefficients=coefficients
+    )
 
 
 def put_event(message: Event, now: float = 0.0, via: str = "put") -> Received:

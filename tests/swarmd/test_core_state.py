@@ -336,9 +336,33 @@ def test_a_signed_swarm_admits_by_signature_and_role_whoever_relays() -> None:
     tampered = bytearray(real)
     tampered[-5] ^= 1
     assert reasons(core.feed(Received(keys.command_key(SWARM, "op1"), bytes(tampered), 0.4)))
-    hold = ControlRequest(agent=ME, operator="a2", time=1.0, action="hold")
+    hold = ControlRequest(agent=ME, operator="a2", time=clock.time(), action="hold")
     control = Received(keys.control_key(SWARM, ME), robot.sign(hold), 0.5, "query")
     assert reasons(core.feed(control)) == ["ctl:wrong_role"]
-    hold = ControlRequest(agent=ME, operator="op1", time=1.0, action="hold")
+    hold = ControlRequest(agent=ME, operator="op1", time=clock.time(), action="hold")
     control = Received(keys.control_key(SWARM, ME), operator.sign(hold), 0.6, "query")
     assert Control("hold", "op1") in core.feed(control)
+
+
+def test_live_messages_outside_the_clock_window_are_counted_and_change_nothing(
+    core: AgentCore,
+) -> None:
+    """c_k, state and control are judged against our wall clock (protocol.limits.check_time);
+    events and commands may be old (a late joiner learns them) but not from the future."""
+    from protocol import limits
+
+    core.feed(tick(0.0))  # wall clock 1e6 from now on
+    stale = ck("a2").model_copy(update={"time": 1_000_000.0 - limits.MAX_LIVE_AGE_S - 5})
+    future = ck("a2").model_copy(update={"time": 1_000_000.0 + limits.MAX_FUTURE_SKEW_S + 5})
+    assert reasons(core.feed(put_ck(stale))) == ["ck:time_past"]
+    assert reasons(core.feed(put_ck(future))) == ["ck:time_future"]
+    assert len(core.peers) == 0
+    assert reasons(core.feed(put_ck(ck("a2")))) == []
+    ahead = event("late").model_copy(update={"time": 1_000_000.0 + 3600})
+    assert reasons(core.feed(put_event(ahead))) == ["event:time_future"]
+    assert core.events.get("late") is None
+    assert reasons(core.feed(put_event(event("old")))) == []  # stamped 100 s: old is fine
+    hold = ControlRequest(agent=ME, operator="op1", time=1.0, action="hold")
+    effects = core.feed(Received(keys.control_key(SWARM, ME), codec.encode(hold), 1.0, "query"))
+    assert reasons(effects) == ["ctl:time_past"]
+    assert not any(isinstance(e, Control) for e in effects)
