@@ -6,6 +6,7 @@ No sockets, no sleeps, no clock: every input carries its own time.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 from core_inputs import (
     ME,
@@ -28,11 +29,11 @@ from swarmd.effects import Control, Drive, Fetch, Log, Persist, Publish, Rejecte
 from swarmd.inputs import Received
 
 
-def kinds(effects: list[object]) -> list[str]:
+def kinds(effects: Sequence[object]) -> list[str]:
     return [type(e).__name__ for e in effects]
 
 
-def reasons(effects: list[object]) -> list[str]:
+def reasons(effects: Sequence[object]) -> list[str]:
     return [e.reason for e in effects if isinstance(e, Rejected)]
 
 
