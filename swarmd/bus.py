@@ -1,8 +1,10 @@
 """The daemon's Zenoh session: config, declarations, non-blocking inboxes and outbox.
 
-Nothing heavy runs on Zenoh's threads: every subscription delivers into a `RingChannel`
-that the control loop drains with `try_recv` (it never blocks the network thread and keeps
-the newest messages under a flood), and query replies land in a bounded deque.
+Nothing heavy runs on Zenoh's threads: every subscription delivers into a bounded queue
+(`CountingRing`, `WakingInbox`) that the control loop drains with `try_recv` (it never
+blocks the network thread and keeps the newest messages under a flood), and query replies
+land in a bounded deque. Every message one of them pushes out unread is counted
+(`SwarmBus.evictions`); anti-entropy fetches what an eviction cost.
 
 Nothing on the control thread waits for the network either: every put goes through an
 `Outbox`, a bounded queue that a thread of its own empties. A put that cannot go out now
@@ -207,16 +209,52 @@ class ReplyBox:
     replies: collections.deque[Inbound] = field(
         default_factory=lambda: collections.deque(maxlen=REPLY_LIMIT)
     )
+    evicted: int = 0
+    """Replies pushed out unread by newer ones (anti-entropy asks again)."""
 
     def __call__(self, reply: zenoh.Reply) -> None:
         # Runs on a Zenoh thread: only copy bytes into the deque.
         ok = reply.ok
         if ok is not None:
+            if len(self.replies) == self.replies.maxlen:
+                self.evicted += 1
             self.replies.append(Inbound(str(ok.key_expr), ok.payload.to_bytes()))
 
     def drain(self) -> Iterator[Inbound]:
         while self.replies:
             yield self.replies.popleft()
+
+
+class CountingRing:
+    """A bounded queue a Zenoh callback fills, newest kept, like a `RingChannel`, but
+    counting every message it pushes out unread (`evicted`): no eviction is silent.
+
+    Samples are copied into `Inbound` on the Zenoh thread (a liveliness subscription's
+    marked as such); queries are kept as they are, to be answered by the loop.
+    """
+
+    def __init__(self, limit: int, liveliness: bool = False) -> None:
+        self.queue: collections.deque[Any] = collections.deque(maxlen=limit)
+        self.liveliness = liveliness
+        self.evicted = 0
+
+    def __call__(self, item: Any) -> None:
+        if len(self.queue) == self.queue.maxlen:
+            self.evicted += 1
+        if isinstance(item, zenoh.Sample):
+            item = Inbound(
+                str(item.key_expr),
+                item.payload.to_bytes(),
+                deleted=item.kind == zenoh.SampleKind.DELETE,
+                liveliness=self.liveliness,
+            )
+        self.queue.append(item)
+
+    def try_recv(self) -> Any:
+        try:
+            return self.queue.popleft()
+        except IndexError:
+            return None
 
 
 class WakingInbox:
@@ -260,14 +298,24 @@ class SwarmBus:
         self.wake = threading.Event()
         self.event_inbox = WakingInbox(self.wake, 4 * RING_SIZE)
         self.cmd_inbox = WakingInbox(self.wake, RING_SIZE)
-        ring = zenoh.handlers.RingChannel
+        # Every ring counts what it evicts (`evictions`); the loop reads them through `drain`
+        # and `next_query`, by the entity they were declared for.
+        self._rings: dict[str, CountingRing] = {
+            "ck": CountingRing(RING_SIZE),
+            "state": CountingRing(RING_SIZE),
+            "alive": CountingRing(RING_SIZE, liveliness=True),
+            "event_queries": CountingRing(256),
+            "cmd_queries": CountingRing(256),
+            "ctl_queries": CountingRing(64),
+        }
+        ring = self._rings
         # Remote only: what we publish ourselves must not come back as a peer's message.
         remote = zenoh.Locality.REMOTE
         self.ck_sub = session.declare_subscriber(
-            keys.all_ck(swarm), ring(RING_SIZE), allowed_origin=remote
+            keys.all_ck(swarm), ring["ck"], allowed_origin=remote
         )
         self.state_sub = session.declare_subscriber(
-            keys.all_state(swarm), ring(RING_SIZE), allowed_origin=remote
+            keys.all_state(swarm), ring["state"], allowed_origin=remote
         )
         self.event_sub = session.declare_subscriber(keys.all_events(swarm), self.event_inbox)
         self.relay_sub = session.declare_subscriber(
@@ -275,11 +323,25 @@ class SwarmBus:
         )
         self.cmd_sub = session.declare_subscriber(keys.all_commands(swarm), self.cmd_inbox)
         self.alive_sub = session.liveliness().declare_subscriber(
-            keys.all_alive(swarm), ring(RING_SIZE), history=True
+            keys.all_alive(swarm), ring["alive"], history=True
         )
-        self.event_queryable = session.declare_queryable(keys.events_query(swarm), ring(256))
-        self.cmd_queryable = session.declare_queryable(keys.commands_query(swarm), ring(256))
-        self.ctl_queryable = session.declare_queryable(keys.control_key(swarm, agent), ring(64))
+        self.event_queryable = session.declare_queryable(
+            keys.events_query(swarm), ring["event_queries"]
+        )
+        self.cmd_queryable = session.declare_queryable(
+            keys.commands_query(swarm), ring["cmd_queries"]
+        )
+        self.ctl_queryable = session.declare_queryable(
+            keys.control_key(swarm, agent), ring["ctl_queries"]
+        )
+        self._ring_of: dict[int, CountingRing] = {
+            id(self.ck_sub): ring["ck"],
+            id(self.state_sub): ring["state"],
+            id(self.alive_sub): ring["alive"],
+            id(self.event_queryable): ring["event_queries"],
+            id(self.cmd_queryable): ring["cmd_queries"],
+            id(self.ctl_queryable): ring["ctl_queries"],
+        }
         drop = zenoh.CongestionControl.DROP
         self.ck_pub = session.declare_publisher(keys.ck_key(swarm, agent), congestion_control=drop)
         self.state_pub = session.declare_publisher(
@@ -296,10 +358,29 @@ class SwarmBus:
         }
         self.outbox = Outbox(session)
 
+    def evictions(self) -> dict[str, int]:
+        """Messages pushed out unread so far, per inbox (and puts the outbox dropped)."""
+        rings = {
+            "events": self.event_inbox.overflowed,
+            "commands": self.cmd_inbox.overflowed,
+            "replies": self.replies.evicted,
+            "outbox": self.outbox.dropped,
+        }
+        for name, handler in self._rings.items():
+            rings[name] = handler.evicted
+        return rings
+
+    def next_query(self, queryable: Any) -> zenoh.Query | None:
+        """The oldest query waiting on one of our queryables, or None."""
+        source = self._ring_of.get(id(queryable), queryable)
+        query: zenoh.Query | None = source.try_recv()
+        return query
+
     def drain(self, subscriber: Any, limit: int) -> Iterator[Inbound]:
         liveliness = subscriber is self.alive_sub
+        source = self._ring_of.get(id(subscriber), subscriber)
         for _ in range(limit):
-            sample = subscriber.try_recv()
+            sample = source.try_recv()
             if sample is None:
                 return
             if isinstance(sample, Inbound):

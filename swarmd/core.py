@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from typing import ClassVar, assert_never
+from typing import ClassVar, TypeVar, assert_never
 
 import numpy as np
 
@@ -94,6 +94,10 @@ MIN_FETCH_INTERVAL_S = 2.0
 # Re-announcements of newly learned events and commands per tick, at most: under a flood
 # the rest reach the others through their digests.
 RELAYS_PER_TICK = 16
+# Replies to one anti-entropy query, at most (see `AgentCore._answer`).
+ANSWER_LIMIT = 2000
+_GOLDEN = (5**0.5 - 1) / 2
+_R = TypeVar("_R")
 
 
 def coefficient_bound(basis: CosineBasis) -> float:
@@ -212,6 +216,7 @@ class AgentCore(ControlStep):
             self._digest.put(command)
         self._differs_since: dict[str, float] = {}
         self._relays_since_tick = 0
+        self._answers_served = 0
         self.last_metric = math.nan
         self.last_output: TickOutput | None = None
         """What the last tick decided (its command, c_k, state); for recorders and tests."""
@@ -256,6 +261,10 @@ class AgentCore(ControlStep):
     # -- received bytes -------------------------------------------------------------------
 
     def _received(self, item: Received) -> list[Effect]:
+        if item.via != "query" and self._already_held(item.key, item.payload):
+            # The very bytes we hold for that key (a relay, a fetch answered again): a
+            # duplicate, which changes nothing; found without decoding or verifying it.
+            return []
         admitted = admit(item, self._admission, item.now + self._wall_offset)
         if isinstance(admitted, Rejected):
             if item.via == "query" and item.key == self._control_key:
@@ -297,6 +306,25 @@ class AgentCore(ControlStep):
                 return self._answer(what)
             case _:
                 assert_never(admitted)
+
+    def _already_held(self, key: str, payload: bytes) -> bool:
+        parts = key.split("/")
+        if len(parts) < 4 or parts[0] != "swarm" or parts[1] != self.settings.swarm:
+            return False
+        if len(parts) == 5 and parts[2] == "agent" and parts[4] == "relay":
+            if parts[3] == self.settings.agent:
+                return False  # under our id: admission rejects it
+            inner_key, sep, inner = payload.partition(b"\0")
+            if not sep or inner_key.count(b"/") != 3:
+                return False
+            parts = inner_key.decode("ascii", "replace").split("/")
+            payload = inner
+            if parts[0] != "swarm" or parts[1] != self.settings.swarm:
+                return False
+        if len(parts) != 4 or parts[2] not in ("event", "cmd"):
+            return False
+        held = self._wire.get((parts[2], parts[3]))
+        return held is not None and held == payload
 
     def _untimely(self, admitted: Admitted, now: float) -> Rejected | None:
         """A message stamped outside the window around our wall clock
@@ -425,16 +453,30 @@ class AgentCore(ControlStep):
         return effects
 
     def _answer(self, what: str) -> list[Effect]:
+        """Everything asked for, or, past `ANSWER_LIMIT`, that many from a place that moves
+        on by a golden-ratio stride of the book with every answer: the work per query stays
+        bounded, and a peer whose fetches keep finding different books gets every part of
+        ours within a few fetches (whoever else asks in between)."""
         swarm = self.settings.swarm
         if what == "events":
-            return [
-                Reply(keys.event_key(swarm, e.id), self._stored_wire("event", e.id, e))
-                for e in self._events.all()
+            items: list[tuple[str, bytes]] = [
+                (keys.event_key(swarm, e.id), self._stored_wire("event", e.id, e))
+                for e in self._windowed(self._events.all())
             ]
-        return [
-            Reply(keys.command_key(swarm, c.operator), self._stored_wire("cmd", c.operator, c))
-            for c in self._commands.latest()
-        ]
+        else:
+            items = [
+                (keys.command_key(swarm, c.operator), self._stored_wire("cmd", c.operator, c))
+                for c in self._windowed(self._commands.latest())
+            ]
+        return [Reply(key, payload) for key, payload in items]
+
+    def _windowed(self, records: list[_R]) -> list[_R]:
+        if len(records) <= ANSWER_LIMIT:
+            return records
+        self._answers_served += 1
+        start = int((self._answers_served * _GOLDEN) % 1.0 * len(records))
+        window = records[start : start + ANSWER_LIMIT]
+        return window + records[: ANSWER_LIMIT - len(window)]
 
     def _stored_wire(self, kind: str, key: str, message: Event | OperatorCommand) -> bytes:
         """The bytes `message` came in; its plain encoding if it was given to the core

@@ -56,6 +56,7 @@ DRAIN_BATCH = 32
 URGENT_SLACK_S = 0.005
 JITTER_WINDOW = 600
 RECONNECT_S = 3.0
+EVICTION_LOG_S = 1.0
 
 
 @dataclass
@@ -183,6 +184,9 @@ class Daemon:
 
             self.recorder = recorder_for_daemon(config, self.core)
         self.rejections: dict[str, int] = {}
+        self.evicted: dict[str, int] = {}
+        """Messages the bus's inboxes pushed out unread, per inbox, as last logged."""
+        self._next_eviction_check = 0.0
         self.ingress: Ingress | None = None
         try:
             self.ingress = Ingress(config.data_dir / SOCKET_NAME)
@@ -254,7 +258,11 @@ class Daemon:
                 else:
                     self.vehicle.stop(now)
             case Fetch(reason):
-                if self.bus is not None:
+                if self.bus is not None and self.bus.replies.replies:
+                    # The last fetch's answers are still being taken: asking again now
+                    # would only push them out unread. The next digest or period asks.
+                    log.debug("anti-entropy fetch (%s) deferred: replies pending", reason)
+                elif self.bus is not None:
                     log.debug("anti-entropy fetch (%s)", reason)
                     self.bus.ask_peers()
             case Rejected(reason, detail):
@@ -270,6 +278,27 @@ class Daemon:
         count = self.rejections[reason]
         if count <= 5 or count % 1000 == 0:
             log.warning("rejected (%s, %d so far): %s", reason, count, detail)
+
+    def check_evictions(self, now: float) -> None:
+        """Log, at most once a second, every message an inbox pushed out unread since the
+        last look (never silent; anti-entropy fetches what it cost)."""
+        if self.bus is None or now < self._next_eviction_check:
+            return
+        self._next_eviction_check = now + EVICTION_LOG_S
+        current = self.bus.evictions()
+        grown = {k: v - self.evicted.get(k, 0) for k, v in current.items()}
+        grown = {k: v for k, v in grown.items() if v > 0}
+        if grown:
+            self.evicted = current
+            log.warning(
+                "evicted unread: %s (so far: %s)",
+                ", ".join(f"{k} +{v}" for k, v in sorted(grown.items())),
+                ", ".join(f"{k} {v}" for k, v in sorted(current.items()) if v),
+            )
+
+    @property
+    def evicted_total(self) -> int:
+        return sum(self.evicted.values())
 
     @property
     def rejected_total(self) -> int:
@@ -298,7 +327,7 @@ class Daemon:
             (bus.ctl_queryable, 16),
         ):
             for _ in range(limit):
-                query = queryable.try_recv()
+                query = bus.next_query(queryable)
                 if query is None:
                     break
                 payload = query.payload
@@ -388,6 +417,7 @@ class Daemon:
             # One fsync per tick for what was admitted since the last; writes that failed
             # (a full or read-only disk) are retried until they land.
             self.store.flush(now)
+        self.check_evictions(now)
         vehicle_state = self.vehicle.read(now)
         loop_stats = self.timer.stats(self.rejected_total)
         self.feed(Tick(now, time.time(), vehicle_state, loop_stats))
@@ -414,6 +444,8 @@ class Daemon:
             except Exception as err:
                 log.error("vehicle stop failed: %s", err)
             if self.bus is not None:
+                self._next_eviction_check = 0.0
+                self.check_evictions(now)
                 self.bus.undeclare()
             self.recorder.close()
             if self.ingress is not None:
@@ -421,10 +453,12 @@ class Daemon:
             if self.session is not None:
                 close_session(self.session)
             log.info(
-                "swarmd %s stopped after %d ticks (%d overruns)",
+                "swarmd %s stopped after %d ticks (%d overruns, %d rejected, %d evicted)",
                 self.config.agent,
                 self.timer.ticks,
                 self.timer.overruns,
+                self.rejected_total,
+                self.evicted_total,
             )
         return 0
 

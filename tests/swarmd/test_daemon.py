@@ -352,10 +352,16 @@ def test_the_ingress_socket_takes_a_robots_own_report_and_survives_garbage(
         "every daemon to hold the event reported on a1's socket",
         fleet,
     )
-    after = observer.fresh()["a1"]
     # Four datagrams that are not <key> NUL <message>, a key that is not ours, an event
-    # past every bound: each refused and counted.
-    assert after.loop.rejected >= before.loop.rejected + 6, fleet.daemons["a1"].log_text()
+    # past every bound: each refused and counted (a state sent the moment the event was
+    # taken still carries the last tick's count, so wait for the next).
+    observer.wait_for(
+        lambda s: s["a1"].loop.rejected >= before.loop.rejected + 6,
+        20.0,
+        "a1 to count six rejections",
+        fleet,
+    )
+    after = observer.fresh()["a1"]
     assert after.loop.ticks > before.loop.ticks and fleet.daemons["a1"].running
     assert ("event", "ingress-absurd") not in read_records(fleet.root / "a1-data")
     assert "ingress:framing" in fleet.daemons["a1"].log_text()
