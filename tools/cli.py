@@ -105,6 +105,7 @@ def _mount() -> None:
     from tools.bench import controller as bench_controller
     from tools.bench import coverage as bench
     from tools.bench import figures as bench_figures
+    from tools.bench import hostile as bench_hostile
     from tools.bench import recorder as bench_recorder
     from tools.ops import keys, operate
 
@@ -112,6 +113,7 @@ def _mount() -> None:
     bench.app.command("figures")(bench_figures.figures)
     bench.app.command("bus")(bench_bus.bus)
     bench.app.command("recorder")(bench_recorder.recorder)
+    bench.app.command("hostile")(bench_hostile.hostile)
     app.add_typer(bench.app, name="bench", help="Benchmarks that print numbers.")
     app.add_typer(keys.app, name="keys", help="Make the swarm's CA and certificates.")
     app.add_typer(mavsim.app, name="mavsim", help="A MAVLink ArduRover simulator.")
