@@ -41,8 +41,10 @@ from agents.targets import (
     gaussian_coefficients,
 )
 
-SCALE_BITS = 400
-"""Fixed-point resolution of the group sums: values are integer multiples of 2**-400."""
+SCALE_BITS = 128
+"""Fixed-point resolution of the group sums: values are integer multiples of 2**-128
+(3e-39; the smallest term an admitted event contributes, a weight of 1e-3 times the mass
+of a Gaussian of variance 1e-6, is 6e-9)."""
 
 _GROUPS = ("attract", "avoid")
 
@@ -55,7 +57,13 @@ def _fixed(value: float) -> int:
 
 
 def _fixed_array(values: FloatArray) -> list[int]:
-    return [_fixed(v) for v in values.ravel().tolist()]
+    """`_fixed` of every value (the same integers, faster: scaling by a power of two is
+    exact, and so is `int` of a float, which truncates as floor does for the magnitudes
+    that are whole after scaling)."""
+    scaled = np.ldexp(values.ravel(), SCALE_BITS)
+    if not np.all(np.isfinite(scaled)):
+        return [_fixed(v) for v in values.ravel().tolist()]
+    return [math.floor(v) for v in scaled.tolist()]
 
 
 class _GroupSum:
