@@ -224,6 +224,13 @@ class ReplyBox:
         while self.replies:
             yield self.replies.popleft()
 
+    def take(self, limit: int) -> Iterator[Inbound]:
+        """At most `limit` replies, oldest first."""
+        for _ in range(limit):
+            if not self.replies:
+                return
+            yield self.replies.popleft()
+
 
 class CountingRing:
     """A bounded queue a Zenoh callback fills, newest kept, like a `RingChannel`, but

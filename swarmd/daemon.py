@@ -16,7 +16,7 @@ import threading
 import time
 from dataclasses import dataclass
 from types import FrameType
-from typing import assert_never
+from typing import Any, assert_never
 
 import numpy as np
 import zenoh
@@ -345,24 +345,36 @@ class Daemon:
         newest messages; the periodic anti-entropy fetch recovers any event or command pushed
         out).
         """
-        budget_end = time.monotonic() + DRAIN_BUDGET * self.timer.period
+        start = time.monotonic()
+        budget_end = start + DRAIN_BUDGET * self.timer.period
         self.take_local(now)
-        for inbound in bus.replies.drain():
-            self.take(inbound, now, "reply")
-            if time.monotonic() >= budget_end:
-                break
-        active = [bus.alive_sub, bus.event_inbox, bus.cmd_inbox, bus.ck_sub, bus.state_sub]
-        while active and time.monotonic() < budget_end:
-            still = []
-            for subscriber in active:
-                taken = 0
-                for inbound in bus.drain(subscriber, DRAIN_BATCH):
-                    self.take(inbound, now)
-                    taken += 1
-                if taken == DRAIN_BATCH:
-                    still.append(subscriber)
-            active = still
+        # Live messages first, within half the budget: a few per peer per tick, and they go
+        # stale (a c_k older than MAX_LIVE_AGE_S is refused), so a backlog of events or
+        # fetched replies must never hold them back (it once did for a minute).
+        live_end = start + 0.5 * DRAIN_BUDGET * self.timer.period
+        self._round_robin(bus, [bus.alive_sub, bus.ck_sub, bus.state_sub], now, live_end)
+        # Then what changes the books, pushed and fetched alike, in turns.
+        self._round_robin(bus, [bus.event_inbox, bus.cmd_inbox, bus.replies], now, budget_end)
         self.answer_queries(bus, now)
+
+    def _round_robin(self, bus: SwarmBus, sources: list[Any], now: float, end: float) -> None:
+        """Take from `sources` in batches, in turns, until all are empty or `end` passed."""
+        active = list(sources)
+        while active and time.monotonic() < end:
+            still = []
+            for source in active:
+                taken = 0
+                if source is bus.replies:
+                    for inbound in bus.replies.take(DRAIN_BATCH):
+                        self.take(inbound, now, "reply")
+                        taken += 1
+                else:
+                    for inbound in bus.drain(source, DRAIN_BATCH):
+                        self.take(inbound, now)
+                        taken += 1
+                if taken == DRAIN_BATCH:
+                    still.append(source)
+            active = still
 
     def connect(self) -> None:
         """Open the Zenoh session and declare everything; retried later if it cannot open.

@@ -16,7 +16,7 @@ import zenoh
 from fleet_support import Fleet
 
 from protocol import codec, keys
-from protocol.models import AgentState, OperatorCommand, Region
+from protocol.models import AgentState, ControlRequest, OperatorCommand, Region
 from swarmd.admission import relay_payload
 from swarmd.bus import close_session, zenoh_config_dict
 from swarmd.config import ZenohConfig
@@ -113,6 +113,18 @@ def test_tls_swarm_obeys_operators_only(tmp_path: Path) -> None:
             )
             unsigned = relay_payload(keys.command_key(SWARM, "alice"), codec.encode(forged))
             impostor.put(keys.relay_key(SWARM, "r1"), unsigned)
+            # Control from the robot's certificate: unsigned in alice's name, and signed
+            # with its own key (a robot may not originate control). Neither holds r2.
+            hold = ControlRequest(agent="r2", operator="alice", time=time.time(), action="hold")
+            answers: list[bytes] = []
+            for body in (
+                codec.encode(hold),
+                robot_signer.sign(hold.model_copy(update={"operator": "r1"})),
+            ):
+                for reply in impostor.get(keys.control_key(SWARM, "r2"), payload=body, timeout=3):
+                    if reply.ok is not None:
+                        answers.append(reply.ok.payload.to_bytes())
+            assert not any(a.startswith(b"ok") for a in answers), answers
             time.sleep(1.5)
         finally:
             close_session(impostor)
@@ -162,6 +174,8 @@ def test_tls_swarm_obeys_operators_only(tmp_path: Path) -> None:
             assert all(s.command_id == "shade" for s in got.values()), fleet.logs()
             logs = fleet.logs()
             assert "cmd:wrong_role" in logs and "cmd:unsigned" in logs, logs
+            # No robot's control request was obeyed (the ACL or the signature refused it).
+            assert "asks to hold" not in fleet.daemons["r2"].log_text(), logs
         finally:
             close_session(watcher)
     finally:
