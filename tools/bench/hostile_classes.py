@@ -116,13 +116,15 @@ def run_poison(fleet: HostileFleet, say: Callable[[str], None]) -> dict[str, Any
         # A restart: the daemon reloads its store and resyncs against the poisoned answer.
         restarted = "r00"
         daemon = fleet.daemons[restarted]
+        ticks_before = watch.states[restarted].loop.ticks
         daemon.terminate()
         daemon.start()
         watch.wait(
-            lambda s: restarted in s and s[restarted].loop.ticks > 30,
+            lambda s: restarted in s and 30 < s[restarted].loop.ticks < ticks_before,
             90.0,
             f"{restarted} to run again after its restart",
         )
+        time.sleep(5.0)  # two more resyncs answered with poison
         alive = fleet.alive()
         rejected = {a: s.loop.rejected for a, s in watch.states.items()}
     finally:
