@@ -25,7 +25,7 @@ import zenoh
 from protocol import codec, keys
 from protocol.models import CkUpdate, Event
 from swarmd.bus import close_session
-from tools.bench.hostile_fleet import SWARM, HostileFleet, Watch, machine_load
+from tools.bench.hostile_fleet import SWARM, HostileFleet, Watch, hears_everyone, machine_load
 from tools.ops.observe import observer_zenoh_config
 
 
@@ -98,6 +98,7 @@ def run_poison(fleet: HostileFleet, say: Callable[[str], None]) -> dict[str, Any
                     return
 
         queryable = raw.declare_queryable(keys.events_query(SWARM), answer)
+        hears_everyone(raw, fleet)
 
         def send() -> None:
             for key, payload in poison:
@@ -160,6 +161,7 @@ def run_impostor(fleet: HostileFleet, say: Callable[[str], None]) -> dict[str, A
             90.0,
             "the daemons to count each other",
         )
+        hears_everyone(raw, fleet)
         victim = "r01"
         k = 10
         now = time.time()

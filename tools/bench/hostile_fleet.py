@@ -262,6 +262,31 @@ def _in_thread(work: Callable[[], None]) -> Callable[[], bool]:
     return done
 
 
+def hears_everyone(session: Any, fleet: HostileFleet, timeout: float = 60.0) -> None:
+    """Wait until `session` hears a state from every daemon: its links are up and the
+    daemons' subscriptions known, so what it puts next reaches them (a put from a session
+    that is still connecting goes nowhere)."""
+    import zenoh
+
+    from protocol import keys
+
+    heard: set[str] = set()
+    subscriber = session.declare_subscriber(keys.all_state(SWARM), zenoh.handlers.RingChannel(256))
+    try:
+        start = time.monotonic()
+        while heard != set(fleet.daemons):
+            if time.monotonic() - start > timeout:
+                raise UserError(f"a session heard only {sorted(heard)} within {timeout:.0f} s")
+            sample = subscriber.try_recv()
+            if sample is None:
+                time.sleep(0.05)
+                continue
+            heard.add(str(sample.key_expr).split("/")[3])
+    finally:
+        subscriber.undeclare()
+    time.sleep(0.5)  # and our own declarations have reached them
+
+
 def machine_load() -> str:
     one, five, fifteen = os.getloadavg()
     return f"load average {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"

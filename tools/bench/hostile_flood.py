@@ -25,7 +25,14 @@ from protocol import codec, keys
 from protocol.models import Event
 from swarmd.bus import close_session
 from swarmd.core import ANSWER_LIMIT
-from tools.bench.hostile_fleet import SWARM, HostileFleet, Watch, Window, machine_load
+from tools.bench.hostile_fleet import (
+    SWARM,
+    HostileFleet,
+    Watch,
+    Window,
+    hears_everyone,
+    machine_load,
+)
 from tools.ops.observe import observer_zenoh_config
 
 ORIGIN = "flood"
@@ -168,6 +175,7 @@ def run_flood(
             90.0,
             "the daemons to count each other",
         )
+        hears_everyone(flooder.session, fleet)
         say(f"flood: {events} distinct DD events in {seconds:g} s into {fleet.count} daemons")
         sent: list[float] = []
         during = watch.window(lambda: sent.append(flooder.put(flood, seconds, stop)))
