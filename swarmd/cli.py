@@ -62,7 +62,13 @@ def run(
         # yet is retried by the daemon): nothing a restart would fix without a config change.
         print(f"swarmd: zenoh: {str(err).splitlines()[0]}", file=sys.stderr)
         raise SystemExit(EXIT_CONFIG) from None
-    raise SystemExit(code)
+    # Everything is closed, stored and logged: skip the interpreter's teardown of every
+    # event and of Zenoh's runtime, which took more than a second under load (SIGTERM must
+    # end the daemon within 2 s).
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def main() -> None:

@@ -450,6 +450,9 @@ class Daemon:
         finally:
             self.notifier.stopping()
             now = time.monotonic()
+            if self.store.pending and not self.store.flush():
+                # Peers hold them and serve them at the next start's fetch.
+                log.warning("store: %d records not written at exit", self.store.pending)
             try:
                 self.vehicle.stop(now)
                 self.vehicle.close()
