@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from agents.dynamics import Dynamics, make_dynamics
 from agents.roles import DEFAULT_ROLES, Role, roles_from_table
-from swarmd import defaults
+from swarmd import defaults, rate_limits
 from swarmd.errors import DeploymentError
 from swarmd.geodesy import GeoFrame, workspace_from_corners
 from swarmd.vehicle.mavlink_config import MavlinkConfig
@@ -45,6 +45,18 @@ class LoopConfig(Section):
     state_publish_hz: float = Field(defaults.RATE_HZ, gt=0, le=200)
     peer_timeout_s: float = Field(defaults.PEER_TIMEOUT_S, gt=0)
     sync_period_s: float = Field(10.0, gt=0)
+
+
+class LimitsConfig(Section):
+    """Per-origin rate limits on what peers push (`swarmd.rate_limits`): sustained per
+    second and burst, for events per origin, commands and control requests per operator."""
+
+    events_per_s: float = Field(rate_limits.EVENT_RATE_HZ, gt=0, le=1e4)
+    event_burst: float = Field(rate_limits.EVENT_BURST, ge=1, le=1e6)
+    commands_per_s: float = Field(rate_limits.COMMAND_RATE_HZ, gt=0, le=1e4)
+    command_burst: float = Field(rate_limits.COMMAND_BURST, ge=1, le=1e6)
+    control_per_s: float = Field(rate_limits.CONTROL_RATE_HZ, gt=0, le=1e4)
+    control_burst: float = Field(rate_limits.CONTROL_BURST, ge=1, le=1e6)
 
 
 class DynamicsConfig(Section):
@@ -229,6 +241,7 @@ class DaemonConfig(Section):
     memory_s: float | None = Field(defaults.MEMORY_S, gt=0)
     roles: dict[str, dict[str, Any]] = Field(default_factory=dict)
     loop: LoopConfig = LoopConfig()
+    limits: LimitsConfig = LimitsConfig()
     dynamics: DynamicsConfig = DynamicsConfig()
     workspace: WorkspaceConfig = WorkspaceConfig(width_m=20.0, height_m=20.0)
     zenoh: ZenohConfig = ZenohConfig()

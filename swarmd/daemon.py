@@ -165,6 +165,12 @@ class Daemon:
             state_publish_hz=config.loop.state_publish_hz,
             sync_period=config.loop.sync_period_s,
             trust_anchor=trust_anchor(config),
+            event_rate_hz=config.limits.events_per_s,
+            event_burst=config.limits.event_burst,
+            command_rate_hz=config.limits.commands_per_s,
+            command_burst=config.limits.command_burst,
+            control_rate_hz=config.limits.control_per_s,
+            control_burst=config.limits.control_burst,
             clock_offset=time.time() - time.monotonic(),
         )
         self.core = AgentCore(self.settings)

@@ -75,3 +75,15 @@ def test_role_table_extends_from_config() -> None:
         environ={},
     )
     assert config.role_table()["scout"].on_dd == "avoid"
+
+
+def test_rate_limits_come_from_the_limits_table() -> None:
+    from swarmd import rate_limits
+
+    assert parse_config(dict(BASE), environ={}).limits.events_per_s == rate_limits.EVENT_RATE_HZ
+    config = parse_config(
+        {**BASE, "limits": {"events_per_s": 50.0, "event_burst": 5000}}, environ={}
+    )
+    assert (config.limits.events_per_s, config.limits.event_burst) == (50.0, 5000)
+    with pytest.raises(ConfigError, match="limits"):
+        parse_config({**BASE, "limits": {"events_per_s": 0}}, environ={})
