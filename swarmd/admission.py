@@ -22,7 +22,9 @@ cmd         the command's operator is the key's operator          ``cmd:operator
 ctl         a ControlRequest addressed to this agent              ``ctl:<code>``
 ==========  ====================================================  =======================
 
-What an admitted message then does to the books (stale revisions, replayed sequence numbers)
+The core then judges an admitted message's time against its own wall clock (`untimely`:
+``<kind>:time_past`` / ``<kind>:time_future``) and its origin's rate (`swarmd.rate_limits`:
+``<kind>:rate_limited``). What an admitted message then does to the books (stale revisions, replayed sequence numbers)
 is the core's to decide; those rejections come from there.
 """
 
@@ -30,7 +32,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from protocol import codec, keys
+from protocol import codec, keys, limits
 from protocol.models import AgentState, CkUpdate, ControlRequest, Event, Message, OperatorCommand
 from swarmd.effects import Rejected
 from swarmd.inputs import Received
@@ -248,6 +250,64 @@ def _admit_query(
     return ControlIn(request)
 
 
+def admitted_kind(admitted: Admitted) -> str:
+    """The reason-code prefix of an admitted message (``ck``, ``state``, ``event``, ...)."""
+    return {
+        CkIn: "ck",
+        StateIn: "state",
+        EventIn: "event",
+        CommandIn: "cmd",
+        ControlIn: "ctl",
+        BooksQuery: "query",
+    }[type(admitted)]
+
+
+def untimely(admitted: Admitted, wall: float) -> Rejected | None:
+    """A message stamped outside the window around the receiver's wall clock `wall`
+    (`protocol.limits.check_time`): live ones (c_k, state, control) at most
+    `MAX_LIVE_AGE_S` old, and nothing more than `MAX_FUTURE_SKEW_S` ahead; events and
+    commands may be old (a late joiner must learn them). ``<kind>:time_past`` /
+    ``<kind>:time_future``."""
+    if isinstance(admitted, BooksQuery):
+        return None
+    max_age: float | None = limits.MAX_LIVE_AGE_S
+    if isinstance(admitted, ControlIn):
+        stamp = admitted.request.time
+    else:
+        stamp = admitted.message.time
+        if isinstance(admitted, EventIn | CommandIn):
+            max_age = None
+    reason = limits.check_time(stamp, wall, max_age=max_age)
+    if reason is None:
+        return None
+    kind = admitted_kind(admitted)
+    return Rejected(f"{kind}:{reason}", f"stamped {stamp:.3f}, our clock {wall:.3f}")
+
+
+def held_key(
+    key: str, payload: bytes, swarm: str, agent: str
+) -> tuple[tuple[str, str], bytes] | None:
+    """For an event or command on its own key or in a peer's relay: the ("event", id) or
+    ("cmd", operator) it is for and its bytes, to compare with what the receiver holds
+    (equal bytes are a duplicate, found without decoding). None for anything else,
+    including relays under our own id (admission rejects those)."""
+    parts = key.split("/")
+    if len(parts) < 4 or parts[0] != "swarm" or parts[1] != swarm:
+        return None
+    if len(parts) == 5 and parts[2] == "agent" and parts[4] == "relay":
+        if parts[3] == agent:
+            return None
+        inner_key, sep, payload = payload.partition(b"\0")
+        if not sep or inner_key.count(b"/") != 3:
+            return None
+        parts = inner_key.decode("ascii", "replace").split("/")
+        if parts[0] != "swarm" or parts[1] != swarm:
+            return None
+    if len(parts) != 4 or parts[2] not in ("event", "cmd"):
+        return None
+    return (parts[2], parts[3]), payload
+
+
 __all__ = [
     "AdmissionContext",
     "Admitted",
@@ -259,4 +319,7 @@ __all__ = [
     "StateIn",
     "admit",
     "admit_link",
+    "admitted_kind",
+    "held_key",
+    "untimely",
 ]

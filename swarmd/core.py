@@ -53,6 +53,8 @@ from swarmd.admission import (
     StateIn,
     admit,
     admit_link,
+    held_key,
+    untimely,
 )
 from swarmd.books import (
     CommandBook,
@@ -107,18 +109,6 @@ def coefficient_bound(basis: CosineBasis) -> float:
 
 
 max_statistics_weight = limits.max_statistics_weight
-
-
-def admitted_kind(admitted: Admitted) -> str:
-    """The reason-code prefix of an admitted message (``ck``, ``state``, ``event``, ...)."""
-    return {
-        CkIn: "ck",
-        StateIn: "state",
-        EventIn: "event",
-        CommandIn: "cmd",
-        ControlIn: "ctl",
-        BooksQuery: "query",
-    }[type(admitted)]
 
 
 class AgentCore(ControlStep):
@@ -308,43 +298,13 @@ class AgentCore(ControlStep):
                 assert_never(admitted)
 
     def _already_held(self, key: str, payload: bytes) -> bool:
-        parts = key.split("/")
-        if len(parts) < 4 or parts[0] != "swarm" or parts[1] != self.settings.swarm:
-            return False
-        if len(parts) == 5 and parts[2] == "agent" and parts[4] == "relay":
-            if parts[3] == self.settings.agent:
-                return False  # under our id: admission rejects it
-            inner_key, sep, inner = payload.partition(b"\0")
-            if not sep or inner_key.count(b"/") != 3:
-                return False
-            parts = inner_key.decode("ascii", "replace").split("/")
-            payload = inner
-            if parts[0] != "swarm" or parts[1] != self.settings.swarm:
-                return False
-        if len(parts) != 4 or parts[2] not in ("event", "cmd"):
-            return False
-        held = self._wire.get((parts[2], parts[3]))
-        return held is not None and held == payload
+        settings = self.settings
+        held = held_key(key, payload, settings.swarm, settings.agent)
+        return held is not None and self._wire.get(held[0]) == held[1]
 
     def _untimely(self, admitted: Admitted, now: float) -> Rejected | None:
-        """A message stamped outside the window around our wall clock
-        (`protocol.limits.check_time`): live ones (c_k, state, control) at most
-        `MAX_LIVE_AGE_S` old, and nothing more than `MAX_FUTURE_SKEW_S` ahead."""
-        if not self._wall_known or isinstance(admitted, BooksQuery):
-            return None
-        max_age: float | None = limits.MAX_LIVE_AGE_S
-        if isinstance(admitted, ControlIn):
-            stamp = admitted.request.time
-        else:
-            stamp = admitted.message.time
-            if isinstance(admitted, EventIn | CommandIn):
-                max_age = None  # a late joiner must learn old events and commands
-        kind = admitted_kind(admitted)
-        wall = now + self._wall_offset
-        reason = limits.check_time(stamp, wall, max_age=max_age)
-        if reason is None:
-            return None
-        return Rejected(f"{kind}:{reason}", f"stamped {stamp:.3f}, our clock {wall:.3f}")
+        """Outside the window around our wall clock (`admission.untimely`), once known."""
+        return untimely(admitted, now + self._wall_offset) if self._wall_known else None
 
     def _relayed(self, effects: list[Effect], key: str, payload: bytes) -> list[Effect]:
         """Re-announce, once, what this robot learned first-hand (from itself or a fetch):
