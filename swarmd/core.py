@@ -97,7 +97,7 @@ MIN_FETCH_INTERVAL_S = 2.0
 # the rest reach the others through their digests.
 RELAYS_PER_TICK = 16
 # Replies to one anti-entropy query, at most (see `AgentCore._answer`).
-ANSWER_LIMIT = 2000
+ANSWER_LIMIT = 1000
 _GOLDEN = (5**0.5 - 1) / 2
 _R = TypeVar("_R")
 
