@@ -15,6 +15,10 @@ The rules `feed` keeps:
 * The target phi is recomposed at most once between two ticks: the first event or command
   after a tick acts at once (a DD is avoided a tick sooner), later ones wait for the tick,
   so a flood of valid events cannot stall the loop.
+* Pushes are rate limited per origin (`swarmd.rate_limits`): an event, command or control
+  request past its origin's bucket is rejected as ``<kind>:rate_limited`` and changes
+  nothing; replies to our own fetches and local inputs are not limited, so anything one
+  robot stored still reaches every robot.
 * Anti-entropy (`Fetch`) is asked for when a peer (re)appears, when a peer counts again
   after an outage, and every `sync_period` seconds.
 """
@@ -23,14 +27,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from typing import ClassVar, assert_never
+from typing import ClassVar, TypeVar, assert_never
 
 import numpy as np
 
 from agents.basis import CosineBasis, FloatArray
+from agents.composition import TargetComposer
 from agents.stats import TimeAverage
 from agents.swarm_sum import SwarmSum
-from protocol import codec, keys
+from protocol import codec, keys, limits
 from protocol.models import (
     AgentState,
     CkUpdate,
@@ -40,6 +45,7 @@ from protocol.models import (
 )
 from swarmd.admission import (
     AdmissionContext,
+    Admitted,
     BooksQuery,
     CkIn,
     CommandIn,
@@ -49,6 +55,8 @@ from swarmd.admission import (
     ZoneIn,
     admit,
     admit_link,
+    held_key,
+    untimely,
 )
 from swarmd.books import (
     CommandBook,
@@ -76,6 +84,7 @@ from swarmd.effects import (
 from swarmd.inputs import CoreInput, LinkChange, Received, Tick
 from swarmd.local_planning import LocalPlanning
 from swarmd.peers import MAX_PEERS, PeerTable
+from swarmd.rate_limits import OriginLimiter, RateLimit
 from swarmd.settings import CoreSettings
 from swarmd.signing import Verifier
 from swarmd.vehicle.base import VehicleCommand
@@ -91,29 +100,25 @@ MIN_FETCH_INTERVAL_S = 2.0
 # Re-announcements of newly learned events and commands per tick, at most: under a flood
 # the rest reach the others through their digests.
 RELAYS_PER_TICK = 16
+# Replies to one anti-entropy query, at most (see `AgentCore._answer`).
+ANSWER_LIMIT = 1000
+_GOLDEN = (5**0.5 - 1) / 2
+_R = TypeVar("_R")
 
 
 def coefficient_bound(basis: CosineBasis) -> float:
-    """The largest |c_k| any real trajectory can have: max |F_k| = 1/h_k (at a corner),
+    """The largest |c_k| any real trajectory can have (`protocol.limits.max_coefficient`),
     plus float32 rounding. A peer's c_k beyond it is not a time average of anything."""
-    return float(np.max(1.0 / basis.norms)) * (1 + 1e-6) + 1e-6
+    return limits.max_coefficient(basis.lengths) * (1 + 1e-6)
 
 
-def max_statistics_weight(memory: float | None) -> float:
-    """The largest weight (seconds) a peer's statistics can honestly carry.
-
-    With forgetting, the weight saturates at about the memory (every agent of a swarm runs
-    the swarm's config); without, at the longest mission we accept (a week).
-    """
-    if memory is None:
-        return 7 * 24 * 3600.0
-    return 1.5 * memory + 10.0
+max_statistics_weight = limits.max_statistics_weight
 
 
 class AgentCore(ControlStep):
     """One robot's mind. `feed` is its only door; read-only views serve tools and tests."""
 
-    snapshot_exclude: ClassVar[tuple[str, ...]] = ("last_output", "_admission")
+    snapshot_exclude: ClassVar[tuple[str, ...]] = ("last_output", "_admission", "_composer")
     """Attributes that are outputs, not state: a snapshot leaves them out."""
 
     def __init__(
@@ -162,6 +167,14 @@ class AgentCore(ControlStep):
         self._admission = AdmissionContext(
             settings.swarm, settings.agent, settings.workspace.lengths, verifier
         )
+        # Pushes per origin (events) and per operator (commands, control): `swarmd.rate_limits`.
+        self._event_limiter = OriginLimiter(RateLimit(settings.event_rate_hz, settings.event_burst))
+        self._command_limiter = OriginLimiter(
+            RateLimit(settings.command_rate_hz, settings.command_burst)
+        )
+        self._control_limiter = OriginLimiter(
+            RateLimit(settings.control_rate_hz, settings.control_burst)
+        )
         self._wire: dict[tuple[str, str], bytes] = {}
         """The bytes each event ("event", id), command ("cmd", operator) and zone ("zone",
         id) came in, to serve and relay them unchanged, signatures included."""
@@ -171,6 +184,13 @@ class AgentCore(ControlStep):
         # Until the books compose (at the first tick), and if they ever fail to, fly the
         # uniform target: an isolated agent with no task still covers the whole field.
         self.phik: FloatArray = target_from_books(settings.role, (), ()).coefficients(self.basis)
+        # phi_k kept up to date per event (O(K^2) to compose, whatever the number of events);
+        # rebuilt from the books on restore, exactly (its sums do not depend on order).
+        self._composer = TargetComposer(self.basis, settings.role)
+        for event in self._events.all():
+            self._compose_event(event)
+        for command in self._commands.latest():
+            self._compose_command(command)
         self.phi_revision = 0
         self._phi_dirty = True
         self._phi_changed_since_tick = False
@@ -183,6 +203,9 @@ class AgentCore(ControlStep):
         self._last_ck_publish = -math.inf
         self._last_state_publish = -math.inf
         self._wall_offset = settings.clock_offset
+        # Message times are checked against the wall clock once the core knows it: the
+        # daemon gives it at start, a core driven by hand learns it at its first tick.
+        self._wall_known = settings.clock_offset != 0.0
         self._counted: tuple[str, ...] = ()
         self._next_sync: float | None = None
         self._resync_at: float | None = None
@@ -196,6 +219,7 @@ class AgentCore(ControlStep):
             self._digest.put(zone)
         self._differs_since: dict[str, float] = {}
         self._relays_since_tick = 0
+        self._answers_served = 0
         self.last_metric = math.nan
         self.last_output: TickOutput | None = None
         """What the last tick decided (its command, c_k, state); for recorders and tests."""
@@ -251,11 +275,20 @@ class AgentCore(ControlStep):
     # -- received bytes -------------------------------------------------------------------
 
     def _received(self, item: Received) -> list[Effect]:
+        if item.via != "query" and self._already_held(item.key, item.payload):
+            # The very bytes we hold for that key (a relay, a fetch answered again): a
+            # duplicate, which changes nothing; found without decoding or verifying it.
+            return []
         admitted = admit(item, self._admission, item.now + self._wall_offset)
         if isinstance(admitted, Rejected):
             if item.via == "query" and item.key == self._control_key:
                 return [admitted, Reply(self._control_key, f"error: {admitted.detail}".encode())]
             return [admitted]
+        untimely = self._untimely(admitted, item.now)
+        if untimely is not None:
+            if isinstance(admitted, ControlIn):
+                return [untimely, Reply(self._control_key, f"error: {untimely.detail}".encode())]
+            return [untimely]
         match admitted:
             case CkIn(message):
                 return self._take_ck(message, item.now)
@@ -267,15 +300,22 @@ class AgentCore(ControlStep):
                 self._compare_digest(message.agent, message.digest, item.now)
                 return []
             case EventIn(message, key, payload, relay):
-                effects = self._take_event(message, payload, item.now)
+                # `relay`: it came from this robot or a fetch, never rate limited.
+                effects = self._take_event(message, payload, item.now, pushed=not relay)
                 return self._relayed(effects, key, payload) if relay else effects
             case CommandIn(message, key, payload, relay):
-                effects = self._take_command(message, payload, item.now)
+                effects = self._take_command(message, payload, item.now, pushed=not relay)
                 return self._relayed(effects, key, payload) if relay else effects
             case ZoneIn(message, key, payload, relay):
-                effects = self._take_zone(message, payload, item.now)
+                effects = self._take_zone(message, payload, item.now, pushed=not relay)
                 return self._relayed(effects, key, payload) if relay else effects
             case ControlIn(request):
+                if not self._control_limiter.take(request.operator, item.now):
+                    detail = f"operator {request.operator} sends control requests too fast"
+                    return [
+                        Rejected("ctl:rate_limited", detail),
+                        Reply(self._control_key, f"error: {detail}".encode()),
+                    ]
                 answer = "ok: resume requested" if request.action == "resume" else "ok: holding"
                 return [
                     Log("warning", f"operator {request.operator} asks to {request.action}"),
@@ -286,6 +326,15 @@ class AgentCore(ControlStep):
                 return self._answer(what)
             case _:
                 assert_never(admitted)
+
+    def _already_held(self, key: str, payload: bytes) -> bool:
+        settings = self.settings
+        held = held_key(key, payload, settings.swarm, settings.agent)
+        return held is not None and self._wire.get(held[0]) == held[1]
+
+    def _untimely(self, admitted: Admitted, now: float) -> Rejected | None:
+        """Outside the window around our wall clock (`admission.untimely`), once known."""
+        return untimely(admitted, now + self._wall_offset) if self._wall_known else None
 
     def _relayed(self, effects: list[Effect], key: str, payload: bytes) -> list[Effect]:
         """Re-announce, once, what this robot learned first-hand (from itself or a fetch):
@@ -319,7 +368,9 @@ class AgentCore(ControlStep):
             return [Rejected(f"ck:{reason}", f"c_k from {message.agent} seq {message.seq}")]
         return []
 
-    def _take_event(self, event: Event, wire: bytes, now: float) -> list[Effect]:
+    def _take_event(
+        self, event: Event, wire: bytes, now: float, pushed: bool = False
+    ) -> list[Effect]:
         if not self.settings.workspace.contains(event.position, margin=1e-9):
             return [Rejected("event:outside_workspace", f"{event.id} at {event.position}")]
         outcome = self._events.preview(event)
@@ -334,7 +385,11 @@ class AgentCore(ControlStep):
                     f"{event.id} rev {event.revision} is older than rev {previous.revision}",
                 )
             ]
+        if pushed and not self._event_limiter.take(event.origin, now):
+            # Nothing stored changes; whoever stored it serves it to our next fetch.
+            return [Rejected("event:rate_limited", f"{event.id} from {event.origin}")]
         self._events.offer(event)
+        self._compose_event(event)
         self._digest.put(event)
         self._wire[("event", event.id)] = wire
         effects: list[Effect] = [
@@ -347,7 +402,9 @@ class AgentCore(ControlStep):
         ]
         return effects + self._books_changed(now)
 
-    def _take_command(self, command: OperatorCommand, wire: bytes, now: float) -> list[Effect]:
+    def _take_command(
+        self, command: OperatorCommand, wire: bytes, now: float, pushed: bool = False
+    ) -> list[Effect]:
         outcome = self._commands.preview(command)
         if outcome is Outcome.DUPLICATE:
             return []
@@ -355,7 +412,10 @@ class AgentCore(ControlStep):
             return [
                 Rejected("cmd:old_revision", f"{command.id} from {command.operator} is not newer")
             ]
+        if pushed and not self._command_limiter.take(command.operator, now):
+            return [Rejected("cmd:rate_limited", f"{command.id} from {command.operator}")]
         self._commands.offer(command)
+        self._compose_command(command)
         self._digest.put(command)
         self._wire[("cmd", command.operator)] = wire
         effects: list[Effect] = [
@@ -368,7 +428,7 @@ class AgentCore(ControlStep):
         ]
         return effects + self._books_changed(now)
 
-    def _take_zone(self, zone: Zone, wire: bytes, now: float) -> list[Effect]:
+    def _take_zone(self, zone: Zone, wire: bytes, now: float, pushed: bool = False) -> list[Effect]:
         outside = [p for p in zone.polygon if not self.settings.workspace.contains(p, 1e-9)]
         if outside:
             return [Rejected("zone:outside_workspace", f"{zone.id} has a vertex at {outside[0]}")]
@@ -384,6 +444,9 @@ class AgentCore(ControlStep):
                     f"{zone.id} rev {zone.revision} is older than rev {previous.revision}",
                 )
             ]
+        if pushed and not self._command_limiter.take(zone.operator, now):
+            # Zones are operators' orders like commands: the same bucket per operator.
+            return [Rejected("zone:rate_limited", f"{zone.id} from {zone.operator}")]
         before = self._zones.get(zone.id)
         self._zones.offer(zone)
         self._digest.put(zone)
@@ -417,21 +480,35 @@ class AgentCore(ControlStep):
         return effects
 
     def _answer(self, what: str) -> list[Effect]:
+        """Everything asked for, or, past `ANSWER_LIMIT`, that many from a place that moves
+        on by a golden-ratio stride of the book with every answer: the work per query stays
+        bounded, and a peer whose fetches keep finding different books gets every part of
+        ours within a few fetches (whoever else asks in between)."""
         swarm = self.settings.swarm
         if what == "events":
-            return [
-                Reply(keys.event_key(swarm, e.id), self._stored_wire("event", e.id, e))
-                for e in self._events.all()
+            items: list[tuple[str, bytes]] = [
+                (keys.event_key(swarm, e.id), self._stored_wire("event", e.id, e))
+                for e in self._windowed(self._events.all())
             ]
-        if what == "zones":
-            return [
-                Reply(keys.zone_key(swarm, z.id), self._stored_wire("zone", z.id, z))
-                for z in self._zones.all()
+        elif what == "zones":
+            items = [
+                (keys.zone_key(swarm, z.id), self._stored_wire("zone", z.id, z))
+                for z in self._windowed(self._zones.all())
             ]
-        return [
-            Reply(keys.command_key(swarm, c.operator), self._stored_wire("cmd", c.operator, c))
-            for c in self._commands.latest()
-        ]
+        else:
+            items = [
+                (keys.command_key(swarm, c.operator), self._stored_wire("cmd", c.operator, c))
+                for c in self._windowed(self._commands.latest())
+            ]
+        return [Reply(key, payload) for key, payload in items]
+
+    def _windowed(self, records: list[_R]) -> list[_R]:
+        if len(records) <= ANSWER_LIMIT:
+            return records
+        self._answers_served += 1
+        start = int((self._answers_served * _GOLDEN) % 1.0 * len(records))
+        window = records[start : start + ANSWER_LIMIT]
+        return window + records[: ANSWER_LIMIT - len(window)]
 
     def _stored_wire(self, kind: str, key: str, message: Event | OperatorCommand | Zone) -> bytes:
         """The bytes `message` came in; its plain encoding if it was given to the core
@@ -456,6 +533,14 @@ class AgentCore(ControlStep):
 
     # -- the target -----------------------------------------------------------------------
 
+    def _compose_event(self, event: Event) -> None:
+        """The composer follows the book: an active event counts, a cleared one no more."""
+        self._composer.set_event(event.id, event_spec(event) if event.status == "active" else None)
+
+    def _compose_command(self, command: OperatorCommand) -> None:
+        regions = region_specs(command) if command.action == "set" else []
+        self._composer.set_regions(command.operator, regions)
+
     def _recompose(self) -> list[Effect]:
         """Recompose phi from the books if they changed; on failure keep the last phi."""
         if not self._phi_dirty:
@@ -463,11 +548,18 @@ class AgentCore(ControlStep):
         self._phi_dirty = False
         self._recomposed_since_tick = True
         try:
-            target = target_from_books(
-                self.settings.role, self._events.active(), self._commands.active()
-            )
-            # Zero mass inside the no-go zones.
-            phik = target_phik(target, self.basis, self.no_go_zones())
+            zones = self.no_go_zones()
+            if zones:
+                # Zero mass inside the no-go zones, on the target's own raster: O(events),
+                # paid only while zones are in force (events are rate-limited per origin).
+                target = target_from_books(
+                    self.settings.role, self._events.active(), self._commands.active()
+                )
+                phik = target_phik(target, self.basis, zones)
+            else:
+                # Equal to target_from_books(...).coefficients(basis) up to rounding, in
+                # O(K^2) whatever the number of events.
+                phik = self._composer.coefficients()
             if not np.all(np.isfinite(phik)):
                 raise ValueError("target coefficients are not finite")
         except (ValueError, ArithmeticError) as err:
@@ -492,6 +584,7 @@ class AgentCore(ControlStep):
         if self._phi_dirty:
             effects += self._recompose()
         self._wall_offset = item.wall_time - item.now
+        self._wall_known = True
         output = self.tick(item.now, item.wall_time, item.vehicle, item.loop)
         self.last_output = output
         self._recomposed_since_tick = False

@@ -17,7 +17,7 @@ import threading
 import time
 from dataclasses import dataclass
 from types import FrameType
-from typing import assert_never
+from typing import Any, assert_never
 
 import numpy as np
 import zenoh
@@ -58,6 +58,7 @@ URGENT_SLACK_S = 0.005
 JITTER_WINDOW = 600
 JITTER_EVERY = 10
 RECONNECT_S = 3.0
+EVICTION_LOG_S = 1.0
 
 
 @dataclass
@@ -180,6 +181,12 @@ class Daemon:
             sync_period=config.loop.sync_period_s,
             trust_anchor=trust_anchor(config),
             no_go_zones=config.no_go_zones(),
+            event_rate_hz=config.limits.events_per_s,
+            event_burst=config.limits.event_burst,
+            command_rate_hz=config.limits.commands_per_s,
+            command_burst=config.limits.command_burst,
+            control_rate_hz=config.limits.control_per_s,
+            control_burst=config.limits.control_burst,
             clock_offset=time.time() - time.monotonic(),
             local_planner=config.planner.enabled,
             min_separation_m=config.planner.min_separation_m,
@@ -207,6 +214,9 @@ class Daemon:
 
             self.recorder = recorder_for_daemon(config, self.core)
         self.rejections: dict[str, int] = {}
+        self.evicted: dict[str, int] = {}
+        """Messages the bus's inboxes pushed out unread, per inbox, as last logged."""
+        self._next_eviction_check = 0.0
         self.ingress: Ingress | None = None
         try:
             self.ingress = Ingress(config.data_dir / SOCKET_NAME)
@@ -285,7 +295,11 @@ class Daemon:
                 else:
                     self.vehicle.stop(now)
             case Fetch(reason):
-                if self.bus is not None:
+                if self.bus is not None and self.bus.replies.replies:
+                    # The last fetch's answers are still being taken: asking again now
+                    # would only push them out unread. The next digest or period asks.
+                    log.debug("anti-entropy fetch (%s) deferred: replies pending", reason)
+                elif self.bus is not None:
                     log.debug("anti-entropy fetch (%s)", reason)
                     self.bus.ask_peers()
             case Rejected(reason, detail):
@@ -301,6 +315,27 @@ class Daemon:
         count = self.rejections[reason]
         if count <= 5 or count % 1000 == 0:
             log.warning("rejected (%s, %d so far): %s", reason, count, detail)
+
+    def check_evictions(self, now: float) -> None:
+        """Log, at most once a second, every message an inbox pushed out unread since the
+        last look (never silent; anti-entropy fetches what it cost)."""
+        if self.bus is None or now < self._next_eviction_check:
+            return
+        self._next_eviction_check = now + EVICTION_LOG_S
+        current = self.bus.evictions()
+        grown = {k: v - self.evicted.get(k, 0) for k, v in current.items()}
+        grown = {k: v for k, v in grown.items() if v > 0}
+        if grown:
+            self.evicted = current
+            log.warning(
+                "evicted unread: %s (so far: %s)",
+                ", ".join(f"{k} +{v}" for k, v in sorted(grown.items())),
+                ", ".join(f"{k} {v}" for k, v in sorted(current.items()) if v),
+            )
+
+    @property
+    def evicted_total(self) -> int:
+        return sum(self.evicted.values())
 
     @property
     def rejected_total(self) -> int:
@@ -332,7 +367,7 @@ class Daemon:
             (bus.ctl_queryable, 16),
         ):
             for _ in range(limit):
-                query = queryable.try_recv()
+                query = bus.next_query(queryable)
                 if query is None:
                     break
                 payload = query.payload
@@ -350,24 +385,36 @@ class Daemon:
         newest messages; the periodic anti-entropy fetch recovers any event or command pushed
         out).
         """
-        budget_end = time.monotonic() + DRAIN_BUDGET * self.timer.period
+        start = time.monotonic()
+        budget_end = start + DRAIN_BUDGET * self.timer.period
         self.take_local(now)
-        for inbound in bus.replies.drain():
-            self.take(inbound, now, "reply")
-            if time.monotonic() >= budget_end:
-                break
-        active = [bus.alive_sub, bus.event_inbox, bus.cmd_inbox, bus.ck_sub, bus.state_sub]
-        while active and time.monotonic() < budget_end:
-            still = []
-            for subscriber in active:
-                taken = 0
-                for inbound in bus.drain(subscriber, DRAIN_BATCH):
-                    self.take(inbound, now)
-                    taken += 1
-                if taken == DRAIN_BATCH:
-                    still.append(subscriber)
-            active = still
+        # Live messages first, within half the budget: a few per peer per tick, and they go
+        # stale (a c_k older than MAX_LIVE_AGE_S is refused), so a backlog of events or
+        # fetched replies must never hold them back (it once did for a minute).
+        live_end = start + 0.5 * DRAIN_BUDGET * self.timer.period
+        self._round_robin(bus, [bus.alive_sub, bus.ck_sub, bus.state_sub], now, live_end)
+        # Then what changes the books, pushed and fetched alike, in turns.
+        self._round_robin(bus, [bus.event_inbox, bus.cmd_inbox, bus.replies], now, budget_end)
         self.answer_queries(bus, now)
+
+    def _round_robin(self, bus: SwarmBus, sources: list[Any], now: float, end: float) -> None:
+        """Take from `sources` in batches, in turns, until all are empty or `end` passed."""
+        active = list(sources)
+        while active and time.monotonic() < end:
+            still = []
+            for source in active:
+                taken = 0
+                if source is bus.replies:
+                    for inbound in bus.replies.take(DRAIN_BATCH):
+                        self.take(inbound, now, "reply")
+                        taken += 1
+                else:
+                    for inbound in bus.drain(source, DRAIN_BATCH):
+                        self.take(inbound, now)
+                        taken += 1
+                if taken == DRAIN_BATCH:
+                    still.append(source)
+            active = still
 
     def connect(self) -> None:
         """Open the Zenoh session and declare everything; retried later if it cannot open.
@@ -424,6 +471,7 @@ class Daemon:
                 # One fsync per tick for what was admitted since the last; writes that failed
                 # (a full or read-only disk) are retried until they land.
                 self.store.flush(now)
+            self.check_evictions(now)
             vehicle_state = self.vehicle.read(now)
             loop_stats = self.timer.stats(self.rejected_total)
             self.feed(Tick(now, time.time(), vehicle_state, loop_stats))
@@ -465,12 +513,17 @@ class Daemon:
         finally:
             self.notifier.stopping()
             now = time.monotonic()
+            if self.store.pending and not self.store.flush():
+                # Peers hold them and serve them at the next start's fetch.
+                log.warning("store: %d records not written at exit", self.store.pending)
             try:
                 self.vehicle.stop(now)
                 self.vehicle.close()
             except Exception as err:
                 log.error("vehicle stop failed: %s", err)
             if self.bus is not None:
+                self._next_eviction_check = 0.0
+                self.check_evictions(now)
                 self.bus.undeclare()
             self.recorder.close()
             if self.ingress is not None:
@@ -478,10 +531,12 @@ class Daemon:
             if self.session is not None:
                 close_session(self.session)
             log.info(
-                "swarmd %s stopped after %d ticks (%d overruns)",
+                "swarmd %s stopped after %d ticks (%d overruns, %d rejected, %d evicted)",
                 self.config.agent,
                 self.timer.ticks,
                 self.timer.overruns,
+                self.rejected_total,
+                self.evicted_total,
             )
         return 0
 

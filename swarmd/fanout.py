@@ -20,6 +20,7 @@ A state nobody would receive is not even encoded.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
@@ -76,13 +77,22 @@ class StateInbox:
     """The peers' states as the control loop drains them: the sync subscription and the
     neighbourhood's, each a ring (a flood keeps the newest), behind one `try_recv`."""
 
-    def __init__(self, session: zenoh.Session, swarm: str, ring: int) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        swarm: str,
+        ring: int,
+        make_handler: Callable[[int], Any] | None = None,
+    ) -> None:
+        """`make_handler(ring)` builds each subscription's handler (Zenoh's `RingChannel`
+        by default; the daemon's rings count what they evict, see `evicted`)."""
         self.session = session
         self.swarm = swarm
         self.ring = ring
-        self.sync = session.declare_subscriber(
-            keys.all_sync(swarm), zenoh.handlers.RingChannel(ring), allowed_origin=_REMOTE
-        )
+        self._make_handler = make_handler or zenoh.handlers.RingChannel
+        self._handlers: dict[Any, Any] = {}
+        self._evicted_before = 0
+        self.sync = self._subscribe(keys.all_sync(swarm))
         self.centre: Cell | None = None
         self.near: dict[Cell, Any] = {}
         self.moves = 0
@@ -94,22 +104,38 @@ class StateInbox:
         centre = cell_of(position, cell)
         wanted = set(neighbourhood(centre))
         for old in [c for c in self.near if c not in wanted]:
-            _undeclare(self.near.pop(old), "near subscriber")
+            subscriber = self.near.pop(old)
+            handler = self._handlers.pop(id(subscriber), None)
+            self._evicted_before += getattr(handler, "evicted", 0)
+            _undeclare(subscriber, "near subscriber")
         for new in sorted(wanted - set(self.near)):
-            self.near[new] = self.session.declare_subscriber(
-                keys.all_near(self.swarm, new),
-                zenoh.handlers.RingChannel(self.ring),
-                allowed_origin=_REMOTE,
-            )
+            self.near[new] = self._subscribe(keys.all_near(self.swarm, new))
         self.centre = centre
         self.moves += 1
 
+    def _subscribe(self, key: str) -> Any:
+        handler: Any = self._make_handler(self.ring)
+        subscriber = self.session.declare_subscriber(key, handler, allowed_origin=_REMOTE)
+        self._handlers[id(subscriber)] = handler
+        return subscriber
+
+    @property
+    def evicted(self) -> int:
+        """States pushed out unread so far (0 with Zenoh's own rings, which do not say)."""
+        live = sum(getattr(h, "evicted", 0) for h in self._handlers.values())
+        return self._evicted_before + live
+
+    def _source(self, subscriber: Any) -> Any:
+        # A Python callback handler is drained itself; Zenoh's rings through the subscriber.
+        handler = self._handlers.get(id(subscriber))
+        return handler if hasattr(handler, "try_recv") and callable(handler) else subscriber
+
     def try_recv(self) -> Any:
-        sample = self.sync.try_recv()
+        sample = self._source(self.sync).try_recv()
         if sample is not None:
             return sample
         for subscriber in self.near.values():
-            sample = subscriber.try_recv()
+            sample = self._source(subscriber).try_recv()
             if sample is not None:
                 return sample
         return None
