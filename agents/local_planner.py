@@ -62,6 +62,11 @@ _W_SLOW = 0.4
 _W_CLEAR = 0.6
 _W_RIGHT = 0.3
 _W_STALL = 1.5  # standing still: turn (fast) towards a way out rather than wait
+_W_ESCAPE = 1.5  # standing still near a hazard: turn to face away from it
+_W_UNSTICK = 3.0  # stalled: the cost of standing still once the stall is urgent
+_STALL_GRACE_S = 1.0  # stalled this long (s) before the planner starts pushing the robot on
+_STALL_RAMP_S = 1.5  # ... and this long again until the push is at full weight
+_ESCAPE_RANGE = 2.0  # hazards within this many `separation` (or body) beyond their need push
 _CLEAR_BUFFER = 1.5  # soft clearance reaches this many `margin + radius` beyond the hard one
 _APPROACH_RANGE = 4.0  # keep right when a peer is coming within this many separations
 
@@ -287,6 +292,47 @@ def _wall_clearance(points: FloatArray, lengths: tuple[float, float]) -> FloatAr
     return np.asarray(np.minimum(np.minimum(x, lengths[0] - x), np.minimum(y, lengths[1] - y)))
 
 
+def _push(extra: float, reach: float) -> float:
+    """How hard a hazard `extra` beyond the clearance it needs pushes: 1 at the limit, 0 at
+    `reach` beyond it, up to 2 when already broken."""
+    return float(np.clip(1.0 - extra / reach, 0.0, 2.0))
+
+
+def _escape_direction(
+    here: FloatArray,
+    lengths: tuple[float, float],
+    body: float,
+    zones: list[FloatArray],
+    peers: list[tuple[FloatArray, float]],
+    reach: float,
+) -> FloatArray:
+    """The way out (2,), not normalised: the sum of unit pushes away from the edges, zones
+    and peers (position, clearance needed) that are within `reach` of their limit; zero in
+    the open."""
+    x, y = float(here[0]), float(here[1])
+    out = np.array(
+        [
+            _push(x - body, reach) - _push(lengths[0] - x - body, reach),
+            _push(y - body, reach) - _push(lengths[1] - y - body, reach),
+        ]
+    )
+    step = 1e-4 * max(lengths)
+    offsets = np.array([[step, 0.0], [-step, 0.0], [0.0, step], [0.0, -step]])
+    for zone in zones:
+        signed = polygon_signed_distance(here[None, :] + offsets, zone)
+        gradient = np.array([signed[0] - signed[1], signed[2] - signed[3]])
+        norm = float(np.linalg.norm(gradient))
+        if norm > 0.0:
+            centre = float(polygon_signed_distance(here[None, :], zone)[0])
+            out += _push(centre - body, reach) * gradient / norm
+    for position, needed in peers:
+        away = here - position
+        gap = float(np.linalg.norm(away))
+        if gap > 1e-12:
+            out += _push(gap - needed, reach) * away / gap
+    return out
+
+
 def plan_motion(
     agent: str,
     state: FloatArray,
@@ -296,6 +342,7 @@ def plan_motion(
     world: World,
     limits: PlannerLimits,
     min_speed: float = 0.0,
+    stalled: float = 0.0,
 ) -> LocalPlan:
     """The control to drive now: safe against edges, zones and peers, closest to the plan.
 
@@ -303,7 +350,11 @@ def plan_motion(
     (3,) or (x, y) for a holonomic robot (2,); velocity: its planar velocity (unit/s);
     desired: the controller's control ((v, omega) or (vx, vy)); plan: the controller's
     planned positions (H, 2), one per `limits.dt`; min_speed: the unicycle's least forward
-    speed (< 0 allows reversing).
+    speed (< 0 allows reversing); stalled: how long (s) the robot has not moved while
+    commanded (the caller's count). A stalled robot is pushed on: after `_STALL_GRACE_S`
+    standing still costs more and more, following the plan less, and a yielder's extra
+    margin shrinks to nothing, so it backs away or sidesteps instead of waiting on a peer
+    that may itself be waiting. Standing still near a hazard, it turns to face away from it.
 
     Returns the `LocalPlan`; when no candidate keeps every constraint, the one that breaks
     them least (it never makes a broken one worse if standing still does not).
@@ -322,6 +373,7 @@ def plan_motion(
         raise ValueError(f"plan must have shape (H, 2), got {planned.shape}")
     v_now = np.asarray(velocity, dtype=np.float64)
     unicycle = s.shape == (3,)
+    urgency = float(np.clip((stalled - _STALL_GRACE_S) / _STALL_RAMP_S, 0.0, 1.0))
     if unicycle:
         controls = _unicycle_candidates(u, limits, min_speed)
         forward = float(v_now @ np.array([math.cos(s[2]), math.sin(s[2])]))
@@ -363,6 +415,7 @@ def plan_motion(
 
     times = limits.dt * np.arange(1, steps + 1, dtype=np.float64)
     yielded: list[str] = []
+    pushers: list[tuple[FloatArray, float]] = []
     futures: list[FloatArray] = []
     gaps: list[float] = []
     needs: list[float] = []
@@ -375,7 +428,7 @@ def plan_motion(
         give_way = yields_to(agent, peer.agent)
         required = limits.separation + limits.margin
         if give_way:
-            required += limits.yield_margin
+            required += limits.yield_margin * (1.0 - urgency)
             yielded.append(peer.agent)
         # The yielder keeps clear of where the peer says it goes, where its velocity takes it
         # (a path can be half a second old) and where it is; the other only of where it is.
@@ -383,6 +436,7 @@ def plan_motion(
         if give_way:
             guesses.append(predict_peer(peer, times))
             guesses.append(predict_peer(replace(peer, path=None), times))
+        pushers.append((np.asarray(peer.position, dtype=np.float64), required))
         for guess in guesses:
             futures.append(guess)
             gaps.append(gap_now)
@@ -416,23 +470,42 @@ def plan_motion(
     if statics == len(hazards):
         fixed = penetration.copy()
 
-    # -- cost: follow the plan ----------------------------------------------------------
+    # -- cost: follow the plan (less and less while stalled) ------------------------------
+    escape = _escape_direction(
+        s[0:2],
+        world.lengths,
+        body,
+        near,
+        pushers,
+        _ESCAPE_RANGE * max(limits.separation, body, 1e-9),
+    )
+    escape_norm = float(np.linalg.norm(escape))
+    way_out = escape / escape_norm if escape_norm > 1e-9 else np.zeros(2)
     cost = np.zeros(count)
     if planned.size:
         n = min(len(planned), steps)
         scale = max(limits.speed * limits.dt * n, 1e-12)
         error = positions[:, :n] - planned[None, :n]
-        cost += _W_TRACK * np.mean(np.sum(error * error, axis=-1), axis=1) / scale**2
+        track = np.mean(np.sum(error * error, axis=-1), axis=1) / scale**2
+        cost += _W_TRACK * (1.0 - 0.75 * urgency) * track
     if unicycle:
+        still = np.abs(controls[:, 0]) < 1e-9
+        escaping = still & (escape_norm > 1e-9)
         cost += _W_COMMAND * (
             ((controls[:, 0] - u[0]) / limits.speed) ** 2
-            + 0.2 * ((controls[:, 1] - u[1]) / limits.turn_rate) ** 2
+            + 0.2 * ~escaping * ((controls[:, 1] - u[1]) / limits.turn_rate) ** 2
         )
         cost += _W_SLOW * (1.0 - np.clip(controls[:, 0], 0.0, None) / limits.speed)
         cost += _W_RIGHT * approach * controls[:, 1] / limits.turn_rate
-        still = np.abs(controls[:, 0]) < 1e-9
-        cost += _W_STALL * still * (1.0 - np.abs(controls[:, 1]) / limits.turn_rate)
+        if escape_norm > 1e-9:
+            # Standing still by a hazard: face the way out (a steady choice, not the
+            # controller's turn, which flips as the heading sweeps past its goal).
+            facing = np.cos(headings[:, -1] - math.atan2(way_out[1], way_out[0]))
+            cost += _W_ESCAPE * still * 0.5 * (1.0 - facing)
+        else:
+            cost += _W_STALL * still * (1.0 - np.abs(controls[:, 1]) / limits.turn_rate)
     else:
+        still = np.linalg.norm(controls, axis=1) < 1e-9
         cost += _W_COMMAND * np.sum((controls - u) ** 2, axis=1) / limits.speed**2
         cost += _W_SLOW * (1.0 - np.linalg.norm(controls, axis=1) / limits.speed)
         if np.any(approach):
@@ -441,6 +514,10 @@ def plan_motion(
             right = np.array([ahead[1], -ahead[0]])
             cost -= _W_RIGHT * (controls @ right) / limits.speed
     cost += _W_CLEAR * closeness
+    if urgency > 0.0:
+        # Stalled: standing still costs more, and moving out of the jam earns.
+        progress = (positions[:, -1] - s[None, 0:2]) @ way_out / (limits.speed * limits.horizon)
+        cost += urgency * (_W_UNSTICK * still - _W_ESCAPE * progress)
 
     lawful = penetration <= 0.0
     if lawful[0] and closeness[0] <= 0.0:

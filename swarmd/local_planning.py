@@ -21,6 +21,10 @@ from swarmd.settings import CoreSettings
 PLANNED_MODELS = ("unicycle", "single_integrator")
 """Dynamics the planner searches controls for; others drive the controller's control."""
 
+STALL_RADIUS_M = 0.1
+"""A robot that stays within this distance (m) of where it was is stalled (turning in
+place counts): the planner is told how long, and pushes it on."""
+
 
 # Plain tuples, not objects: the recorder's snapshot writes and restores them as they are.
 # A state: (position (2,), velocity (2,), received at); a path: ((P, 2) points, dt, received).
@@ -121,6 +125,19 @@ class LocalPlanning:
         self.interventions = 0
         """Ticks the planner changed the controller's control (a counter for logs)."""
         self.last_penetration = 0.0
+        self._stall_radius = STALL_RADIUS_M * settings.workspace.scale
+        self._anchor: tuple[float, float, float] | None = None  # x, y (units), since (s)
+
+    def stalled_for(self, position: tuple[float, float], now: float) -> float:
+        """Seconds the robot has stayed within `STALL_RADIUS_M` of one point, up to `now`."""
+        anchor = self._anchor
+        if (
+            anchor is None
+            or now < anchor[2]
+            or math.hypot(position[0] - anchor[0], position[1] - anchor[1]) > self._stall_radius
+        ):
+            self._anchor = anchor = (position[0], position[1], now)
+        return now - anchor[2]
 
     def plan(
         self,
@@ -137,6 +154,8 @@ class LocalPlanning:
             return None
         world = World(self.settings.workspace.lengths, zones, self.motion.peers(now))
         min_speed = float(getattr(self.settings.dynamics, "min_speed", 0.0))
+        here = np.asarray(state, dtype=np.float64).reshape(-1)
+        stalled = self.stalled_for((float(here[0]), float(here[1])), now)
         local = plan_motion(
             self.settings.agent,
             state,
@@ -146,6 +165,7 @@ class LocalPlanning:
             world,
             self.limits,
             min_speed,
+            stalled,
         )
         if local.intervened:
             self.interventions += 1
@@ -153,4 +173,4 @@ class LocalPlanning:
         return local
 
 
-__all__ = ["PLANNED_MODELS", "LocalPlanning", "PeerMotionBook", "planner_limits"]
+__all__ = ["PLANNED_MODELS", "STALL_RADIUS_M", "LocalPlanning", "PeerMotionBook", "planner_limits"]
