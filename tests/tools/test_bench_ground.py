@@ -25,7 +25,6 @@ def test_short_run_never_enters_a_zone_leaves_the_field_or_crowds(short_run: Gro
     assert math.isfinite(short_run.metric_free)
 
 
-@pytest.mark.xfail(strict=True, reason="known gap: a few robots stand still > 5 s (issue #16)")
 def test_short_run_has_no_robot_standing_still(short_run: GroundResult) -> None:
     assert short_run.stationary == 0
 
