@@ -209,3 +209,40 @@ def test_same_inputs_same_command() -> None:
     )
     np.testing.assert_array_equal(first.control, again.control)
     np.testing.assert_array_equal(first.path, again.path)
+
+
+def test_a_face_to_face_jam_in_a_corner_breaks_up() -> None:
+    # The bench's jam (south-west corner): two robots face to face, 1.26 apart (the yielder
+    # wants 1.4), each controller aiming through the other (the old planner left both turning
+    # in place, dithering). Told how long they have stood,
+    # both move off within 5 s, and never come closer than the separation.
+    model = Unicycle(speed=LIMITS.speed, turn_rate=LIMITS.turn_rate)
+    states = {"r01": np.array([3.5, 2.2, -2.2]), "r02": np.array([2.3, 1.8, 0.3])}
+    velocity = {a: (0.0, 0.0) for a in states}
+    anchor = {a: (states[a][:2].copy(), 0.0) for a in states}
+    moved = {a: 0.0 for a in states}
+    least = math.inf
+    for tick in range(50):
+        now = 0.1 * tick
+        chosen = {}
+        for agent, other in (("r01", "r02"), ("r02", "r01")):
+            u, plan = _aim(states[agent], states[other][:2])
+            peer = PeerMotion(other, (float(states[other][0]), float(states[other][1])))
+            spot, _ = anchor[agent]
+            if np.linalg.norm(states[agent][:2] - spot) > 0.1:
+                anchor[agent] = (states[agent][:2].copy(), now)
+            stalled = now - anchor[agent][1]
+            world = World(FIELD, (), (peer,))
+            chosen[agent] = plan_motion(
+                agent, states[agent], velocity[agent], u, plan, world, LIMITS, stalled=stalled
+            )
+        for agent, local in chosen.items():
+            states[agent] = model.step(states[agent], local.control, 0.1)
+            v = float(local.control[0])
+            velocity[agent] = (v * math.cos(states[agent][2]), v * math.sin(states[agent][2]))
+        start = {"r01": (3.5, 2.2), "r02": (2.3, 1.8)}
+        for agent in states:
+            moved[agent] = max(moved[agent], float(np.hypot(*(states[agent][:2] - start[agent]))))
+        least = min(least, float(np.linalg.norm(states["r01"][:2] - states["r02"][:2])))
+    assert min(moved.values()) > 0.25
+    assert least >= LIMITS.separation
