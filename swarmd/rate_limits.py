@@ -20,7 +20,7 @@ Only pushes are limited (a put on the message's own key or a peer's relay of it)
 those that would change the books (a duplicate costs no token). Replies to this robot's own
 anti-entropy fetches and messages from this robot's local processes are never limited: a
 fetch happens only when a digest differs or the sync period passes (at most every few
-seconds, bounded by `swarmd.core.MIN_FETCH_INTERVAL_S`), so that path cannot flood the
+seconds, bounded by `swarmd.gossip.MIN_FETCH_INTERVAL_S`), so that path cannot flood the
 loop, and it is how everything one robot stored reaches every other robot. A push refused
 here is therefore never a permanent divergence: if any robot of the swarm stored it (its
 originator, or a peer whose bucket had a token), the others' digests differ from that

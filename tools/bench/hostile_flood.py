@@ -24,7 +24,7 @@ import zenoh
 from protocol import codec, keys
 from protocol.models import Event
 from swarmd.bus import close_session
-from swarmd.core import ANSWER_LIMIT
+from swarmd.gossip import ANSWER_LIMIT
 from tools.bench.hostile_fleet import (
     SWARM,
     HostileFleet,
@@ -73,7 +73,7 @@ class Flooder:
         self._queryable = self.session.declare_queryable(keys.events_query(SWARM), self._answer)
 
     def _answer(self, query: zenoh.Query) -> None:
-        # As a robot answers (`swarmd.core.AgentCore._answer`): at most ANSWER_LIMIT, from a
+        # As a robot answers (`swarmd.gossip.Gossip._answer`): at most ANSWER_LIMIT, from a
         # place that moves on by a golden-ratio stride with every answer.
         with self._lock:
             served = list(self._served)
