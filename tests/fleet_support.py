@@ -1,19 +1,26 @@
-"""Shared test support: a fleet of real daemons on loopback and an observer session."""
+"""Shared test support: a fleet of real daemons on loopback, an observer session, and
+`swarmctl` run in-process against them."""
 
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import pytest
 import zenoh
 
 from protocol import codec, keys
 from protocol.models import AgentState
 from swarmd.bus import close_session
+from tools.cli import main as swarmctl
 from tools.sim.fleet import DaemonProcess, dump_toml, free_ports, mesh_zenoh
+
+if TYPE_CHECKING:
+    from tools.mavsim import RoverSimulator
 
 
 def base_config(
@@ -148,3 +155,83 @@ class Observer:
     def close(self) -> None:
         self.subscriber.undeclare()
         close_session(self.session)
+
+
+def meshed(count: int) -> Callable[[dict[str, AgentState]], bool]:
+    """A condition for `Observer.wait_for`: `count` daemons, each counting all the others."""
+    return lambda s: len(s) == count and all(len(x.peers) == count - 1 for x in s.values())
+
+
+@contextmanager
+def observed(
+    fleet: Fleet,
+    until: Callable[[dict[str, AgentState]], bool] | None = None,
+    timeout: float = 30.0,
+    what: str | None = None,
+) -> Iterator[Observer]:
+    """Start every daemon of `fleet`, join it as an observer and wait until `until` holds
+    (by default: every daemon counts all the others); close the observer and stop the fleet
+    on the way out."""
+    fleet.start()
+    observer = Observer(fleet.swarm, fleet.endpoints)
+    count = len(fleet.daemons)
+    try:
+        observer.wait_for(
+            until or meshed(count), timeout, what or f"{count} daemons counting each other", fleet
+        )
+        yield observer
+    finally:
+        observer.close()
+        fleet.stop_all()
+
+
+RoverAndDaemon = tuple["RoverSimulator", Fleet, Observer]
+"""What `tests/swarmd/conftest.py`'s `rover_daemon` factory starts."""
+
+
+def mavlink_rover(
+    origin: tuple[float, float],
+    connection: str,
+    max_speed_mps: float = 2.0,
+    max_turn_rate: float = 1.5,
+    **mavlink: Any,
+) -> dict[str, Any]:
+    """`Fleet.add` overrides for a unicycle rover on an autopilot at `connection`, in a
+    30 m x 30 m workspace whose origin is `origin` (lat, lon); `mavlink` adds to its
+    `[vehicle.mavlink]` section."""
+    return {
+        "workspace": {
+            "width_m": 30.0,
+            "height_m": 30.0,
+            "origin_lat": origin[0],
+            "origin_lon": origin[1],
+        },
+        "dynamics": {
+            "model": "unicycle",
+            "max_speed_mps": max_speed_mps,
+            "max_turn_rate": max_turn_rate,
+        },
+        "vehicle": {
+            "backend": "mavlink",
+            "mavlink": {"connection": connection, "allow_arm": True, **mavlink},
+        },
+    }
+
+
+def run_swarmctl(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    """Run `swarmctl args` in-process: (exit code, stdout, stderr)."""
+    code = 0
+    try:
+        swarmctl(args)
+    except SystemExit as exit_:
+        code = int(exit_.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def connect_args(fleet: Fleet) -> list[str]:
+    """`swarmctl` options that reach `fleet`: its swarm and every daemon's endpoint."""
+    out = ["--swarm", fleet.swarm]
+    for endpoint in fleet.endpoints:
+        out += ["--connect", endpoint]
+    return out

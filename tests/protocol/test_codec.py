@@ -10,6 +10,7 @@ from typing import Any
 import msgpack
 import numpy as np
 import pytest
+from builders import agent_state, envelope, loop_stats, pack, vehicle_info
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from protocol_strategies import (
@@ -26,17 +27,14 @@ from protocol import (
     MAX_MESSAGE_BYTES,
     SCHEMA_VERSION,
     TAGS,
-    AgentState,
     CkUpdate,
     ControlRequest,
     DecodeError,
     EncodeError,
     Event,
-    LoopStats,
     Message,
     OperatorCommand,
     Region,
-    VehicleInfo,
     Zone,
     decode,
     encode,
@@ -45,28 +43,15 @@ from protocol import (
 )
 
 CK = CkUpdate.from_array("r1", 7, 12.5, 3.0, np.linspace(-1, 1, 100).reshape(10, 10))
-STATE = AgentState(
-    agent="r1",
-    seq=1,
+STATE = agent_state(
+    "r1",
     time=10.0,
-    role="explorer",
     position=(0.25, 0.5),
     lat=47.4,
-    lon=None,
     heading=1.57,
     speed=0.01,
-    vehicle=VehicleInfo(
-        mode="GUIDED",
-        armed=True,
-        healthy=True,
-        link=True,
-        commanding=True,
-        human_override=False,
-        detail="ok",
-    ),
-    loop=LoopStats(
-        rate_hz=10.0, ticks=5, overruns=0, jitter_ms_p99=0.5, last_tick_ms=2.0, rejected=0
-    ),
+    vehicle=vehicle_info("GUIDED", detail="ok"),
+    loop=loop_stats(ticks=5, jitter_ms_p99=0.5, last_tick_ms=2.0),
     peers=("r2", "r3"),
     metric=0.2,
     phi_revision=3,
@@ -97,16 +82,6 @@ ZONE = Zone(
     revision=1,
 )
 EXAMPLES: list[Message] = [CK, STATE, EVENT, COMMAND, CONTROL, ZONE]
-
-
-def envelope(msg: Message) -> dict[str, Any]:
-    obj: dict[str, Any] = msgpack.unpackb(encode(msg))
-    return obj
-
-
-def pack(obj: object) -> bytes:
-    data: bytes = msgpack.packb(obj, use_bin_type=True)
-    return data
 
 
 def with_body(msg: Message, **changes: Any) -> bytes:

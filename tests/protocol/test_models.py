@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from builders import loop_stats, vehicle_info
 from hypothesis import given
 from hypothesis import strategies as st
 from protocol_strategies import commands, events
@@ -18,10 +19,8 @@ from protocol import (
     CkUpdate,
     ControlRequest,
     Event,
-    LoopStats,
     OperatorCommand,
     Region,
-    VehicleInfo,
     limits,
 )
 
@@ -44,16 +43,8 @@ def ck(**overrides: Any) -> CkUpdate:
     return CkUpdate(**fields)
 
 
-VEHICLE = VehicleInfo(
-    mode="GUIDED",
-    armed=True,
-    healthy=True,
-    link=True,
-    commanding=True,
-    human_override=False,
-    detail="ok",
-)
-LOOP = LoopStats(rate_hz=10.0, ticks=5, overruns=0, jitter_ms_p99=0.5, last_tick_ms=2.0, rejected=0)
+VEHICLE = vehicle_info("GUIDED", detail="ok")
+LOOP = loop_stats(ticks=5, jitter_ms_p99=0.5, last_tick_ms=2.0)
 
 
 def state(**overrides: Any) -> AgentState:

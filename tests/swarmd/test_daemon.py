@@ -15,53 +15,23 @@ from pathlib import Path
 
 import msgpack
 import pytest
-from fleet_support import Fleet, Observer
+from fleet_support import Fleet, Observer, connect_args, observed, run_swarmctl
 
 from protocol import codec, keys
 from protocol.models import CkUpdate, Event
 from protocol.signed import unwrap
 from swarmd.store import read_records
-from tools.cli import main as swarmctl
 
 pytestmark = pytest.mark.slow
 SWARM = "t3"
 AGENTS = ["a1", "a2", "a3", "a4"]
 
 
-def run_swarmctl(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    code = 0
-    try:
-        swarmctl(args)
-    except SystemExit as exit_:
-        code = int(exit_.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
 @pytest.fixture(scope="module")
 def swarm(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Fleet, Observer]]:
-    root = tmp_path_factory.mktemp("fleet")
-    fleet = Fleet(root, SWARM, AGENTS)
-    fleet.start()
-    observer = Observer(SWARM, fleet.endpoints)
-    try:
-        observer.wait_for(
-            lambda s: len(s) == 4 and all(len(x.peers) == 3 for x in s.values()),
-            30.0,
-            "4 daemons counting each other",
-            fleet,
-        )
+    fleet = Fleet(tmp_path_factory.mktemp("fleet"), SWARM, AGENTS)
+    with observed(fleet) as observer:
         yield fleet, observer
-    finally:
-        observer.close()
-        fleet.stop_all()
-
-
-def connect_args(fleet: Fleet) -> list[str]:
-    out = ["--swarm", SWARM]
-    for endpoint in fleet.endpoints:
-        out += ["--connect", endpoint]
-    return out
 
 
 def test_ck_exchange_among_four(swarm: tuple[Fleet, Observer]) -> None:

@@ -5,16 +5,14 @@ takes its fence down again (uploaded, enabled and read back each time)."""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
-from pathlib import Path
+from collections.abc import Callable
 
 import pytest
-from fleet_support import Fleet, Observer
+from fleet_support import Fleet, Observer, RoverAndDaemon
 
 from swarmd.geodesy import GeoFrame
 from tools.cli import main as swarmctl
-from tools.mavsim import RoverSimulator, SimConfig
-from tools.sim.fleet import free_ports
+from tools.mavsim import RoverSimulator
 
 pytestmark = pytest.mark.slow
 SWARM = "tf"
@@ -23,37 +21,9 @@ INCLUSION, EXCLUSION = 5001, 5002
 
 
 @pytest.fixture
-def rover(tmp_path: Path) -> Iterator[tuple[RoverSimulator, Fleet, Observer]]:
-    port = free_ports(1)[0]
-    sim = RoverSimulator(
-        SimConfig(origin_lat=ORIGIN[0], origin_lon=ORIGIN[1], start_east_m=5.0, start_north_m=5.0),
-        udp_listen=[("127.0.0.1", port)],
-    )
-    sim.start()
-    fleet = Fleet(tmp_path, SWARM, [], None)
-    fleet.add(
-        "rover1",
-        workspace={
-            "width_m": 30.0,
-            "height_m": 30.0,
-            "origin_lat": ORIGIN[0],
-            "origin_lon": ORIGIN[1],
-        },
-        dynamics={"model": "unicycle", "max_speed_mps": 2.0, "max_turn_rate": 1.5},
-        vehicle={
-            "backend": "mavlink",
-            "mavlink": {"connection": f"udpout:127.0.0.1:{port}", "allow_arm": True},
-        },
-        zones=[{"id": "pond", "polygon_m": [[20.0, 20.0], [26.0, 20.0], [23.0, 26.0]]}],
-    )
-    fleet.start()
-    observer = Observer(SWARM, fleet.endpoints)
-    try:
-        yield sim, fleet, observer
-    finally:
-        observer.close()
-        fleet.stop_all()
-        sim.stop()
+def rover(rover_daemon: Callable[..., RoverAndDaemon]) -> RoverAndDaemon:
+    pond = [[20.0, 20.0], [26.0, 20.0], [23.0, 26.0]]
+    return rover_daemon(SWARM, ORIGIN, (5.0, 5.0), zones=[{"id": "pond", "polygon_m": pond}])
 
 
 def fence_commands(sim: RoverSimulator) -> list[int]:

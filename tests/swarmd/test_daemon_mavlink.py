@@ -9,12 +9,12 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fleet_support import Fleet, Observer
+from fleet_support import Fleet, Observer, RoverAndDaemon, mavlink_rover
 
 from protocol.models import AgentState, LoopStats
 from swarmd.config import parse_config
@@ -33,42 +33,8 @@ ORIGIN = (-35.363261, 149.165230)
 
 
 @pytest.fixture
-def rover_and_daemon(tmp_path: Path) -> Iterator[tuple[RoverSimulator, Fleet, Observer]]:
-    port = free_ports(1)[0]
-    sim = RoverSimulator(
-        SimConfig(
-            origin_lat=ORIGIN[0], origin_lon=ORIGIN[1], start_east_m=10.0, start_north_m=10.0
-        ),
-        udp_listen=[("127.0.0.1", port)],
-    )
-    sim.start()
-    fleet = Fleet(tmp_path, SWARM, [], None)
-    fleet.add(
-        "rover1",
-        workspace={
-            "width_m": 30.0,
-            "height_m": 30.0,
-            "origin_lat": ORIGIN[0],
-            "origin_lon": ORIGIN[1],
-        },
-        dynamics={"model": "unicycle", "max_speed_mps": 2.0, "max_turn_rate": 1.5},
-        vehicle={
-            "backend": "mavlink",
-            "mavlink": {
-                "connection": f"udpout:127.0.0.1:{port}",
-                "allow_arm": True,
-                "link_timeout_s": 1.5,
-            },
-        },
-    )
-    fleet.start()
-    observer = Observer(SWARM, fleet.endpoints)
-    try:
-        yield sim, fleet, observer
-    finally:
-        observer.close()
-        fleet.stop_all()
-        sim.stop()
+def rover_and_daemon(rover_daemon: Callable[..., RoverAndDaemon]) -> RoverAndDaemon:
+    return rover_daemon(SWARM, ORIGIN, (10.0, 10.0), mavlink={"link_timeout_s": 1.5})
 
 
 def commanding(states: dict[str, AgentState]) -> bool:
@@ -203,20 +169,7 @@ def test_daemon_runs_before_its_autopilot_and_holds_it_on_sigterm(tmp_path: Path
     # the vehicle's phase; when the autopilot comes it drives; SIGTERM leaves it in HOLD.
     port = free_ports(1)[0]
     fleet = Fleet(tmp_path, SWARM, [], None)
-    fleet.add(
-        "rover1",
-        workspace={
-            "width_m": 30.0,
-            "height_m": 30.0,
-            "origin_lat": ORIGIN[0],
-            "origin_lon": ORIGIN[1],
-        },
-        dynamics={"model": "unicycle", "max_speed_mps": 1.0, "max_turn_rate": 0.8},
-        vehicle={
-            "backend": "mavlink",
-            "mavlink": {"connection": f"tcp:127.0.0.1:{port}", "allow_arm": True},
-        },
-    )
+    fleet.add("rover1", **mavlink_rover(ORIGIN, f"tcp:127.0.0.1:{port}", 1.0, 0.8))
     fleet.start()
     observer = Observer(SWARM, fleet.endpoints)
     sim = RoverSimulator(

@@ -8,28 +8,17 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from fleet_support import Fleet, Observer
+from fleet_support import Fleet, Observer, connect_args, observed, run_swarmctl
 
 from protocol import codec
 from protocol.models import Zone
 from protocol.signed import unwrap
 from swarmd.store import read_records
-from tools.cli import main as swarmctl
 
 pytestmark = pytest.mark.slow
 SWARM = "tz"
 AGENTS = ["z1", "z2", "z3"]
 SQUARE = "0.3,0.3 0.6,0.3 0.6,0.6 0.3,0.6"
-
-
-def run_swarmctl(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    code = 0
-    try:
-        swarmctl(args)
-    except SystemExit as exit_:
-        code = int(exit_.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 @pytest.fixture(scope="module")
@@ -38,26 +27,8 @@ def swarm(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Fleet, Obs
     # z1 also has a zone of its own in its config (a pond on its site map).
     pond = {"zones": [{"id": "pond", "polygon_m": [[1.0, 1.0], [4.0, 1.0], [2.0, 4.0]]}]}
     fleet = Fleet(root, SWARM, AGENTS, overrides={"z1": pond})
-    fleet.start()
-    observer = Observer(SWARM, fleet.endpoints)
-    try:
-        observer.wait_for(
-            lambda s: len(s) == 3 and all(len(x.peers) == 2 for x in s.values()),
-            40.0,
-            "3 daemons counting each other",
-            fleet,
-        )
+    with observed(fleet, timeout=40.0) as observer:
         yield fleet, observer
-    finally:
-        observer.close()
-        fleet.stop_all()
-
-
-def connect_args(fleet: Fleet) -> list[str]:
-    out = ["--swarm", SWARM]
-    for endpoint in fleet.endpoints:
-        out += ["--connect", endpoint]
-    return out
 
 
 def stored_zone(root: Path, agent: str, zone_id: str, timeout: float = 10.0) -> Zone | None:

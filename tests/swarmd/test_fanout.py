@@ -13,9 +13,10 @@ from collections.abc import Callable, Iterator
 
 import pytest
 import zenoh
+from builders import agent_state, loop_stats
 
 from protocol import codec, keys
-from protocol.models import AgentState, LoopStats, VehicleInfo
+from protocol.models import AgentState
 from swarmd.bus import SwarmBus, close_session
 from swarmd.fanout import cell_of, left_cell, neighbourhood
 from tools.sim.fleet import free_ports
@@ -26,33 +27,12 @@ TICKS = 30
 
 
 def state(agent: str, seq: int, position: tuple[float, float], digest: str) -> AgentState:
-    return AgentState(
-        agent=agent,
+    return agent_state(
+        agent,
         seq=seq,
         time=1.0 + seq,
-        role="explorer",
         position=position,
-        lat=None,
-        lon=None,
-        heading=0.0,
-        speed=0.0,
-        vehicle=VehicleInfo(
-            mode="SIM",
-            armed=True,
-            healthy=True,
-            link=True,
-            commanding=True,
-            human_override=False,
-            detail="",
-        ),
-        loop=LoopStats(
-            rate_hz=10.0, ticks=seq, overruns=0, jitter_ms_p99=0.0, last_tick_ms=1.0, rejected=0
-        ),
-        peers=(),
-        metric=0.1,
-        phi_revision=1,
-        events_known=0,
-        command_id=None,
+        loop=loop_stats(ticks=seq),
         digest=digest,
     )
 

@@ -17,10 +17,10 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
-import msgpack
 import pytest
 import zenoh
-from fleet_support import Fleet, Observer
+from builders import agent_state, envelope, pack
+from fleet_support import Fleet, Observer, observed
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -29,11 +29,9 @@ from protocol.models import (
     AgentState,
     CkUpdate,
     Event,
-    LoopStats,
     Message,
     OperatorCommand,
     Region,
-    VehicleInfo,
 )
 from protocol.signed import unwrap
 from swarmd.store import read_records
@@ -42,37 +40,6 @@ pytestmark = pytest.mark.slow
 SWARM = "fz"
 VICTIM = "victim"
 GHOST = "ghost"
-
-
-def valid_state(agent: str = GHOST) -> AgentState:
-    return AgentState(
-        agent=agent,
-        seq=1,
-        time=1.0,
-        role="explorer",
-        position=(0.5, 0.5),
-        lat=None,
-        lon=None,
-        heading=0.0,
-        speed=0.0,
-        vehicle=VehicleInfo(
-            mode="SIM",
-            armed=True,
-            healthy=True,
-            link=True,
-            commanding=True,
-            human_override=False,
-            detail="",
-        ),
-        loop=LoopStats(
-            rate_hz=10.0, ticks=1, overruns=0, jitter_ms_p99=0.0, last_tick_ms=1.0, rejected=0
-        ),
-        peers=(),
-        metric=0.1,
-        phi_revision=1,
-        events_known=0,
-        command_id=None,
-    )
 
 
 def valid_event(
@@ -106,16 +73,6 @@ def valid_ck(agent: str = GHOST, k: int = 10) -> CkUpdate:
     return CkUpdate(agent=agent, seq=1, time=1.0, weight=1.0, k=k, coefficients=(0.0,) * (k * k))
 
 
-def envelope(message: Any) -> dict[str, Any]:
-    data: dict[str, Any] = msgpack.unpackb(codec.encode(message), raw=False)
-    return data
-
-
-def pack(data: Any) -> bytes:
-    packed: bytes = msgpack.packb(data, use_bin_type=True)
-    return packed
-
-
 def outside_event(event_id: str) -> bytes:
     data = envelope(valid_event(event_id, 0))
     data["b"]["position"] = [3.0, 3.0]
@@ -124,7 +81,7 @@ def outside_event(event_id: str) -> bytes:
 
 TEMPLATES = {
     "ck": lambda: envelope(valid_ck()),
-    "state": lambda: envelope(valid_state()),
+    "state": lambda: envelope(agent_state(GHOST)),
     "event": lambda: envelope(valid_event("ev-fz", 0)),
     "cmd": lambda: envelope(valid_command(9)),
 }
@@ -182,7 +139,7 @@ def hostile(draw: st.DrawFn) -> tuple[str, bytes, str]:
         # A valid message on another item's key: the key and the body disagree.
         others: dict[str, Message] = {
             "ck": valid_ck("someone"),
-            "state": valid_state("someone"),
+            "state": agent_state("someone"),
             "event": valid_event("ev-other", 0),
             "cmd": valid_command(9),
         }
@@ -202,10 +159,7 @@ def victim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Fleet, Ob
         [VICTIM],
         overrides={VICTIM: {"loop": {"sync_period_s": 1.0, "state_publish_hz": 10.0}}},
     )
-    fleet.start()
-    observer = Observer(SWARM, fleet.endpoints)
-    try:
-        observer.wait_for(lambda s: VICTIM in s, 30.0, "the victim to run", fleet)
+    with observed(fleet, lambda s: VICTIM in s, 30.0, "the victim to run") as observer:
         observer.put(keys.event_key(SWARM, "ev-a"), codec.encode(valid_event("ev-a", 3)))
         observer.put(
             keys.event_key(SWARM, "ev-b"), codec.encode(valid_event("ev-b", 0, (0.7, 0.2)))
@@ -218,9 +172,6 @@ def victim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Fleet, Ob
             fleet,
         )
         yield fleet, observer
-    finally:
-        observer.close()
-        fleet.stop_all()
 
 
 def current(observer: Observer) -> AgentState:

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from fleet_support import Fleet, Observer
+from fleet_support import Fleet, Observer, observed
 
 slow = pytest.mark.slow
 SWARM = "t7"
@@ -69,19 +69,8 @@ def _need_browser() -> None:
 @pytest.fixture(scope="module")
 def swarm(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Fleet, Observer]]:
     fleet = Fleet(tmp_path_factory.mktemp("console-fleet"), SWARM, AGENTS)
-    fleet.start()
-    observer = Observer(SWARM, fleet.endpoints)
-    try:
-        observer.wait_for(
-            lambda s: len(s) == 3 and all(len(x.peers) == 2 for x in s.values()),
-            30.0,
-            "3 daemons counting each other",
-            fleet,
-        )
+    with observed(fleet) as observer:
         yield fleet, observer
-    finally:
-        observer.close()
-        fleet.stop_all()
 
 
 class Console:

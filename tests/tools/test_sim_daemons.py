@@ -17,8 +17,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from builders import agent_state, loop_stats
 
-from protocol.models import AgentState, LoopStats, VehicleInfo
+from protocol.models import AgentState
 from tools.cli import main as swarmctl
 from tools.sim.tracks import GAP_S, Tracks
 
@@ -119,33 +120,13 @@ def test_progress_and_endpoints_in_a_log(run: tuple[Path, dict[str, Any], str]) 
 
 
 def _state(agent: str, t: float, x: float) -> AgentState:
-    return AgentState(
-        agent=agent,
+    return agent_state(
+        agent,
         seq=round(t * 10),
         time=1000.0 + t,
-        role="explorer",
         position=(x, 0.5),
-        lat=None,
-        lon=None,
-        heading=0.0,
-        speed=0.0,
-        vehicle=VehicleInfo(
-            mode="SIM",
-            armed=True,
-            healthy=True,
-            link=True,
-            commanding=True,
-            human_override=False,
-            detail="",
-        ),
-        loop=LoopStats(
-            rate_hz=10.0, ticks=0, overruns=0, jitter_ms_p99=0, last_tick_ms=0, rejected=0
-        ),
-        peers=(),
-        metric=0.1,
+        loop=loop_stats(ticks=0, jitter_ms_p99=0, last_tick_ms=0),
         phi_revision=0,
-        events_known=0,
-        command_id=None,
     )
 
 
