@@ -24,7 +24,7 @@ from typing import Annotated
 import typer
 
 from tools.errors import UserError
-from tools.ops.operate import ConfigOpt, ConnectOpt, OperatorOpt, SwarmOpt
+from tools.ops.options import ConfigOpt, ConnectOpt, OperatorOpt, SwarmOpt
 
 __all__ = ["console", "main", "register"]
 

@@ -16,7 +16,6 @@ import importlib
 import json
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Annotated, Any
 
 import typer
@@ -26,6 +25,7 @@ from protocol.models import AgentState, CkUpdate, Event, OperatorCommand
 from protocol.signed import unwrap
 from swarmd.recorder import LOCATION_FIX_SCHEMA, location_fix
 from tools.errors import UserError
+from tools.ops.options import ConfigOpt, SwarmOpt
 
 
 def _foxglove() -> Any:
@@ -149,10 +149,8 @@ def bridge(
 
 
 def foxglove(
-    config: Annotated[
-        Path | None, typer.Option("--config", help="A robot or operator TOML.")
-    ] = None,
-    swarm: Annotated[str | None, typer.Option("--swarm", help="The swarm id.")] = None,
+    config: ConfigOpt = None,
+    swarm: SwarmOpt = None,
     connect: Annotated[
         list[str] | None, typer.Option("--connect", help="A Zenoh endpoint (repeat).")
     ] = None,

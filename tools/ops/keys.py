@@ -61,6 +61,7 @@ DirOption = Annotated[
     Path, typer.Option("--dir", help="Key directory.", file_okay=False, show_default=True)
 ]
 ForceOption = Annotated[bool, typer.Option("--force", help="Replace existing files.")]
+CertDaysOption = Annotated[int, typer.Option(min=1, help="Validity in days.")]
 
 
 def _fail(message: str) -> NoReturn:
@@ -174,7 +175,7 @@ def init(
 def robot(
     name: Annotated[str, typer.Argument(help="The robot's agent id (becomes the CN).")],
     key_dir: DirOption = DEFAULT_DIR,
-    days: Annotated[int, typer.Option(min=1, help="Validity in days.")] = 365,
+    days: CertDaysOption = 365,
     force: ForceOption = False,
 ) -> None:
     """Issue robots/NAME.crt and robots/NAME.key."""
@@ -185,7 +186,7 @@ def robot(
 def operator(
     name: Annotated[str, typer.Argument(help="The operator's name (becomes the CN).")],
     key_dir: DirOption = DEFAULT_DIR,
-    days: Annotated[int, typer.Option(min=1, help="Validity in days.")] = 365,
+    days: CertDaysOption = 365,
     force: ForceOption = False,
 ) -> None:
     """Issue operators/NAME.crt and operators/NAME.key."""
@@ -196,7 +197,7 @@ def operator(
 def router(
     name: Annotated[str, typer.Argument(help="The router's name (becomes the CN).")],
     key_dir: DirOption = DEFAULT_DIR,
-    days: Annotated[int, typer.Option(min=1, help="Validity in days.")] = 365,
+    days: CertDaysOption = 365,
     force: ForceOption = False,
 ) -> None:
     """Issue routers/NAME.crt and routers/NAME.key for a Zenoh router."""

@@ -26,16 +26,17 @@ from tools.ops.client import (
     require_swarm,
     swarm_session,
 )
-
-ConfigOpt = Annotated[Path | None, typer.Option("--config", help="A robot or operator TOML.")]
-SwarmOpt = Annotated[str | None, typer.Option("--swarm", help="The swarm id.")]
-ConnectOpt = Annotated[
-    list[str] | None,
-    typer.Option(
-        "--connect", help="A Zenoh endpoint of a swarm member, e.g. tcp/127.0.0.1:7700 (repeat)."
-    ),
-]
-OperatorOpt = Annotated[str | None, typer.Option("--operator", help="Your operator name.")]
+from tools.ops.options import (
+    AtOpt,
+    ConfigOpt,
+    ConnectOpt,
+    EventIdOpt,
+    LatOpt,
+    LonOpt,
+    OperatorOpt,
+    SigmaOpt,
+    SwarmOpt,
+)
 
 event_app = typer.Typer(
     help="Report, convert or clear an easter egg (EE) or disabling device (DD).",
@@ -154,12 +155,12 @@ def _report(
 
 @event_app.command("ee")
 def event_ee(
-    at: Annotated[str | None, typer.Option(help="X,Y in workspace units.")] = None,
-    lat: Annotated[float | None, typer.Option(help="Latitude, degrees.")] = None,
-    lon: Annotated[float | None, typer.Option(help="Longitude, degrees.")] = None,
-    sigma: Annotated[float, typer.Option(help="Variance of the Gaussian, units^2.")] = 0.01,
+    at: AtOpt = None,
+    lat: LatOpt = None,
+    lon: LonOpt = None,
+    sigma: SigmaOpt = 0.01,
     weight: Annotated[float, typer.Option(help="Relative weight among EEs.")] = 1.0,
-    event_id: Annotated[str | None, typer.Option("--id", help="The event id.")] = None,
+    event_id: EventIdOpt = None,
     config: ConfigOpt = None,
     swarm: SwarmOpt = None,
     connect: ConnectOpt = None,
@@ -171,12 +172,12 @@ def event_ee(
 
 @event_app.command("dd")
 def event_dd(
-    at: Annotated[str | None, typer.Option(help="X,Y in workspace units.")] = None,
-    lat: Annotated[float | None, typer.Option(help="Latitude, degrees.")] = None,
-    lon: Annotated[float | None, typer.Option(help="Longitude, degrees.")] = None,
-    sigma: Annotated[float, typer.Option(help="Variance of the Gaussian, units^2.")] = 0.01,
+    at: AtOpt = None,
+    lat: LatOpt = None,
+    lon: LonOpt = None,
+    sigma: SigmaOpt = 0.01,
     weight: Annotated[float, typer.Option(help="Relative weight among DDs.")] = 1.0,
-    event_id: Annotated[str | None, typer.Option("--id", help="The event id.")] = None,
+    event_id: EventIdOpt = None,
     config: ConfigOpt = None,
     swarm: SwarmOpt = None,
     connect: ConnectOpt = None,

@@ -26,15 +26,14 @@ from tools.ops.client import (
     require_swarm,
     swarm_session,
 )
-from tools.ops.operate import (
+from tools.ops.operate import check_inside, from_wgs84, parse_point, parse_points
+from tools.ops.options import (
     ConfigOpt,
     ConnectOpt,
     OperatorOpt,
     SwarmOpt,
-    check_inside,
-    from_wgs84,
-    parse_point,
-    parse_points,
+    ZoneLonLatOpt,
+    ZonePolygonOpt,
 )
 
 zone_app = typer.Typer(help="Draw, clear or list no-go zones.", no_args_is_help=True)
@@ -79,13 +78,8 @@ def _zone(**fields: object) -> Zone:
 def zone_add(
     ctx: typer.Context,
     zone_id: Annotated[str, typer.Option("--id", help="The zone id.")],
-    polygon: Annotated[
-        list[str] | None,
-        typer.Option(help="Vertices 'X,Y X,Y X,Y ...' in workspace units (longer side = 1)."),
-    ] = None,
-    lonlat: Annotated[
-        list[str] | None, typer.Option(help="Vertices 'LON,LAT ...' in WGS84 degrees.")
-    ] = None,
+    polygon: ZonePolygonOpt = None,
+    lonlat: ZoneLonLatOpt = None,
     config: ConfigOpt = None,
     swarm: SwarmOpt = None,
     connect: ConnectOpt = None,
