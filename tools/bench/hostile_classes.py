@@ -14,7 +14,6 @@ and whether every daemon is alive.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from typing import Any
@@ -27,10 +26,11 @@ from protocol.models import CkUpdate, Event
 from swarmd.bus import close_session
 from tools.bench.hostile_fleet import SWARM, HostileFleet, Watch, hears_everyone, machine_load
 from tools.ops.observe import observer_zenoh_config
+from tools.zenoh_session import open_zenoh
 
 
 def _session(endpoints: list[str]) -> zenoh.Session:
-    return zenoh.open(zenoh.Config.from_json5(json.dumps(observer_zenoh_config(endpoints))))
+    return open_zenoh(observer_zenoh_config(endpoints))
 
 
 def _event(event_id: str, revision: int = 0, status: str = "active", **extra: Any) -> Event:

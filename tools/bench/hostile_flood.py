@@ -12,7 +12,6 @@ on SIGTERM.
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 from collections.abc import Callable
@@ -34,6 +33,7 @@ from tools.bench.hostile_fleet import (
     machine_load,
 )
 from tools.ops.observe import observer_zenoh_config
+from tools.zenoh_session import open_zenoh
 
 ORIGIN = "flood"
 _GOLDEN = (5**0.5 - 1) / 2
@@ -65,7 +65,7 @@ class Flooder:
 
     def __init__(self, endpoints: list[str]) -> None:
         config = observer_zenoh_config(endpoints)
-        self.session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+        self.session = open_zenoh(config)
         self._lock = threading.Lock()
         self._served: list[tuple[str, bytes]] = []
         self._answers = 0

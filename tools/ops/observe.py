@@ -11,7 +11,6 @@ fleet started with `tools.sim.fleet`.
 from __future__ import annotations
 
 import collections
-import json
 import os
 import re
 import shutil
@@ -25,8 +24,8 @@ import zenoh
 
 from protocol import codec, keys
 from protocol.models import AgentState, CkUpdate
-from swarmd import zenoh_runtime
 from swarmd.bus import close_session
+from tools.zenoh_session import open_zenoh
 
 SampleKind = Literal["state", "ck"]
 INBOX_LIMIT = 500_000
@@ -78,8 +77,7 @@ class SwarmObserver:
         self.swarm = swarm
         self._inbox: collections.deque[Received] = collections.deque(maxlen=INBOX_LIMIT)
         config = observer_zenoh_config(endpoints, lease_ms)
-        zenoh_runtime.prepare()
-        self.session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+        self.session = open_zenoh(config)
         self._subscribers = [
             self.session.declare_subscriber(
                 keys.all_state(swarm) if watch else keys.all_sync(swarm), self._callback("state")

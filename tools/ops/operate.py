@@ -12,7 +12,6 @@ import typer
 
 from protocol import keys, limits
 from protocol.models import Event, OperatorCommand, Region
-from swarmd import zenoh_runtime
 from swarmd.bus import close_session
 from tools.errors import UserError
 from tools.ops import messages
@@ -37,6 +36,7 @@ from tools.ops.options import (
     SigmaOpt,
     SwarmOpt,
 )
+from tools.zenoh_session import open_zenoh
 
 event_app = typer.Typer(
     help="Report, convert or clear an easter egg (EE) or disabling device (DD).",
@@ -532,8 +532,7 @@ def router(
         except OSError as err:
             raise UserError(str(err)) from None
     try:
-        zenoh_runtime.prepare()
-        session = zenoh.open(zenoh.Config.from_json5(json.dumps(data)))
+        session = open_zenoh(data)
     except zenoh.ZError as err:
         raise UserError(f"cannot start the router: {err}".splitlines()[0]) from None
     try:

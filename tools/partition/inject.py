@@ -21,9 +21,9 @@ from pathlib import Path
 import zenoh
 
 from protocol import keys
-from swarmd import zenoh_runtime
 from swarmd.ingress import send
 from tools.partition.observer import session_config
+from tools.zenoh_session import open_zenoh
 
 
 def visible_agents(session: zenoh.Session, swarm: str) -> set[str]:
@@ -64,8 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"t": sent, "reached": sorted(expect)}), flush=True)
         return 0
     config = session_config(["tcp/127.0.0.1:0"], args.connect, args.lease_ms, args.zenoh)
-    zenoh_runtime.prepare()
-    with zenoh.open(zenoh.Config.from_json5(json.dumps(config))) as session:
+    with open_zenoh(config) as session:
         deadline = time.monotonic() + args.timeout
         seen: set[str] = set()
         while time.monotonic() < deadline:

@@ -24,8 +24,8 @@ import zenoh
 
 from protocol import codec, keys
 from protocol.models import AgentState
-from swarmd import zenoh_runtime
 from swarmd.bus import link_tx, merge_config, unicast_timeouts
+from tools.zenoh_session import open_zenoh
 
 
 def state_record(state: AgentState, now: float) -> dict[str, Any]:
@@ -86,8 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     config = session_config(args.listen, args.connect, args.lease_ms, args.zenoh)
     out = sys.stdout
-    zenoh_runtime.prepare()
-    with zenoh.open(zenoh.Config.from_json5(json.dumps(config))) as session:
+    with open_zenoh(config) as session:
         states = session.declare_subscriber(
             keys.all_state(args.swarm), zenoh.handlers.RingChannel(8192)
         )

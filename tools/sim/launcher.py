@@ -12,7 +12,6 @@ stamped them (`tools.sim.tracks`). Outputs are those of the in-process run.
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import math
 import subprocess
@@ -25,7 +24,6 @@ import zenoh
 
 from protocol import codec, keys
 from protocol.models import AgentState
-from swarmd import zenoh_runtime
 from swarmd.bus import close_session
 from swarmd.workspace import Workspace
 from tools.errors import UserError
@@ -36,6 +34,7 @@ from tools.sim.progress import RunProgress, Snapshot
 from tools.sim.scenario import Scenario
 from tools.sim.timeline import OperatorLog
 from tools.sim.tracks import Tracks
+from tools.zenoh_session import open_zenoh
 
 log = logging.getLogger("swarmctl.launcher")
 SWARM_ID = "sim"
@@ -236,8 +235,7 @@ def run_with_daemons(
         for agent in agents:
             if agent.join_at <= 0:
                 daemons[agent.id].start()
-        zenoh_runtime.prepare()
-        session = zenoh.open(zenoh.Config.from_json5(json.dumps(zconfig)))
+        session = open_zenoh(zconfig)
         progress.start()
         try:
             extra = _play(
