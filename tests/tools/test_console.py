@@ -453,7 +453,7 @@ def _settings() -> Any:
 
 
 def test_heat_grids_travel_as_scaled_bytes() -> None:
-    from tools.console.state import encode_grid
+    from tools.console.render import encode_grid
 
     values = np.outer(np.linspace(0, 2, 5), np.ones(3))  # (G1=5, G2=3), peak 2 on x = max
     encoded = encode_grid(values)
@@ -473,7 +473,7 @@ def test_the_preview_is_the_daemons_phi() -> None:
     from protocol.models import Event
     from swarmd.core import event_spec, region_specs
     from tools.console import actions
-    from tools.console.state import target_grid
+    from tools.console.render import target_grid
 
     settings = _settings()
     body = {
@@ -562,7 +562,7 @@ def test_the_console_target_is_the_daemons_phi_with_zones() -> None:
     from swarmd.inputs import Received
     from swarmd.settings import CoreSettings
     from swarmd.workspace import Workspace
-    from tools.console.state import target_grid
+    from tools.console.render import target_grid
 
     settings = CoreSettings(
         swarm="s1",

@@ -42,7 +42,8 @@ from protocol.keys import MAX_REGION_POINTS, MAX_REGIONS
 from protocol.models import Event
 from tools.console import actions
 from tools.console.actions import RequestError
-from tools.console.state import TARGET_RESOLUTION, SwarmView
+from tools.console.render import TARGET_RESOLUTION
+from tools.console.state import SwarmView
 from tools.errors import UserError
 from tools.ops import messages
 from tools.ops.client import ClientSettings, publish

@@ -12,13 +12,11 @@ and then (a late joiner's catch-up, as the daemons do). HTTP threads only read p
 bytes under the lock, or call `preview`, which composes a target from a copy of the current
 inputs.
 
-Heat maps travel as small arrays: values scaled to 0..255 by their maximum (`max` is sent
-alongside), one byte per cell, base64, rows of constant y from y = 0 up (`encode_grid`).
+The JSON of each item and the heat-map encoding are in `tools.console.render`.
 """
 
 from __future__ import annotations
 
-import base64
 import collections
 import contextlib
 import json
@@ -26,22 +24,28 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import zenoh
 
 from agents.basis import CosineBasis, FloatArray
 from agents.roles import DEFAULT_ROLES, Role
 from agents.stats import combine
-from agents.targets import DEFAULT_RESOLUTION
 from protocol import codec, keys
-from protocol.models import AgentState, CkUpdate, Event, OperatorCommand, Region, Zone
+from protocol.models import AgentState, CkUpdate, Event, OperatorCommand, Zone
 from protocol.signed import unwrap
-from swarmd.books import target_from_books
-from swarmd.zones import target_density, zone_polygons
+from swarmd.zones import zone_polygons
+from tools.console.render import (
+    agent_json,
+    command_json,
+    encode_grid,
+    event_json,
+    points_json,
+    rounded,
+    target_grid,
+)
 from tools.ops.client import (
     ClientSettings,
     fetch_commands,
@@ -72,8 +76,6 @@ HEAT_S = 1.0
 """How often the coverage heat map is recomputed."""
 SYNC_S = 10.0
 """How often the events and commands are re-fetched from the agents."""
-STALE_S = 2.0
-"""An agent whose last state is older than this is shown as stale."""
 FORGET_S = 120.0
 """An agent neither alive nor heard for this long leaves the view."""
 CK_TIMEOUT_S = 3.0
@@ -82,94 +84,6 @@ TRAIL_POINTS = 600
 TRAIL_STEP = 0.004
 """A trail point is added when the agent moved this far (units) or every 2 s."""
 COVERAGE_RESOLUTION = 50
-TARGET_RESOLUTION = DEFAULT_RESOLUTION
-"""Target grids use the daemons' raster so a shaded cell shows exactly where it lands."""
-
-
-def encode_grid(values: FloatArray) -> dict[str, Any]:
-    """A (G1, G2) density as {"w": G1, "h": G2, "max", "data": base64 of G2 rows of G1 bytes}.
-
-    Byte v stands for v / 255 * max.
-    """
-    grid = np.nan_to_num(np.asarray(values, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
-    grid = np.clip(grid, 0.0, None)
-    # Scaled by the larger of the peak and twice the mean, so a flat map reads as middling
-    # rather than as all peak.
-    top = max(float(grid.max()), 2.0 * float(grid.mean())) if grid.size else 0.0
-    if top > 0:
-        quantized = np.round(grid / top * 255.0).astype(np.uint8)
-    else:
-        quantized = np.zeros(grid.shape, dtype=np.uint8)
-    return {
-        "w": int(grid.shape[0]),
-        "h": int(grid.shape[1]),
-        "max": top,
-        "data": base64.b64encode(np.ascontiguousarray(quantized.T).tobytes()).decode("ascii"),
-    }
-
-
-def target_grid(
-    basis: CosineBasis,
-    role: Role,
-    events: Sequence[Event],
-    commands: Sequence[OperatorCommand],
-    resolution: int = TARGET_RESOLUTION,
-    zones: Sequence[FloatArray] = (),
-) -> FloatArray:
-    """The density of `role`'s target for these events and commands, exactly as a daemon
-    composes it (`swarmd.core`: active events, region specs seeded from the command ids,
-    zero inside the no-go `zones`, (V, 2) polygons in workspace units)."""
-    target = target_from_books(role, events, commands)
-    return target_density(target, basis, zones, resolution)
-
-
-def _round(value: float, digits: int = 4) -> float:
-    return round(float(value), digits)
-
-
-def _points_json(points: Sequence[tuple[float, float]] | None) -> list[list[float]] | None:
-    if points is None:
-        return None
-    return [[_round(x, 5), _round(y, 5)] for x, y in points]
-
-
-def region_json(region: Region) -> dict[str, Any]:
-    if region.points is not None:
-        return {"points": _points_json(region.points)}
-    return {"polygon": _points_json(region.polygon)}
-
-
-def event_json(event: Event) -> dict[str, Any]:
-    return {
-        "id": event.id,
-        "kind": event.kind,
-        "status": event.status,
-        "x": _round(event.position[0]),
-        "y": _round(event.position[1]),
-        "sigma": list(event.sigma),
-        "weight": event.weight,
-        "origin": event.origin,
-        "revision": event.revision,
-        "time": event.time,
-    }
-
-
-def health_of(state: AgentState, age: float, alive: bool) -> tuple[str, str]:
-    """("ok" | "warn" | "bad" | "lost", a short reason) for an agent."""
-    vehicle = state.vehicle
-    if not alive and age > STALE_S:
-        return "lost", "offline"
-    if age > STALE_S:
-        return "warn", f"silent {age:.0f} s"
-    if not vehicle.link:
-        return "bad", "no vehicle link"
-    if not vehicle.healthy:
-        return "bad", vehicle.detail or "vehicle unhealthy"
-    if vehicle.human_override:
-        return "warn", "human override"
-    if not alive:
-        return "warn", "no liveliness token"
-    return "ok", vehicle.mode
 
 
 @dataclass
@@ -305,7 +219,7 @@ class SwarmView:
         now = time.monotonic()
         with self._lock:
             return {
-                name: [[_round(x), _round(y), round(now - t, 1)] for x, y, t in track.trail]
+                name: [[rounded(x), rounded(y), round(now - t, 1)] for x, y, t in track.trail]
                 for name, track in self._agents.items()
             }
 
@@ -552,19 +466,8 @@ class SwarmView:
         commands = []
         for operator in sorted(self._commands):
             command = self._commands[operator]
-            commands.append(
-                {
-                    "id": command.id,
-                    "operator": operator,
-                    "mine": operator == self.settings.operator,
-                    "color": self._operator_color(operator),
-                    "action": command.action,
-                    "weight": command.weight,
-                    "revision": command.revision,
-                    "time": command.time,
-                    "regions": [region_json(r) for r in command.regions],
-                }
-            )
+            mine = operator == self.settings.operator
+            commands.append(command_json(operator, command, mine, self._operator_color(operator)))
         book = {
             "version": self._book_version,
             "events": [event_json(self._events[k]) for k in sorted(self._events)],
@@ -574,7 +477,7 @@ class SwarmView:
                     "id": z.id,
                     "operator": z.operator,
                     "revision": z.revision,
-                    "polygon": _points_json(z.polygon),
+                    "polygon": points_json(z.polygon),
                 }
                 for _, z in sorted(self._zones.items())
                 if z.status == "active"
@@ -598,41 +501,8 @@ class SwarmView:
             agents = []
             for name in sorted(self._agents):
                 track = self._agents[name]
-                state = track.state
-                entry: dict[str, Any] = {
-                    "name": name,
-                    "color": track.color,
-                    "alive": track.alive,
-                }
-                if state is None:
-                    entry.update(health="warn", health_text="token only, no state yet")
-                    agents.append(entry)
-                    continue
                 age = now - track.received
-                health, reason = health_of(state, age, track.alive)
-                entry.update(
-                    role=state.role,
-                    x=_round(state.position[0]),
-                    y=_round(state.position[1]),
-                    heading=_round(state.heading, 3),
-                    speed=_round(state.speed),
-                    health=health,
-                    health_text=reason,
-                    mode=state.vehicle.mode,
-                    armed=state.vehicle.armed,
-                    metric=state.metric,
-                    peers=len(state.peers),
-                    phi_revision=state.phi_revision,
-                    events_known=state.events_known,
-                    command_id=state.command_id,
-                    age=_round(age, 2),
-                    ticks=state.loop.ticks,
-                    overruns=state.loop.overruns,
-                    rejected=state.loop.rejected,
-                    lat=state.lat,
-                    lon=state.lon,
-                )
-                agents.append(entry)
+                agents.append(agent_json(name, track.color, track.alive, track.state, age))
             fresh = [a for a in agents if a.get("health") in ("ok", "warn") and "metric" in a]
             operators = [
                 {"name": op, "active": c.action == "set", "color": self._operator_color(op)}
@@ -684,7 +554,7 @@ class SwarmView:
                 "grid": encode_grid(basis.reconstruct(ck, COVERAGE_RESOLUTION)),
                 "agents": len(parts),
                 "k": k,
-                "weight_s": _round(weight, 1),
+                "weight_s": rounded(weight, 1),
             }
         targets: dict[str, Any] = {}
         if stale_targets:
