@@ -14,7 +14,8 @@ from typing import Any
 
 import pytest
 
-from tools.partition.harness import Harness, Mark
+from tools.partition.harness import Harness
+from tools.partition.marks import Mark
 from tools.partition.netns import cleanup_leftovers, list_namespaces, missing_requirements
 from tools.partition.report import (
     agent_health,

@@ -19,17 +19,15 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from protocol import codec, keys
 from protocol.models import Event, OperatorCommand, Region
-from protocol.signed import unwrap
 from swarmd.bus import merge_config
 from swarmd.errors import SwarmdError
-from swarmd.store import read_records
+from tools.partition.marks import Mark, StoreCheck, connected, read_store
 from tools.partition.netns import HUB_ADDRESS, NetnsError, Network, missing_requirements
 from tools.partition.scenario import NETWORK_ACTIONS, Scenario, Step
 from tools.sim.fleet import DaemonProcess, dump_toml
@@ -42,44 +40,6 @@ STATE_FRESH_S = 0.6
 
 class HarnessError(SwarmdError, RuntimeError):
     """The harness cannot run here or lost control of the run; one line."""
-
-
-@dataclass
-class Mark:
-    """One thing that happened, and what should follow from it.
-
-    `expect` holds `separated` ([a, b]: a must stop counting b), `joined` ([a, b]: a must
-    count b), `events` ({agent: n}: events_known >= n) and `commands` ({agent: id}).
-    """
-
-    t: float
-    rel: float
-    do: str
-    detail: str
-    expect: dict[str, Any] = field(default_factory=dict)
-    error: str | None = None
-
-
-@dataclass
-class StoreCheck:
-    agent: str
-    events: list[str]
-    commands: dict[str, str]
-    undecodable: list[str]
-
-
-def _connected(members: Iterable[str], hears: dict[str, set[str]], start: str) -> set[str]:
-    """Agents reachable from `start` over links that work both ways."""
-    members = set(members)
-    seen = {start}
-    todo = [start]
-    while todo:
-        agent = todo.pop()
-        for other in members - seen:
-            if other in hears[agent] and agent in hears[other]:
-                seen.add(other)
-                todo.append(other)
-    return seen
 
 
 class Harness:
@@ -464,7 +424,7 @@ class Harness:
         elif step.do == "restart":
             assert step.agent is not None
             self.daemons[step.agent].start()
-            reach = _connected(self.running(), self._hears, step.agent) - {step.agent}
+            reach = connected(self.running(), self._hears, step.agent) - {step.agent}
             expect = {
                 "joined": [p for o in sorted(reach) for p in ([step.agent, o], [o, step.agent])],
                 "events": {step.agent: len(self._expected_events[step.agent])},
@@ -531,7 +491,7 @@ class Harness:
                 revision=revision,
             )
             key = keys.command_key(swarm, operator)
-        group = sorted(_connected(self.running(), self._hears, step.agent))
+        group = sorted(connected(self.running(), self._hears, step.agent))
         args = [
             *self.network.exec_prefix(step.agent),
             self.python,
@@ -591,18 +551,7 @@ class Harness:
     # -- the stores on disk -----------------------------------------------------------------
 
     def check_store(self, agent: str) -> StoreCheck:
-        root = self.workdir / f"{agent}-data"
-        events, commands, bad = [], {}, []
-        for (kind, key), record in sorted(read_records(root).items()):
-            try:
-                if kind == "event":
-                    events.append(codec.decode(unwrap(record.wire), Event).id)
-                else:
-                    command = codec.decode(unwrap(record.wire), OperatorCommand)
-                    commands[command.operator] = command.id
-            except codec.DecodeError:
-                bad.append(f"{kind}/{key}")
-        return StoreCheck(agent, events, commands, bad)
+        return read_store(agent, self.workdir / f"{agent}-data")
 
     @property
     def expected_events(self) -> set[str]:

@@ -10,7 +10,8 @@ import math
 from collections.abc import Iterator
 from typing import Any
 
-from tools.partition.harness import STATE_FRESH_S, Harness, Mark, StoreCheck
+from tools.partition.harness import STATE_FRESH_S, Harness
+from tools.partition.marks import Mark, StoreCheck
 from tools.partition.scenario import NETWORK_ACTIONS, Scenario
 
 STALL_LAG_S = 1.0
