@@ -8,10 +8,9 @@ import time
 from collections.abc import Callable
 
 import pytest
-from fleet_support import Fleet, Observer, RoverAndDaemon
+from fleet_support import Fleet, Observer, RoverAndDaemon, connect_args, run_swarmctl
 
 from swarmd.geodesy import GeoFrame
-from tools.cli import main as swarmctl
 from tools.mavsim import RoverSimulator
 
 pytestmark = pytest.mark.slow
@@ -39,12 +38,7 @@ def wait(condition: Callable[[], bool], timeout: float, what: str, fleet: Fleet)
 
 
 def run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
-    code = 0
-    try:
-        swarmctl(args)
-    except SystemExit as exit_:
-        code = int(exit_.code or 0)
-    out, err = capsys.readouterr()
+    code, out, err = run_swarmctl(args, capsys)
     return code, out + err
 
 
@@ -55,7 +49,7 @@ def test_zones_become_exclusion_fences_and_clear_again(
     config_fence = [INCLUSION] * 4 + [EXCLUSION] * 3
     wait(lambda: fence_commands(sim) == config_fence, 30.0, "the config zone's fence", fleet)
     assert sim.fence.enabled and sim.fence.params["FENCE_ACTION"] == 2.0
-    connect = ["--swarm", SWARM, *(a for e in fleet.endpoints for a in ("--connect", e))]
+    connect = connect_args(fleet)
     code, out = run(
         ["zone", "add", "--id", "rocks", "--polygon", "0.1,0.5", "0.3,0.5", "0.3,0.7", *connect],
         capsys,

@@ -17,19 +17,17 @@ from typing import Any
 
 import pytest
 from fleet_support import Fleet, Observer
+from recording_shell import RecordingShell
 
 from protocol import codec, keys
 from protocol.models import Event, LoopStats, OperatorCommand, Region
-from swarmd.core import AgentCore
-from swarmd.effects import Effect
-from swarmd.inputs import CoreInput, Tick
+from swarmd.inputs import Tick
 from swarmd.recorder import (
     FORMAT,
     HEADER,
     Entry,
     LogFile,
     McapRecorder,
-    Recorder,
     SnapshotError,
     decode_input,
     encode_result,
@@ -49,23 +47,6 @@ from tools.sim.scenario import load_scenario
 SWARM = "t6"
 AGENTS = ["r1", "r2", "r3"]
 VICTIM = "r3"
-
-
-class RecordingShell:
-    """What the daemon does around its core (record, feed, record), for the in-process sim."""
-
-    def __init__(self, core: AgentCore, recorder: Recorder) -> None:
-        self.core = core
-        self.recorder = recorder
-
-    def feed(self, item: CoreInput) -> list[Effect]:
-        self.recorder.record_input(item)
-        effects = self.core.feed(item)
-        self.recorder.record_result(item, effects)
-        return effects
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.core, name)
 
 
 def record_in_process(folder: Path, duration: float, max_bytes: int) -> dict[str, McapRecorder]:

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from fleet_support import Fleet, Observer, observed
+from fleet_support import Fleet, Observer, connect_args, observed
 
 slow = pytest.mark.slow
 SWARM = "t7"
@@ -532,7 +532,7 @@ def test_the_console_shows_an_operators_zone(
     from tools.cli import main as swarmctl
 
     fleet, _ = swarm
-    connect = ["--swarm", SWARM, *(a for e in fleet.endpoints for a in ("--connect", e))]
+    connect = connect_args(fleet)
     args = ["zone", "add", "--id", "pit", "--polygon", "0.6,0.6", "0.8,0.6", "0.7,0.8"]
     with pytest.raises(SystemExit) as done:
         swarmctl([*args, "--operator", "crew", *connect])

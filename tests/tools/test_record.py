@@ -7,12 +7,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from recording_shell import RecordingShell
 
 from agents.basis import CosineBasis
 from agents.roles import DEFAULT_ROLES
-from swarmd.core import AgentCore
-from swarmd.effects import Effect
-from swarmd.inputs import CoreInput
 from swarmd.recorder import McapRecorder
 from swarmd.workspace import Workspace
 from tools.logs.logplot import load_swarm
@@ -78,23 +76,6 @@ def test_summary_metric_follows_an_event_at_a_tick_without_rows(record: RunRecor
     assert np.any(np.isclose(gappy["t"], EVENT_AT))
 
 
-class _RecordingCore:
-    """The daemon's shell around its core (record, feed, record), for the in-process sim."""
-
-    def __init__(self, core: AgentCore, recorder: McapRecorder) -> None:
-        self.core = core
-        self.recorder = recorder
-
-    def feed(self, item: CoreInput) -> list[Effect]:
-        self.recorder.record_input(item)
-        effects = self.core.feed(item)
-        self.recorder.record_result(item, effects)
-        return effects
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.core, name)
-
-
 def test_phase_figures_agree_with_swarmctl_plot(tmp_path: Path) -> None:
     """`swarmctl sim`'s figures and `swarmctl plot` of the same run's logs: same
     reconstruction per phase, same agents counted under the metric."""
@@ -107,7 +88,7 @@ def test_phase_figures_agree_with_swarmctl_plot(tmp_path: Path) -> None:
             tmp_path / "logs", core, flush_interval=0.0, clock=lambda: clock["now"]
         )
         recorders[agent] = recorder
-        swarm.cores[agent] = _RecordingCore(core, recorder)  # type: ignore[assignment]
+        swarm.cores[agent] = RecordingShell(core, recorder)  # type: ignore[assignment]
     for vehicle in swarm.vehicles.values():
         read = vehicle.read
 
