@@ -75,12 +75,7 @@ def run_poison(fleet: HostileFleet, say: Callable[[str], None]) -> dict[str, Any
     raw = _session(fleet.endpoints)
     queryable = None
     try:
-        want = fleet.count - 1
-        watch.wait(
-            lambda s: len(s) == fleet.count and all(len(x.peers) >= want for x in s.values()),
-            90.0,
-            "the daemons to count each other",
-        )
+        watch.wait_meshed()
         poison = poison_inputs()
         # A valid pair, each at a bound: the tiniest variance at a corner, the largest weight.
         tiny = _event("pair-a", sigma=(1e-6, 1e-6), position=(0.0, 0.0), weight=1e3)
@@ -155,12 +150,7 @@ def run_impostor(fleet: HostileFleet, say: Callable[[str], None]) -> dict[str, A
     raw = _session(fleet.endpoints)
     token = None
     try:
-        want = fleet.count - 1
-        watch.wait(
-            lambda s: len(s) == fleet.count and all(len(x.peers) >= want for x in s.values()),
-            90.0,
-            "the daemons to count each other",
-        )
+        watch.wait_meshed()
         hears_everyone(raw, fleet)
         victim = "r01"
         k = 10

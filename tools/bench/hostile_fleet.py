@@ -186,6 +186,15 @@ class Watch:
             f"timed out after {timeout:.0f} s waiting for {what} (peers, events): {detail}"
         )
 
+    def wait_meshed(self, timeout: float = 90.0) -> float:
+        """Seconds until every daemon of the fleet counts all the others (see `wait`)."""
+        count = self.fleet.count
+        return self.wait(
+            lambda s: len(s) == count and all(len(x.peers) >= count - 1 for x in s.values()),
+            timeout,
+            "the daemons to count each other",
+        )
+
     def window(self, during: Callable[[], None] | float) -> Window:
         """Run `during` (or sleep that many seconds) and measure the states meanwhile."""
         self.observer.drain()

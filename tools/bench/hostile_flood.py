@@ -169,12 +169,7 @@ def run_flood(
     flooder = Flooder(fleet.endpoints)
     stop = threading.Event()
     try:
-        want = fleet.count - 1
-        watch.wait(
-            lambda s: len(s) == fleet.count and all(len(x.peers) >= want for x in s.values()),
-            90.0,
-            "the daemons to count each other",
-        )
+        watch.wait_meshed()
         hears_everyone(flooder.session, fleet)
         say(f"flood: {events} distinct DD events in {seconds:g} s into {fleet.count} daemons")
         sent: list[float] = []
