@@ -100,15 +100,11 @@ class ControlStep:
     def _take_into_sum(self, message: CkUpdate, now: float) -> None:
         """A taken c_k (and the sender's intended path) replaces the sender's part of the sum."""
         plan = None
-        if message.plan and abs(message.plan_dt - self.settings.dt) <= 1e-6 * self.settings.dt:
-            plan = dequantize_path(message.plan, self.basis.lengths)
         if message.plan:
-            self.planning.motion.note_path(
-                message.agent,
-                dequantize_path(message.plan, self.basis.lengths),
-                message.plan_dt,
-                now,
-            )
+            path = dequantize_path(message.plan, self.basis.lengths)
+            if abs(message.plan_dt - self.settings.dt) <= 1e-6 * self.settings.dt:
+                plan = path
+            self.planning.motion.note_path(message.agent, path, message.plan_dt, now)
         self._into_sum(message.agent, message.as_array(), message.weight, plan)
 
     def _into_sum(
@@ -303,12 +299,18 @@ class ControlStep:
         # velocity-target driver never aims outside the workspace.
         vx = (ahead[0] - here[0]) / dt
         vy = (ahead[1] - here[1]) / dt
-        path = (
-            tuple(workspace.to_metres(workspace.clamp((float(p[0]), float(p[1])))) for p in planned)
-            if len(planned)
-            else ()
-        )
         scale = workspace.scale
+        # Clamped into the field and in metres, as `Workspace.clamp` and `to_metres` do per
+        # point (the same floats), for the whole path at once.
+        path: tuple[tuple[float, float], ...] = ()
+        if len(planned):
+            l1, l2 = workspace.lengths
+            points = np.asarray(planned, dtype=np.float64).reshape(-1, 2)
+            upper = np.array((l1, l2))
+            # np.where, not np.clip: min/max keep -0.0 and NaN as `clamp` does.
+            clamped = np.where(points < 0.0, 0.0, points)
+            clamped = np.where(clamped > upper, upper, clamped) / scale
+            path = tuple((x, y) for x, y in clamped.tolist())
         return VehicleCommand(
             velocity_en=(vx / scale, vy / scale),
             path_en=path,

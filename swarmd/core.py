@@ -125,6 +125,7 @@ class AgentCore(Gossip, ControlStep):
         self.zones_revision = 0
         """Advances whenever the set of active no-go zones changes: a shell that keeps
         fences on the autopilot re-reads `no_go_zones` then."""
+        self._zone_polygons: tuple[int, tuple[FloatArray, ...]] | None = None
         self.peers = PeerTable(
             settings.agent,
             settings.peer_timeout,
@@ -233,7 +234,15 @@ class AgentCore(Gossip, ControlStep):
         """Where this robot must never go: the config's polygons (`CoreSettings.no_go_zones`)
         then the operators' active zones by id, each a (V, 2) float array in workspace
         units. The target is zero inside them; planner and fences keep the robot out."""
-        return zone_polygons(self.settings.no_go_zones, self._zones.active())
+        # Rebuilt only when the active zones change (`zones_revision`): the planner asks
+        # every tick. The arrays are shared between calls: callers must not write to them.
+        cached = self._zone_polygons
+        if cached is None or cached[0] != self.zones_revision:
+            polygons = zone_polygons(self.settings.no_go_zones, self._zones.active())
+            for polygon in polygons:
+                polygon.flags.writeable = False
+            cached = self._zone_polygons = (self.zones_revision, polygons)
+        return cached[1]
 
     @property
     def state(self) -> AgentState | None:

@@ -177,3 +177,21 @@ def test_only_an_operator_may_originate_a_zone() -> None:
     effects = core.feed(put_zone(mine, wire=signed))
     assert isinstance(effects[0], Persist) and effects[0].wire == signed
     assert core.zones.get("pond") == mine and ME == "a1"
+
+
+def test_the_zone_polygons_are_rebuilt_only_when_the_active_zones_change(
+    core: AgentCore,
+) -> None:
+    core.feed(tick(0.0))
+    core.feed(put_zone(zone(), now=0.05))
+    first = core.no_go_zones()
+    assert core.no_go_zones() is first  # the planner asks every tick: the same arrays
+    assert not first[0].flags.writeable  # shared, so nobody may change them
+    other = ((0.7, 0.7), (0.9, 0.7), (0.8, 0.9))
+    core.feed(put_zone(zone("rocks", polygon=other), now=0.1))
+    assert [p.tolist() for p in core.no_go_zones()] == [
+        [list(v) for v in SQUARE],
+        [list(v) for v in other],
+    ]
+    core.feed(put_zone(zone(revision=1, status="cleared"), now=0.2))
+    assert [p.tolist() for p in core.no_go_zones()] == [[list(v) for v in other]]
