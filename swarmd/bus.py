@@ -279,10 +279,9 @@ class CountingRing:
         self.queue.append(item)
 
     def try_recv(self) -> Any:
-        try:
-            return self.queue.popleft()
-        except IndexError:
-            return None
+        # Polled every tick and mostly empty: a test, not a raised IndexError.
+        queue = self.queue
+        return queue.popleft() if queue else None
 
 
 class WakingInbox:
@@ -310,10 +309,8 @@ class WakingInbox:
         self.wake.set()
 
     def try_recv(self) -> Inbound | None:
-        try:
-            return self.queue.popleft()
-        except IndexError:
-            return None
+        queue = self.queue
+        return queue.popleft() if queue else None
 
 
 class SwarmBus:

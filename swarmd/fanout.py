@@ -92,6 +92,8 @@ class StateInbox:
         self._make_handler = make_handler or zenoh.handlers.RingChannel
         self._handlers: dict[Any, Any] = {}
         self._evicted_before = 0
+        self._sources: list[Any] | None = None
+        """What `try_recv` polls, in order (None: to be looked up again)."""
         self.sync = self._subscribe(keys.all_sync(swarm))
         self.centre: Cell | None = None
         self.near: dict[Cell, Any] = {}
@@ -111,6 +113,7 @@ class StateInbox:
         for new in sorted(wanted - set(self.near)):
             self.near[new] = self._subscribe(keys.all_near(self.swarm, new))
         self.centre = centre
+        self._sources = None
         self.moves += 1
 
     def _subscribe(self, key: str) -> Any:
@@ -131,11 +134,13 @@ class StateInbox:
         return handler if hasattr(handler, "try_recv") and callable(handler) else subscriber
 
     def try_recv(self) -> Any:
-        sample = self._source(self.sync).try_recv()
-        if sample is not None:
-            return sample
-        for subscriber in self.near.values():
-            sample = self._source(subscriber).try_recv()
+        # Called for every state and once more per drain: the sources are looked up once
+        # per change of subscriptions, not per call.
+        sources = self._sources
+        if sources is None:
+            sources = self._sources = [self._source(s) for s in (self.sync, *self.near.values())]
+        for source in sources:
+            sample = source.try_recv()
             if sample is not None:
                 return sample
         return None
@@ -144,6 +149,7 @@ class StateInbox:
         for subscriber in [self.sync, *self.near.values()]:
             _undeclare(subscriber, "state subscriber")
         self.near = {}
+        self._sources = None
 
 
 class StateFanout:
