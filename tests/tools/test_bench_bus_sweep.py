@@ -16,6 +16,7 @@ def row(n: int, cpu: float) -> dict[str, Any]:
         "daemons": n,
         "cpu_pct": cpu,
         "rss_mb": 70.0,
+        "uss_mb": 40.0,
         "overrun_pct": 0.0,
         "received_hz": 3.0 * (n - 1),
         "received_bytes_per_s": 1000.0 * n,
@@ -45,3 +46,11 @@ def test_render_keeps_a_failed_size() -> None:
     text = render_sweep({"seconds": 5.0, "rows": rows, "slope_per_daemon": slopes(rows)})
     assert "32 failed: did not start" in text
     assert "slope" in text and "0.250" in text
+
+
+def test_render_shows_a_missing_column_as_a_dash() -> None:
+    old = {k: v for k, v in row(4, 2.0).items() if k != "uss_mb"}  # a report saved earlier
+    rows = [old, row(8, 3.0)]
+    text = render_sweep({"seconds": 5.0, "rows": rows, "slope_per_daemon": slopes(rows)})
+    assert "unique MB" in text
+    assert "40.00" in text.splitlines()[3] and "-" in text.splitlines()[2]

@@ -261,6 +261,22 @@ def track_event(
 # -- phase 3: load --------------------------------------------------------------------------
 
 
+def unique_bytes(pid: int) -> int | None:
+    """The pages only `pid` holds (USS: private clean + dirty, /proc/<pid>/smaps_rollup),
+    in bytes; None where the kernel does not say. RSS also counts the shared libraries'
+    pages (numpy, pydantic-core, zenoh, libpython), which every daemon on a host shares."""
+    total = 0
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            for line in f:
+                name, _, value = line.partition(":")
+                if name in ("Private_Clean", "Private_Dirty"):
+                    total += int(value.split()[0]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return total
+
+
 def run_load(
     root: Path,
     daemons: int,
@@ -296,6 +312,7 @@ def run_load(
             cpu = meter.read()
             tcp1 = tcp_bytes_sent(pids.values())
             memory = {a: memory_bytes(p) for a, p in pids.items()}
+            unique = {a: unique_bytes(p) for a, p in pids.items()}
             items = observer.drain()
             ck(items)
             traffic(items)
@@ -312,6 +329,7 @@ def run_load(
             "cpu_pct": round(cpu["per_pid"][pid], 2),
             "rss_mb": round(memory[agent].get("VmRSS", 0) / 2**20, 1),
             "peak_rss_mb": round(memory[agent].get("VmHWM", 0) / 2**20, 1),
+            "uss_mb": round(unique[agent] / 2**20, 1) if unique[agent] is not None else None,
             "ticks": ticks,
             "overruns": overruns,
             "overrun_pct": round(100.0 * overruns / ticks, 3) if ticks else None,
@@ -352,6 +370,7 @@ def run_load(
             "cpu_pct",
             "rss_mb",
             "peak_rss_mb",
+            "uss_mb",
             "overrun_pct",
             "ck_bytes_per_s",
             "ck_payload_bytes",

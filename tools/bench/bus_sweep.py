@@ -23,6 +23,7 @@ from tools.errors import UserError
 COLUMNS = (
     ("cpu_pct", "CPU %/daemon"),
     ("rss_mb", "RSS MB"),
+    ("uss_mb", "unique MB"),
     ("overrun_pct", "overrun %"),
     ("received_hz", "msgs in/s"),
     ("received_bytes_per_s", "payload B in/s"),
@@ -116,7 +117,8 @@ def render_sweep(sweep: dict[str, Any]) -> str:
             lines.append(f"{row['daemons']:>4} failed: {row['error']}")
             continue
         cells = " ".join(
-            f"{'-' if row[name] is None else format(row[name], '.2f'):>15}" for name, _ in COLUMNS
+            f"{'-' if row.get(name) is None else format(row[name], '.2f'):>15}"
+            for name, _ in COLUMNS
         )
         host = row["host"]
         load = (
