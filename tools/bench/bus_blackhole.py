@@ -18,11 +18,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from protocol import codec, keys
-from protocol.models import Event
 from swarmd.store import read_records
 from tools.bench.bus_fleet import SWARM, BenchFleet, summary, wait_ready
-from tools.bench.bus_phases import track_event
+from tools.bench.bus_phases import publish_event
 from tools.ops.observe import Received, SwarmObserver
 
 LEASE_S = 1.0
@@ -64,27 +62,11 @@ def run_blackhole(
                 # Past the lease, every live daemon has dropped the frozen one (and closed
                 # its links: the moment that used to stall the others).
                 time.sleep(LEASE_S + 1.5)
-                observer.drain()
                 for index in range(events):
-                    time.sleep(rng.uniform(0.0, period) + 0.2 * period)
-                    observer.drain()
-                    base = {a: observer.states[a] for a in live}
-                    event_id = f"blackhole-{index}"
-                    event = Event(
-                        id=event_id,
-                        kind=rng.choice(("ee", "dd")),
-                        status="active",
-                        position=(rng.uniform(0.1, 0.9), rng.uniform(0.1, 0.9)),
-                        origin="bench",
-                        time=time.time(),
-                        revision=0,
+                    run = publish_event(
+                        observer, fleet, live, f"blackhole-{index}", period, rng, sink
                     )
-                    roots = {a: fleet.data_dir(a) for a in live}
-                    t_pub = time.time_ns()
-                    observer.put(keys.event_key(SWARM, event_id), codec.encode(event))
-                    written, _visible, phi = track_event(
-                        observer, roots, event_id, base, t_pub, sink
-                    )
+                    event_id, written, phi = run.event_id, run.written, run.phi
                     ids.append(event_id)
                     missing += 2 * len(live) - len(written) - len(phi)
                     if len(written) == len(live):

@@ -66,27 +66,17 @@ def run_events(
             t0 = time.monotonic()
             meter = CpuMeter(fleet.pids().values())
             for index in range(events):
-                time.sleep(rng.uniform(0.0, period) + 0.2 * period)
-                sink(observer.drain())  # the states from before the event
-                base = {a: observer.states[a] for a in agents}
-                event_id = f"bench-{int(rate_hz)}hz-{index}"
-                event = Event(
-                    id=event_id,
-                    kind=rng.choice(("ee", "dd")),
-                    status="active",
-                    position=(rng.uniform(0.1, 0.9), rng.uniform(0.1, 0.9)),
-                    origin="bench",
-                    time=time.time(),
-                    revision=0,
+                run = publish_event(
+                    observer, fleet, agents, f"bench-{int(rate_hz)}hz-{index}", period, rng, sink
                 )
-                payload = codec.encode(event)
-                roots = {a: fleet.data_dir(a) for a in agents}
-                t_pub = time.time_ns()
-                observer.put(keys.event_key(SWARM, event_id), payload)
-                written, visible, phi = track_event(observer, roots, event_id, base, t_pub, sink)
+                written, visible, phi = run.written, run.visible, run.phi
                 tracked.append(
                     Tracked(
-                        event_id, t_pub, {a: s.phi_revision for a, s in base.items()}, written, phi
+                        run.event_id,
+                        run.t_pub,
+                        {a: s.phi_revision for a, s in run.base.items()},
+                        written,
+                        phi,
                     )
                 )
                 missing += 3 * len(agents) - len(written) - len(visible) - len(phi)
@@ -219,6 +209,50 @@ def host_summary(cpu: dict[str, Any]) -> dict[str, float]:
     }
 
 
+@dataclass(frozen=True)
+class EventRun:
+    """One published event: when, the states before it, and per daemon the ms until it
+    was written to the store, on disk, and shown in a state's phi (`track_event`)."""
+
+    event_id: str
+    t_pub: int
+    base: dict[str, AgentState]
+    written: dict[str, float]
+    visible: dict[str, float]
+    phi: dict[str, float]
+
+
+def publish_event(
+    observer: SwarmObserver,
+    fleet: BenchFleet,
+    agents: list[str],
+    event_id: str,
+    period: float,
+    rng: random.Random,
+    sink: Callable[[list[Received]], None],
+) -> EventRun:
+    """Publish one event as `swarmctl event ee` does, at a random phase of the daemons'
+    ticks (`period` s), and time it at `agents` until they store it and show the new phi."""
+    time.sleep(rng.uniform(0.0, period) + 0.2 * period)
+    sink(observer.drain())  # the states from before the event
+    base = {a: observer.states[a] for a in agents}
+    event = Event(
+        id=event_id,
+        kind=rng.choice(("ee", "dd")),
+        status="active",
+        position=(rng.uniform(0.1, 0.9), rng.uniform(0.1, 0.9)),
+        origin="bench",
+        time=time.time(),
+        revision=0,
+    )
+    payload = codec.encode(event)
+    roots = {a: fleet.data_dir(a) for a in agents}
+    t_pub = time.time_ns()
+    observer.put(keys.event_key(SWARM, event_id), payload)
+    written, visible, phi = track_event(observer, roots, event_id, base, t_pub, sink)
+    return EventRun(event_id, t_pub, base, written, visible, phi)
+
+
 def track_event(
     observer: SwarmObserver,
     roots: dict[str, Path],
@@ -325,11 +359,12 @@ def run_load(
         begin, final = first[agent].loop, last[agent].loop
         ticks = final.ticks - begin.ticks
         overruns = final.overruns - begin.overruns
+        uss = unique[agent]
         entry: dict[str, Any] = {
             "cpu_pct": round(cpu["per_pid"][pid], 2),
             "rss_mb": round(memory[agent].get("VmRSS", 0) / 2**20, 1),
             "peak_rss_mb": round(memory[agent].get("VmHWM", 0) / 2**20, 1),
-            "uss_mb": round(unique[agent] / 2**20, 1) if unique[agent] is not None else None,
+            "uss_mb": round(uss / 2**20, 1) if uss is not None else None,
             "ticks": ticks,
             "overruns": overruns,
             "overrun_pct": round(100.0 * overruns / ticks, 3) if ticks else None,
