@@ -24,6 +24,7 @@ import collections
 import contextlib
 import json
 import logging
+import queue
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -129,8 +130,13 @@ def open_session(
 class Outbox:
     """Puts from the control loop, carried out on a thread of its own.
 
-    `put` never blocks. `dropped` counts puts pushed out by a full queue, `failed` puts
-    that Zenoh refused; `sent` those handed to Zenoh.
+    `put` never blocks. `dropped` counts puts pushed out by a full queue (the oldest go),
+    `failed` puts that Zenoh refused; `sent` those handed to Zenoh.
+
+    The loop and the sending thread share no Python lock: the queue is a deque (whose
+    appends and pops are atomic) and the wake-up a `SimpleQueue`, whose `put` is one C call.
+    A `Condition` held by both made the loop wait for the sending thread's turn at the GIL
+    (`swarmctl bench bus` profile: 5 % of the loop's time in `notify`, once a tick).
     """
 
     def __init__(self, session: zenoh.Session, limit: int = OUTBOX_LIMIT) -> None:
@@ -140,22 +146,25 @@ class Outbox:
         self.dropped = 0
         self.failed = 0
         self._queue: collections.deque[tuple[str, bytes, Any]] = collections.deque()
-        self._ready = threading.Condition()
+        self._wake: queue.SimpleQueue[None] = queue.SimpleQueue()
         self._closing = False
         self._held = False
         self._thread = threading.Thread(target=self._run, name="swarmd-outbox", daemon=True)
         self._thread.start()
 
     def put(self, key: str, payload: bytes, publisher: Any = None) -> None:
-        with self._ready:
-            if self._closing:
-                return
-            if len(self._queue) >= self.limit:
-                self._queue.popleft()
-                self.dropped += 1
-            self._queue.append((key, payload, publisher))
-            if not self._held:
-                self._ready.notify()
+        if self._closing:
+            return
+        items = self._queue
+        while len(items) >= self.limit:
+            try:
+                items.popleft()
+            except IndexError:  # the sending thread took it meanwhile
+                break
+            self.dropped += 1
+        items.append((key, payload, publisher))
+        if not self._held:
+            self._wake.put(None)
 
     @contextlib.contextmanager
     def batch(self) -> Iterator[None]:
@@ -165,37 +174,40 @@ class Outbox:
         try:
             yield
         finally:
-            with self._ready:
-                self._held = False
-                if self._queue:
-                    self._ready.notify()
+            self._held = False
+            if self._queue:
+                self._wake.put(None)
 
     def pending(self) -> int:
         return len(self._queue)
 
     def _run(self) -> None:
+        items = self._queue
         while True:
-            with self._ready:
-                while not self._queue and not self._closing:
-                    self._ready.wait()
-                if not self._queue:
-                    return
-                key, payload, publisher = self._queue.popleft()
-            try:
-                if publisher is not None:
-                    publisher.put(payload)
-                else:
-                    self.session.put(key, payload, congestion_control=zenoh.CongestionControl.DROP)
-                self.sent += 1
-            except Exception as err:  # a closing session, a key Zenoh refuses: count, go on
-                self.failed += 1
-                log.debug("put on %s failed: %s", key, err)
+            self._wake.get()
+            while True:
+                try:
+                    key, payload, publisher = items.popleft()
+                except IndexError:
+                    break
+                try:
+                    if publisher is not None:
+                        publisher.put(payload)
+                    else:
+                        self.session.put(
+                            key, payload, congestion_control=zenoh.CongestionControl.DROP
+                        )
+                    self.sent += 1
+                except Exception as err:  # a closing session, a key Zenoh refuses: count, go on
+                    self.failed += 1
+                    log.debug("put on %s failed: %s", key, err)
+            if self._closing:
+                return
 
     def close(self, timeout: float = 0.5) -> None:
         """Send what is queued within `timeout` seconds, then stop (never blocks longer)."""
-        with self._ready:
-            self._closing = True
-            self._ready.notify()
+        self._closing = True
+        self._wake.put(None)
         self._thread.join(timeout)
 
 
