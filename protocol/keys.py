@@ -77,7 +77,10 @@ autopilot (ArduPilot keeps a few hundred fence points in all)."""
 
 MAX_ID_LENGTH = 64
 
-_ID_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+ID_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+"""A whole valid identifier (`ID_RE.fullmatch`); `validate_id` says what is wrong with
+any other."""
+_ID_RE = ID_RE
 _FIRST_CHAR_RE = re.compile(r"[A-Za-z0-9]")
 _ID_CHAR_RE = re.compile(r"[A-Za-z0-9_.-]")
 

@@ -24,7 +24,15 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from .geometry import polygon_area, polygon_crossing
-from .keys import MAX_K, MAX_PEERS, MAX_REGION_POINTS, MAX_REGIONS, MAX_ZONE_VERTICES, validate_id
+from .keys import (
+    ID_RE,
+    MAX_K,
+    MAX_PEERS,
+    MAX_REGION_POINTS,
+    MAX_REGIONS,
+    MAX_ZONE_VERTICES,
+    validate_id,
+)
 from .limits import (
     MAX_CK_WEIGHT_S,
     MAX_DURATION_MS,
@@ -103,7 +111,13 @@ Polygon = Annotated[tuple[Point, ...], Field(min_length=3, max_length=MAX_REGION
 
 
 def _id_checker(kind: str) -> AfterValidator:
+    valid = ID_RE.fullmatch
+
     def check(value: str) -> str:
+        # Every state names all its peers: the common case in one C call (strict models
+        # hand over only str here), `validate_id` for the reason when it fails.
+        if valid(value) is not None:
+            return value
         try:
             return validate_id(kind, value)
         except ValueError as exc:
