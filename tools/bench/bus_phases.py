@@ -365,6 +365,10 @@ def run_load(
             "rss_mb": round(memory[agent].get("VmRSS", 0) / 2**20, 1),
             "peak_rss_mb": round(memory[agent].get("VmHWM", 0) / 2**20, 1),
             "uss_mb": round(uss / 2**20, 1) if uss is not None else None,
+            # CPU per tick worked: a starved fleet that skips ticks shows a lower CPU %.
+            "cpu_ms_per_tick": (
+                round(10.0 * cpu["per_pid"][pid] * elapsed / ticks, 3) if ticks else None
+            ),
             "ticks": ticks,
             "overruns": overruns,
             "overrun_pct": round(100.0 * overruns / ticks, 3) if ticks else None,
@@ -403,6 +407,7 @@ def run_load(
         }
         for name in (
             "cpu_pct",
+            "cpu_ms_per_tick",
             "rss_mb",
             "peak_rss_mb",
             "uss_mb",

@@ -22,6 +22,7 @@ from tools.errors import UserError
 
 COLUMNS = (
     ("cpu_pct", "CPU %/daemon"),
+    ("cpu_ms_per_tick", "CPU ms/tick"),
     ("rss_mb", "RSS MB"),
     ("uss_mb", "unique MB"),
     ("overrun_pct", "overrun %"),
