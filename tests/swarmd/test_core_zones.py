@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+from collections.abc import Sequence
 
 import numpy as np
 from core_inputs import ME, SWARM, event, put_event, settings, tick
@@ -46,11 +47,11 @@ def put_zone(
     return Received(keys.zone_key(SWARM, message.id), payload, now, via)  # type: ignore[arg-type]
 
 
-def kinds(effects: list[object]) -> list[str]:
+def kinds(effects: Sequence[object]) -> list[str]:
     return [type(e).__name__ for e in effects]
 
 
-def reasons(effects: list[object]) -> list[str]:
+def reasons(effects: Sequence[object]) -> list[str]:
     return [e.reason for e in effects if isinstance(e, Rejected)]
 
 
