@@ -76,6 +76,8 @@ class ControlStep:
     _last_fresh: float | None
     _last_ck_publish: float
     _tick_index: int
+    """The next tick's slot on the clock: ticks of dt since the first (`_tick_origin`)."""
+    _tick_origin: float | None
     _plan: tuple[tuple[float, float], FloatArray] | None
     """Where the agent was and its planned positions (H, 2) units, for the intended path."""
     planning: LocalPlanning
@@ -175,8 +177,14 @@ class ControlStep:
         if vehicle.fresh:
             self._update_statistics(position, now)
         self._last_tick = now
-        self.swarm_sum.advance(self._tick_index)
-        self._tick_index += 1
+        # The peers' predicted samples are credited per slot of dt on the clock, not per
+        # call: a late tick (a starved shell skipped slots) credits every slot it missed, as
+        # the peers drove through them; a tick in the slot of the last credits none.
+        if self._tick_origin is None:
+            self._tick_origin = now
+        index = max(round((now - self._tick_origin) / settings.dt), self._tick_index - 1)
+        self.swarm_sum.advance(index)
+        self._tick_index = index + 1
 
         swarm_ck, swarm_weight, peer_ids = self.swarm_statistics(now)
         metric = ergodic_metric(self.basis, swarm_ck, self.phik)

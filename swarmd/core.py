@@ -139,6 +139,7 @@ class AgentCore(Gossip, ControlStep):
             self.basis, settings.dt, settings.memory, lookahead=max(settings.plan_points, 4)
         )
         self._tick_index = 0
+        self._tick_origin: float | None = None
         # Where the agent is and its controller's plan, for the intended path sent with c_k.
         self._plan: tuple[tuple[float, float], FloatArray] | None = None
         # The local planner between the controller and the vehicle, with the peers' motion.

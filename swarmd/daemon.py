@@ -12,6 +12,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import logging
+import math
 import signal
 import threading
 import time
@@ -151,6 +152,16 @@ def check_identity(config: DaemonConfig) -> None:
     from swarmd.security import check_certificate
 
     check_certificate(tls.cert, tls.ca, key=tls.key, expect_name=config.agent, expect_kind="robot")
+
+
+def next_slot(origin: float, period: float, slot: int, end: float) -> tuple[int, bool]:
+    """The slot of the next tick on the schedule origin + n * period (seconds), after the
+    tick of `slot` ended at `end`, and whether that tick is late: (slot + 1, False) while
+    slot + 1 is still ahead, else (the latest slot already due, True). A late tick runs at
+    once for its slot; the slots before it are skipped, not burst through."""
+    if end <= origin + (slot + 1) * period:
+        return slot + 1, False
+    return max(slot + 1, math.floor((end - origin) / period)), True
 
 
 class Daemon:
@@ -474,7 +485,10 @@ class Daemon:
             self.check_evictions(now)
             vehicle_state = self.vehicle.read(now)
             loop_stats = self.timer.stats(self.rejected_total)
-            self.feed(Tick(now, time.time(), vehicle_state, loop_stats))
+            # The wall time of `now`, when the vehicle was read (not after the drain): the
+            # state's time stamps its position, and the run's tracks are placed by it.
+            wall = time.time() - (time.monotonic() - now)
+            self.feed(Tick(now, wall, vehicle_state, loop_stats))
         self.refresh_fence()
         self.notifier.watchdog()
 
@@ -542,20 +556,23 @@ class Daemon:
 
     def _loop(self) -> None:
         period = self.timer.period
-        deadline = time.monotonic()
+        origin = time.monotonic()
+        slot = 0
         while not self.stop_requested.is_set():
+            deadline = origin + slot * period
             start = time.monotonic()
             self.timer.lateness.append(start - deadline)
             self.tick(start)
             end = time.monotonic()
             self.timer.ticks += 1
             self.timer.last_work_s = end - start
-            deadline += period
-            if end > deadline:
-                # Missed the next slot: count it and re-anchor rather than burst to catch up.
+            slot, late = next_slot(origin, period, slot, end)
+            if late:
+                # Missed the next slot: count it, tick at once, and stay on the schedule.
+                # The core credits the time the skipped slots stood for, and the vehicle
+                # drove it under the last command (a re-anchored schedule drifted instead).
                 self.timer.overruns += 1
-                deadline = end
-            self._wait_until(deadline)
+            self._wait_until(origin + slot * period)
 
     def _wait_until(self, deadline: float) -> None:
         """Sleep to the next tick, waking to take events and commands the moment they land."""

@@ -367,3 +367,22 @@ def test_live_messages_outside_the_clock_window_are_counted_and_change_nothing(
     effects = core.feed(Received(keys.control_key(SWARM, ME), codec.encode(hold), 1.0, "query"))
     assert reasons(effects) == ["ctl:time_past"]
     assert not any(isinstance(e, Control) for e in effects)
+
+
+def test_a_late_tick_credits_the_peers_plan_for_the_slots_it_skipped() -> None:
+    """A starved shell that skips slots sees the same swarm statistics as one on time: the
+    peer's predicted samples are credited per slot of dt on the clock, not per tick run."""
+    plan = tuple(v for i in range(12) for v in (i * 2000, i * 1000))
+    message = ck("a2", weight=1.0, value=0.1).model_copy(update={"plan": plan, "plan_dt": 0.1})
+    message = CkUpdate.model_validate(message.model_dump())
+    weights = []
+    for times in ([0.0, 0.1, 0.2, 0.3, 0.4, 0.5], [0.0, 0.1, 0.5]):
+        core = AgentCore(settings())
+        core.feed(tick(times[0]))
+        core.feed(put_ck(message, times[0] + 0.05))
+        for now in times[1:]:
+            core.feed(tick(now))
+        weights.append(core.swarm_sum.weight)
+    assert weights[0] == weights[1], weights
+    # Five slots of 0.1 s credited (the memory decays the sum a little).
+    assert math.isclose(weights[0], 1.0 + 5 * 0.1, rel_tol=1e-2), weights

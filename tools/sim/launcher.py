@@ -46,6 +46,11 @@ TAIL_S = 3.0  # after the run, how long the launcher may still wait for its last
 # 12-40 on 2 cores).
 START_MARGIN_S = 20.0
 START_PER_AGENT_S = 2.0
+# Every task message (event, command) is put again this often during the run: a put is
+# best effort, and on a starved machine the launcher's links to the daemons drop for a
+# moment (at a load of 32 on 2 cores, both ee-dd events at t = 0 reached none of the six
+# daemons, which covered the uniform target for the whole run).
+RESEND_S = 1.0
 
 
 # MAVLink rovers are physical: the scenario's field is stretched so that its fastest agent
@@ -321,6 +326,8 @@ def _play(
         progress.say(f"daemons up {late:.1f} s after their vehicles started moving")
     t0 = time.monotonic() - (time.time() - t0_wall)
     tracks = Tracks(t0_wall=t0_wall, breaks={})
+    sent: dict[str, bytes] = {}  # key -> the latest task message put on it
+    next_resend = math.inf
     for state in latest.values():
         tracks.add(state)
     while True:
@@ -357,9 +364,16 @@ def _play(
                     if step.do in ("event", "convert", "clear")
                     else keys.command_key(SWARM_ID, step.operator)
                 )
-                session.put(
-                    key, codec.encode(message), congestion_control=zenoh.CongestionControl.BLOCK
-                )
+                payload = codec.encode(message)
+                session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+                sent[key] = payload
+                next_resend = time.monotonic() + RESEND_S
+        if sent and time.monotonic() >= next_resend:
+            # Put again what was put: a daemon that missed it (its link to us was down)
+            # takes it now; one that holds these bytes drops them unread.
+            for key, payload in sent.items():
+                session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+            next_resend = time.monotonic() + RESEND_S
         _drain_states(states, latest, tracks)
         progress.update(_snapshot(now, latest, len(agents), len(record.injected)))
         time.sleep(min(0.02, scenario.dt / 4))
