@@ -214,3 +214,20 @@ def test_tracks_write_every_state_at_its_own_time(tmp_path: Path) -> None:
         ("b", 0.24),
     ]
     assert float(rows[1]["x"]) == pytest.approx(0.03)
+
+
+def test_tracks_hold_a_running_daemon_before_its_first_and_after_its_last_state() -> None:
+    """Every tick of a running daemon has a row, even when its first state came after t = 0
+    or its last states never reached the launcher; a killed one has none until it restarts."""
+    tracks = Tracks(t0_wall=1000.0, breaks={})
+    for n in range(5, 30):  # states from 0.53 s to 2.93 s of a 4-s run
+        tracks.add(_state("a", 0.03 + n * DT, x=0.5))
+    for n in range(0, 20):  # b killed at 2.0 s and never restarted
+        tracks.add(_state("b", 0.03 + n * DT, x=0.2))
+    tracks.add_break("b", 2.0)
+    rows = tracks.rows(DT, 4.0)
+    a_ticks = {tick for tick, agent, *_ in rows if agent == "a"}
+    b_ticks = {tick for tick, agent, *_ in rows if agent == "b"}
+    assert a_ticks == set(range(41))
+    assert all(x == 0.5 for _, agent, x, *_ in rows if agent == "a")
+    assert b_ticks == set(range(20))

@@ -11,6 +11,9 @@ A daemon is down only between the launcher's kill and its restart (`add_break`):
 that stalls on a loaded machine (seconds without a state, its vehicle still moving) is
 interpolated across, so that every agent has a row at every tick it was running (a 2-s
 stall at a load of 40 on 2 cores cost 20 rows when any gap over 1 s counted as down).
+Before a running daemon's first state and after its last, its position is held: at a load
+of 100 the last 4.6 s of states of every daemon were still on their way when the launcher
+stopped listening, and 46 ticks had no row.
 """
 
 from __future__ import annotations
@@ -57,7 +60,8 @@ class Tracks:
         One row per agent for each tick `n` (t = n * dt, 0 <= t <= duration) at which the
         agent's daemon ran: between two of its states with no break of that daemon between
         them (or, without recorded breaks, at most GAP_S apart), or within half a tick of
-        its first or last state. Positions are linear between the two states.
+        its first or last state, or (with recorded breaks) before its first or after its
+        last state with no break between. Positions are linear between the two states.
         """
         if dt <= 0 or duration < 0:
             raise ValueError(f"dt must be > 0 and duration >= 0, got {dt} and {duration}")
@@ -121,4 +125,13 @@ def _sample_at(
         return before, None
     if after < len(times) and times[after] - t <= dt / 2:
         return after, None
+    if breaks is not None and len(times):
+        # Running, with no state yet or no more states: before its first state with no
+        # start between (the run's t = 0 came before its first tick's state did) or after
+        # its last with no kill between (its last states were still on their way when the
+        # launcher stopped listening). The position stands at that state's.
+        if after == len(times) and not any(times[-1] < b <= t for b in breaks):
+            return len(times) - 1, None
+        if after == 0 and not any(t < b <= times[0] for b in breaks):
+            return 0, None
     return None
