@@ -40,7 +40,9 @@ from tools.sim.tracks import Tracks
 log = logging.getLogger("swarmctl.launcher")
 SWARM_ID = "sim"
 READY_TIMEOUT_S = 60.0
-TAIL_S = 3.0  # after the run, how long the launcher may still wait for its last ticks' states
+# After the run, how long the launcher may still wait for its last ticks' states (a starved
+# daemon's last seconds of states arrive late; the tracks hold what never came).
+TAIL_S = 10.0
 # When the sim vehicles start moving (the run's t = 0), after the launch: long enough for
 # every daemon to come up and find its peers on a loaded machine (6 took 24 s at a load of
 # 12-40 on 2 cores).
