@@ -16,6 +16,9 @@ from agents.dynamics import Dynamics
 from swarmd.vehicle.base import VehicleCommand, VehicleState
 from swarmd.workspace import Workspace
 
+# Units a sub-step may end past a wall by rounding before a held command is mirrored there.
+WALL_SLACK = 1e-9
+
 
 class SimVehicle:
     def __init__(
@@ -48,13 +51,23 @@ class SimVehicle:
             self._time = now
             return
         remaining = now - self._time
-        control = self.control
+        mirror = self.dynamics.name == "single_integrator"
+        l1, l2 = self.workspace.lengths
         while remaining > 1e-12:
             h = min(self.step_s, remaining)
-            self.state = self.dynamics.step(self.state, control, h)
+            if mirror:
+                # A command held past its tick (a starved controller) is mirrored at the wall
+                # it would cross, as the controller mirrors a held velocity at every tick
+                # (`agents.walls.bounce`) and as the path it shared with its peers assumes,
+                # instead of parking the robot on the wall for the rest of the stall.
+                x, y = self.state[0] + h * self.control[0], self.state[1] + h * self.control[1]
+                if not -WALL_SLACK <= x <= l1 + WALL_SLACK:
+                    self.control[0] = -self.control[0]
+                if not -WALL_SLACK <= y <= l2 + WALL_SLACK:
+                    self.control[1] = -self.control[1]
+            self.state = self.dynamics.step(self.state, self.control, h)
             remaining -= h
         # The physical workspace has edges the vehicle cannot pass (a fenced field).
-        l1, l2 = self.workspace.lengths
         self.state[0] = min(max(self.state[0], 0.0), l1)
         self.state[1] = min(max(self.state[1], 0.0), l2)
         self._time = now
