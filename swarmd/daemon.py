@@ -12,7 +12,6 @@ from __future__ import annotations
 import collections
 import contextlib
 import logging
-import math
 import signal
 import threading
 import time
@@ -42,6 +41,7 @@ from swarmd.effects import (
 )
 from swarmd.ingress import SOCKET_NAME, Ingress
 from swarmd.inputs import CoreInput, LinkChange, Received, Tick, Via
+from swarmd.loop_schedule import next_slot
 from swarmd.notify import Notifier
 from swarmd.recorder import NullRecorder, Recorder
 from swarmd.signing import UNSIGNED_WARNING
@@ -152,16 +152,6 @@ def check_identity(config: DaemonConfig) -> None:
     from swarmd.security import check_certificate
 
     check_certificate(tls.cert, tls.ca, key=tls.key, expect_name=config.agent, expect_kind="robot")
-
-
-def next_slot(origin: float, period: float, slot: int, end: float) -> tuple[int, bool]:
-    """The slot of the next tick on the schedule origin + n * period (seconds), after the
-    tick of `slot` ended at `end`, and whether that tick is late: (slot + 1, False) while
-    slot + 1 is still ahead, else (the latest slot already due, True). A late tick runs at
-    once for its slot; the slots before it are skipped, not burst through."""
-    if end <= origin + (slot + 1) * period:
-        return slot + 1, False
-    return max(slot + 1, math.floor((end - origin) / period)), True
 
 
 class Daemon:
@@ -485,8 +475,7 @@ class Daemon:
             self.check_evictions(now)
             vehicle_state = self.vehicle.read(now)
             loop_stats = self.timer.stats(self.rejected_total)
-            # The wall time of `now`, when the vehicle was read (not after the drain): the
-            # state's time stamps its position, and the run's tracks are placed by it.
+            # The wall time of `now` (the vehicle's read), not of after the drain.
             wall = time.time() - (time.monotonic() - now)
             self.feed(Tick(now, wall, vehicle_state, loop_stats))
         self.refresh_fence()
@@ -559,18 +548,14 @@ class Daemon:
         origin = time.monotonic()
         slot = 0
         while not self.stop_requested.is_set():
-            deadline = origin + slot * period
             start = time.monotonic()
-            self.timer.lateness.append(start - deadline)
+            self.timer.lateness.append(start - (origin + slot * period))
             self.tick(start)
             end = time.monotonic()
             self.timer.ticks += 1
             self.timer.last_work_s = end - start
             slot, late = next_slot(origin, period, slot, end)
-            if late:
-                # Missed the next slot: count it, tick at once, and stay on the schedule.
-                # The core credits the time the skipped slots stood for, and the vehicle
-                # drove it under the last command (a re-anchored schedule drifted instead).
+            if late:  # missed the next slot: tick at once (`swarmd.loop_schedule`)
                 self.timer.overruns += 1
             self._wait_until(origin + slot * period)
 

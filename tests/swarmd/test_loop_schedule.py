@@ -3,7 +3,7 @@ them (once, not in a burst), so a starved loop keeps the rate it can and its pha
 
 from __future__ import annotations
 
-from swarmd.daemon import next_slot
+from swarmd.loop_schedule import next_slot
 
 PERIOD = 0.1
 
