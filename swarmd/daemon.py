@@ -41,6 +41,7 @@ from swarmd.effects import (
 )
 from swarmd.ingress import SOCKET_NAME, Ingress
 from swarmd.inputs import CoreInput, LinkChange, Received, Tick, Via
+from swarmd.loop_schedule import next_slot
 from swarmd.notify import Notifier
 from swarmd.recorder import NullRecorder, Recorder
 from swarmd.signing import UNSIGNED_WARNING
@@ -474,7 +475,9 @@ class Daemon:
             self.check_evictions(now)
             vehicle_state = self.vehicle.read(now)
             loop_stats = self.timer.stats(self.rejected_total)
-            self.feed(Tick(now, time.time(), vehicle_state, loop_stats))
+            # The wall time of `now` (the vehicle's read), not of after the drain.
+            wall = time.time() - (time.monotonic() - now)
+            self.feed(Tick(now, wall, vehicle_state, loop_stats))
         self.refresh_fence()
         self.notifier.watchdog()
 
@@ -542,20 +545,19 @@ class Daemon:
 
     def _loop(self) -> None:
         period = self.timer.period
-        deadline = time.monotonic()
+        origin = time.monotonic()
+        slot = 0
         while not self.stop_requested.is_set():
             start = time.monotonic()
-            self.timer.lateness.append(start - deadline)
+            self.timer.lateness.append(start - (origin + slot * period))
             self.tick(start)
             end = time.monotonic()
             self.timer.ticks += 1
             self.timer.last_work_s = end - start
-            deadline += period
-            if end > deadline:
-                # Missed the next slot: count it and re-anchor rather than burst to catch up.
+            slot, late = next_slot(origin, period, slot, end)
+            if late:  # missed the next slot: tick at once (`swarmd.loop_schedule`)
                 self.timer.overruns += 1
-                deadline = end
-            self._wait_until(deadline)
+            self._wait_until(origin + slot * period)
 
     def _wait_until(self, deadline: float) -> None:
         """Sleep to the next tick, waking to take events and commands the moment they land."""
