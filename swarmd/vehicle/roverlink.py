@@ -34,8 +34,6 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from enum import StrEnum
 from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -49,112 +47,18 @@ from swarmd.vehicle.rover_breach import BreachWatch
 from swarmd.vehicle.rover_commands import CommandQueue
 from swarmd.vehicle.rover_fence import FENCE_MESSAGES, FenceSync, Polygon
 from swarmd.vehicle.rover_identity import classify, source
+from swarmd.vehicle.rover_judge import OverrideJudge
+from swarmd.vehicle.rover_phases import SETUP_RETRY_S, TRANSITIONS, Event, LinkStep, Phase
 from swarmd.vehicle.rover_targets import Pose, TargetBuilder
 from swarmd.vehicle.rover_telemetry import BOOT_CLOCK_MESSAGES, Telemetry
 from swarmd.workspace import Workspace
 
 log = logging.getLogger("swarmd.vehicle.mavlink")
 
-
-class Phase(StrEnum):
-    WAITING = "waiting_for_autopilot"
-    SETUP = "setup"
-    ACTIVE = "active"
-    OVERRIDE = "human_override"
-    STOPPING = "stopping"
-    STOPPED = "stopped"
-    LINK_LOST = "link_lost"
-    REBOOTED = "autopilot_rebooted"
-    FENCE = "fence_breach"
+__all__ = ["SETUP_RETRY_S", "TRANSITIONS", "Event", "LinkStep", "Phase", "RoverLink"]
 
 
-class Event(StrEnum):
-    AUTOPILOT_HEARD = "autopilot heard"
-    READY = "GUIDED, armed, position"
-    HUMAN_MODE_CHANGE = "mode changed by someone else"
-    HUMAN_DISARM = "disarmed by someone else"
-    GUIDED_BY_OTHERS = "put back in GUIDED by someone else"
-    STOP = "stop asked"
-    STOP_DONE = "HOLD acknowledged (or refused, or no ACK)"
-    DRIVE = "driving asked after our stop"
-    RESUME = "operator resume"
-    LINK_TIMEOUT = "nothing heard"
-    LINK_BACK = "heard again"
-    REBOOT = "autopilot rebooted"
-    AUTOPILOT_UP = "autopilot up after its reboot"
-    FENCE_BREACH = "the autopilot's fence holds it"
-    FENCE_RECOVER = "fence_breach_policy resume"
-
-
-P, E = Phase, Event
-TRANSITIONS: dict[Phase, dict[Event, Phase]] = {
-    P.WAITING: {E.AUTOPILOT_HEARD: P.SETUP, E.STOP: P.STOPPED},
-    P.SETUP: {
-        E.READY: P.ACTIVE,
-        E.HUMAN_MODE_CHANGE: P.OVERRIDE,
-        E.STOP: P.STOPPING,
-        E.LINK_TIMEOUT: P.LINK_LOST,
-        E.REBOOT: P.REBOOTED,
-        E.RESUME: P.SETUP,
-        E.FENCE_BREACH: P.FENCE,
-    },
-    P.ACTIVE: {
-        E.FENCE_BREACH: P.FENCE,
-        E.HUMAN_MODE_CHANGE: P.OVERRIDE,
-        E.HUMAN_DISARM: P.OVERRIDE,
-        E.STOP: P.STOPPING,
-        E.LINK_TIMEOUT: P.LINK_LOST,
-        E.REBOOT: P.REBOOTED,
-    },
-    # FENCE_BREACH here: a HOLD first taken for a human's turns out to be the fence's.
-    P.OVERRIDE: {E.RESUME: P.SETUP, E.GUIDED_BY_OTHERS: P.ACTIVE, E.FENCE_BREACH: P.FENCE},
-    P.FENCE: {
-        E.RESUME: P.SETUP,
-        E.FENCE_RECOVER: P.SETUP,
-        E.HUMAN_MODE_CHANGE: P.OVERRIDE,
-        E.HUMAN_DISARM: P.OVERRIDE,
-        E.STOP: P.STOPPING,
-        E.LINK_TIMEOUT: P.LINK_LOST,
-        E.REBOOT: P.REBOOTED,
-    },
-    P.STOPPING: {
-        E.STOP_DONE: P.STOPPED,
-        E.HUMAN_MODE_CHANGE: P.OVERRIDE,
-        E.RESUME: P.SETUP,
-        E.REBOOT: P.STOPPED,
-    },
-    P.STOPPED: {
-        E.DRIVE: P.SETUP,
-        E.RESUME: P.SETUP,
-        E.HUMAN_MODE_CHANGE: P.OVERRIDE,
-    },
-    P.LINK_LOST: {
-        E.LINK_BACK: P.SETUP,
-        E.STOP: P.STOPPING,
-        E.REBOOT: P.REBOOTED,
-        E.RESUME: P.LINK_LOST,
-    },
-    P.REBOOTED: {
-        E.AUTOPILOT_UP: P.SETUP,
-        E.RESUME: P.SETUP,
-        E.STOP: P.STOPPING,
-    },
-}
-del P, E
-
-# Between two attempts at the same setup step (mode change, arming) after one failed.
-SETUP_RETRY_S = 2.0
-
-
-@dataclass(frozen=True)
-class LinkStep:
-    """What one call into the link produced: messages to send (in order) and the phase."""
-
-    messages: list[Any]
-    phase: Phase
-
-
-class RoverLink:
+class RoverLink(OverrideJudge):
     """The MAVLink conversation with one ArduRover autopilot (see the module docstring)."""
 
     def __init__(
@@ -656,99 +560,6 @@ class RoverLink:
             int(msg.custom_mode), bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
         )
 
-    def _observe(self, mode: int | None, armed: bool | None) -> None:
-        """A new view of the mode and arming state, from a HEARTBEAT or an accepted command."""
-        if mode is not None and mode != self.mode:
-            old = self.mode
-            self.mode = mode
-            if old is not None:
-                log.info("mavlink: mode %s -> %s", ar.mode_name(old), ar.mode_name(mode))
-            self._on_mode_change(mode)
-        if armed is not None and armed != self.armed:
-            self.armed = armed
-            if not armed and self.phase is Phase.ACTIVE:
-                self._suspect_override(Event.HUMAN_DISARM, "disarmed by someone else")
-        if self.mode == ar.MODE_GUIDED and self.phase is Phase.SETUP:
-            self._setup_saw_guided = True
-
-    def _on_mode_change(self, new: int) -> None:
-        if new == ar.MODE_INITIALISING:
-            self.fire(Event.REBOOT, "mode INITIALISING")
-            return
-        ours = self._mode_wanted == new
-        if ours:
-            self._mode_wanted = None
-        name = ar.mode_name(new)
-        if self.phase is Phase.ACTIVE and new != ar.MODE_GUIDED:
-            self._suspect_override(Event.HUMAN_MODE_CHANGE, f"mode changed to {name}")
-        elif (
-            self.phase is Phase.SETUP
-            and self._setup_saw_guided
-            and new != ar.MODE_GUIDED
-            and not ours
-        ):
-            self._suspect_override(Event.HUMAN_MODE_CHANGE, f"mode changed to {name} during setup")
-        elif (
-            self.phase in (Phase.STOPPED, Phase.STOPPING)
-            and new not in (ar.MODE_HOLD, ar.MODE_GUIDED)
-            and not ours
-        ):
-            self._suspect_override(Event.HUMAN_MODE_CHANGE, f"mode changed to {name} while stopped")
-        elif self.phase is Phase.FENCE and new != ar.MODE_HOLD and not ours:
-            self._suspect_override(
-                Event.HUMAN_MODE_CHANGE, f"mode changed to {name} after a breach"
-            )
-
-    def _suspect_override(self, event: Event, why: str) -> None:
-        if self._suspect is None:
-            self._suspect = (event, why)
-            self._suspect_since = self._now
-
-    def _check_boot(self, time_boot_ms: int) -> None:
-        """Notice an autopilot restart (its clock went back); settle a suspected override."""
-        rebooted = (
-            self._boot_ms is not None and time_boot_ms + ar.REBOOT_BACKSTEP_MS < self._boot_ms
-        )
-        self._boot_ms = time_boot_ms
-        self._verify_boot = False
-        suspect, self._suspect = self._suspect, None
-        if rebooted:
-            if not self.fire(Event.REBOOT, "time_boot_ms went back"):
-                self._forget_boot_state()
-        elif suspect is not None:
-            self._settle(suspect, waited=False)
-
-    def _settle(self, suspect: tuple[Event, str], waited: bool) -> None:
-        """Judge a mode change we did not ask for: a HOLD while the fence reports a breach is
-        the fence's; while the fence is up and no FENCE_STATUS came since, wait for one (up
-        to link_timeout_s, `tick`); anything else is a human's."""
-        event, why = suspect
-        hold = event is Event.HUMAN_MODE_CHANGE and self.mode == ar.MODE_HOLD
-        if hold and self.breach.breached:
-            self.fire(Event.FENCE_BREACH, f"HOLD with FENCE_STATUS breach {self.breach.count}")
-            return
-        fenced = self.config.fence and str(self.fence.stage) == "verified"
-        if hold and fenced and not waited and not self.breach.heard_since(self._suspect_since):
-            self._suspect = suspect  # the FENCE_STATUS that says why may still be on its way
-            return
-        self.fire(event, why)
-
-    def _on_fence_status(self, msg: Any, now: float) -> None:
-        new = self.breach.feed(msg, now)
-        if not self.breach.breached:
-            return
-        if self._suspect is not None and self.mode == ar.MODE_HOLD:
-            self._suspect = None
-            self.fire(Event.FENCE_BREACH, f"HOLD with FENCE_STATUS breach {self.breach.count}")
-        elif (
-            new
-            and self.phase is Phase.OVERRIDE
-            and self.mode == ar.MODE_HOLD
-            and now - self._override_at <= self.config.link_timeout_s
-        ):
-            # Judged a human's HOLD before this FENCE_STATUS came: it was the fence's.
-            self.fire(Event.FENCE_BREACH, f"FENCE_STATUS breach {self.breach.count} after HOLD")
-
     def _on_ack(self, msg: Any, now: float) -> None:
         self.commands.on_ack(msg, now, self.config.source_system)
 
@@ -759,5 +570,5 @@ class RoverLink:
         "HEARTBEAT": _on_heartbeat,
         "COMMAND_ACK": _on_ack,
         "MISSION_ITEM_REACHED": _on_reached,
-        "FENCE_STATUS": _on_fence_status,
+        "FENCE_STATUS": OverrideJudge._on_fence_status,
     }

@@ -26,16 +26,8 @@ SIGINT/SIGTERM stop it.
 """
 
 from tools.mavsim.cli import app
-from tools.mavsim.sim import (
-    GUIDED,
-    HOLD,
-    MANUAL,
-    MODE_NAMES,
-    RTL,
-    RoverSimulator,
-    SimConfig,
-    SimSnapshot,
-)
+from tools.mavsim.config import GUIDED, HOLD, MANUAL, MODE_NAMES, RTL, SimConfig, SimSnapshot
+from tools.mavsim.sim import RoverSimulator
 
 __all__ = [
     "GUIDED",

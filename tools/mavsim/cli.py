@@ -10,8 +10,9 @@ from typing import Annotated
 
 import typer
 
+from tools.mavsim.config import SimConfig, mode_number
 from tools.mavsim.links import parse_hostport
-from tools.mavsim.sim import RoverSimulator, SimConfig, mode_number
+from tools.mavsim.sim import RoverSimulator
 
 app = typer.Typer(help="A MAVLink rover speaking ArduRover's GUIDED subset (see tools.mavsim).")
 
