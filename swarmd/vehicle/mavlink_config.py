@@ -47,6 +47,11 @@ class MavlinkConfig(BaseModel):
     # wait for the operator's resume, or run setup again by itself after fence_resume_s.
     fence_breach_policy: Literal["operator", "resume"] = "operator"
     fence_resume_s: float = Field(default=3.0, gt=0.0)
+    # Vertices of one fence upload, the workspace's 4 included: the exclusions past it are
+    # left out (the last first) and counted. The autopilot's fence storage is board-dependent
+    # (ArduPilot logs fence totals in a byte, so never more than 255); one it refuses anyway
+    # leaves the workspace's inclusion fence up alone (`swarmd.vehicle.rover_fence`).
+    fence_max_points: int = Field(default=100, ge=4, le=255)
     # stop(): how long close() waits for the HOLD's COMMAND_ACK before closing the link
     # (a HOLD sent just before the link closes is lost: 0 of 3 on real rovers).
     stop_ack_timeout_s: float = Field(default=1.0, gt=0.0, le=10.0)

@@ -6,6 +6,12 @@ FENCE_TYPE (polygon), FENCE_ACTION (Hold) and FENCE_ENABLE are set, each confirm
 PARAM_VALUE echo, and the fence is read back (MISSION_REQUEST_LIST) and compared item by item.
 A new set of polygons (`want`) starts it all again. Stages, in order:
 idle -> uploading -> setting_params -> verifying -> verified (or failed after the attempts).
+
+The workspace fence comes first, always: the exclusions that would take the upload past
+`max_points` vertices are left out (counted `fence_exclusions_dropped`, the last ones
+first), and when the autopilot refuses an upload that has exclusions (MISSION_ACK not
+ACCEPTED: its fence storage is full, say) the workspace's inclusion polygon goes up alone
+(`fence_refused`), so an obstacle too many never takes the field's fence down with it.
 """
 
 from __future__ import annotations
@@ -67,13 +73,35 @@ def fence_items(inclusion: Sequence[Polygon], exclusions: Sequence[Polygon]) -> 
     return items
 
 
+def _polygon_count(items: Sequence[Item], command: int) -> int:
+    """How many polygons of `command` the items hold (each item carries its polygon's size)."""
+    count = index = 0
+    while index < len(items):
+        if items[index][0] == command:
+            count += 1
+        index += max(1, items[index][1])
+    return count
+
+
 class FenceSync:
-    def __init__(self, counters: DriverCounters, timeout_s: float, attempts: int) -> None:
+    """The fence conversation (see the module docstring); `max_points` bounds the vertices
+    of one upload (the workspace's included whatever the bound)."""
+
+    def __init__(
+        self, counters: DriverCounters, timeout_s: float, attempts: int, max_points: int = 255
+    ) -> None:
         self.counters = counters
         self.timeout_s = timeout_s
         self.attempts = attempts
+        self.max_points = max_points
         self.stage = FenceStage.IDLE
         self.items: list[Item] = []
+        """What is being (or was last) uploaded."""
+        self.wanted: list[Item] = []
+        """What `want` was last given, exclusions the bound or the autopilot left out included."""
+        self.exclusions_dropped = 0
+        """Exclusion polygons of `wanted` not in `items` (the bound's or the autopilot's)."""
+        self._inclusion: list[Item] = []
         self.started_at: float | None = None
         self.verified_after_s: float | None = None
         self._sent_at = 0.0
@@ -86,9 +114,23 @@ class FenceSync:
     def want(self, inclusion: Sequence[Polygon], exclusions: Sequence[Polygon] = ()) -> bool:
         """Polygons to enforce; True if they differ from the current set (a refresh starts)."""
         items = fence_items(inclusion, exclusions)
-        if items == self.items and self.stage is not FenceStage.FAILED:
+        if items == self.wanted and self.stage is not FenceStage.FAILED:
             return False
-        self.items = items
+        self.wanted = items
+        self._inclusion = fence_items(inclusion, ())
+        kept = list(exclusions)
+        while kept and len(fence_items(inclusion, kept)) > self.max_points:
+            kept.pop()
+        self.exclusions_dropped = len(exclusions) - len(kept)
+        if self.exclusions_dropped:
+            log.warning(
+                "mavlink: fence: %d of %d exclusion polygons left out (over %d vertices)",
+                self.exclusions_dropped,
+                len(exclusions),
+                self.max_points,
+            )
+            self.counters.count("fence_exclusions_dropped")
+        self.items = fence_items(inclusion, kept)
         self.stage = FenceStage.IDLE
         self._uploads = 0
         return True
@@ -144,8 +186,22 @@ class FenceSync:
             return [self._item_msg(seq, target)]
         if kind == "MISSION_ACK" and self.stage is FenceStage.UPLOADING:
             if int(msg.type) != mavlink2.MAV_MISSION_ACCEPTED:
-                log.warning("mavlink: fence upload refused (MISSION_ACK %d)", int(msg.type))
                 self.counters.count("fence_refused")
+                if len(self.items) > len(self._inclusion):
+                    # The workspace alone, then: keep the field's fence up at least.
+                    log.warning(
+                        "mavlink: fence upload refused (MISSION_ACK %d); the workspace "
+                        "fence alone, without its exclusions",
+                        int(msg.type),
+                    )
+                    self.exclusions_dropped = _polygon_count(
+                        self.wanted, ar.CMD_FENCE_VERTEX_EXCLUSION
+                    )
+                    self.items = list(self._inclusion)
+                    self.stage = FenceStage.IDLE
+                    self._uploads = 0
+                    return []
+                log.warning("mavlink: fence upload refused (MISSION_ACK %d)", int(msg.type))
                 self.stage = FenceStage.FAILED
                 return []
             self._params = [

@@ -78,7 +78,12 @@ class RoverLink(OverrideJudge):
         )
         self.targets = TargetBuilder(config, frame, workspace, self.counters, model)
         self.tm = Telemetry(frame, config.telemetry_hz, self.counters)
-        self.fence = FenceSync(self.counters, config.command_timeout_s, config.command_attempts)
+        self.fence = FenceSync(
+            self.counters,
+            config.command_timeout_s,
+            config.command_attempts,
+            config.fence_max_points,
+        )
         self.breach = BreachWatch()
         self._fence_since = 0.0
         self._override_at = -math.inf

@@ -417,6 +417,62 @@ def test_fence_uploaded_enabled_verified_refreshed_and_enforced() -> None:
             drv.set_exclusion_zones([[(0.0, 0.0), (1.0, 1.0)]])
 
 
+def test_a_refused_exclusion_upload_keeps_the_workspace_fence() -> None:
+    # The autopilot's storage takes 10 items: the workspace (4) and one box (4) fit, two
+    # boxes do not. The refused upload falls back to the workspace alone, verified.
+    sim = make_sim(fence_max_items=10)
+    drv = make_driver(sim)
+    with running((sim, drv)):
+        assert drv.wait_for(lambda _: drv.fence_status()[0] == "verified", 10.0)
+        here = drv.read(time.monotonic()).position_en
+
+        def box(dx: float) -> list[tuple[float, float]]:
+            e, n = here[0] + dx, here[1]
+            return [(e, n - 2), (e + 2, n - 2), (e + 2, n + 2), (e, n + 2)]
+
+        assert drv.set_exclusion_zones([box(3.0)])
+        assert drv.wait_for(
+            lambda _: drv.fence_status()[0] == "verified" and len(sim.fence.items) == 8, 10.0
+        )
+        assert drv.set_exclusion_zones([box(3.0), box(8.0)])
+        assert drv.wait_for(
+            lambda _: (
+                drv.counters.rejected.get("fence_refused", 0) >= 1
+                and drv.fence_status()[0] == "verified"
+            ),
+            10.0,
+        ), drv.fence_status()
+        assert [int(it.command) for it in sim.fence.items] == [5001] * 4
+        assert sim.fence.params["FENCE_ENABLE"] == 1.0
+        assert drv.link.fence.exclusions_dropped == 2
+        # The same set again changes nothing (no upload loop); a smaller one fits again.
+        assert not drv.set_exclusion_zones([box(3.0), box(8.0)])
+        assert drv.set_exclusion_zones([box(8.0)])
+        assert drv.wait_for(
+            lambda _: drv.fence_status()[0] == "verified" and len(sim.fence.items) == 8, 10.0
+        )
+        assert drv.link.fence.exclusions_dropped == 0
+
+
+def test_exclusions_past_the_point_bound_are_left_out_and_counted() -> None:
+    sim = make_sim()
+    drv = make_driver(sim, fence_max_points=12)
+    with running((sim, drv)):
+        here = drv.read(time.monotonic()).position_en
+        boxes = [
+            [(here[0] + d, here[1]), (here[0] + d + 1, here[1]), (here[0] + d + 1, here[1] + 1)]
+            for d in (3.0, 6.0, 9.0)
+        ]
+        drv.set_exclusion_zones(boxes)
+        # 4 + 3 + 3 = 10 fit under 12; the third triangle would make 13.
+        assert drv.wait_for(
+            lambda _: drv.fence_status()[0] == "verified" and len(sim.fence.items) == 10, 10.0
+        )
+        assert drv.link.fence.exclusions_dropped == 1
+        assert drv.counters.rejected.get("fence_exclusions_dropped", 0) == 1
+        assert drv.counters.rejected.get("fence_refused", 0) == 0
+
+
 def test_garbage_and_other_systems_are_counted_and_ignored() -> None:
     sim = make_sim(initial_mode=GUIDED, armed=True)
     drv = make_driver(sim)

@@ -94,6 +94,8 @@ class SimConfig:
     fs_gcs_timeout_s: float = 5.0
     fs_timeout_s: float = 1.5
     gcs_sysid: int = 255
+    # Fence items the autopilot's storage takes; a larger upload is refused (NO_SPACE).
+    fence_max_items: int = 255
 
     def __post_init__(self) -> None:
         GeoFrame(self.origin_lat, self.origin_lon, self.origin_alt_m)

@@ -31,7 +31,12 @@ def inside(point: tuple[float, float], polygon: list[tuple[float, float]]) -> bo
 
 
 class SimFence:
-    def __init__(self) -> None:
+    """The fence; an upload of more than `max_items` items is refused with
+    MAV_MISSION_NO_SPACE (AC_PolyFence_loader: the fence storage is full), the fence it had
+    kept as it was."""
+
+    def __init__(self, max_items: int = 255) -> None:
+        self.max_items = max_items
         self.params = dict(DEFAULT_PARAMS)
         self.items: list[Any] = []
         self._incoming: list[Any] | None = None
@@ -52,6 +57,9 @@ class SimFence:
         if getattr(msg, "mission_type", None) != FENCE:
             return []
         if kind == "MISSION_COUNT":
+            if int(msg.count) > self.max_items:
+                self._incoming = None
+                return [self._ack(src, mav.MAV_MISSION_NO_SPACE)]
             self._expected = int(msg.count)
             self._incoming = []
             if self._expected == 0:

@@ -128,7 +128,7 @@ class RoverSimulator(GuidedRules, Telemetry, ControlPort):
         self._texts: list[tuple[float, int, str]] = []
         self._text_id = 0
         self._step = 1.0 / c.physics_hz
-        self.fence = SimFence()
+        self.fence = SimFence(c.fence_max_items)
         self._fence_breached = False
         self._fence_breaches = 0
         self._fence_breach_ms = 0
