@@ -22,9 +22,12 @@ robot always has a lawful move (standing still, for the static constraints) and 
 
 The priority rule (`yields_to`): of two robots, the one with the smaller id keeps its right of
 way. The other yields: it keeps clear of where the first is going (its shared intended path,
-or its velocity held), with an extra `yield_margin`. The one with the right of way keeps
-clear only of where the other is now. Both prefer to pass a peer coming at them on its left
-(keep right), so a head-on meeting resolves to one side, and the yielder makes the room.
+and its velocity held), with an extra `yield_margin`. The one with the right of way keeps
+clear of where the other is now and of where it says it goes (its path, else its velocity),
+without the extra margin, and, once it has stood still for `_STALL_GRACE_S`, only of where
+the other is: the yielder's plan never holds it up, so the two never wait on each other.
+Both prefer to pass a peer coming at them on its left (keep right), so a head-on meeting
+resolves to one side, and the yielder makes the room.
 
 Units: any one length unit (the core uses workspace units) and seconds; angles in radians,
 counter-clockwise from the x axis.
@@ -431,11 +434,16 @@ def plan_motion(
             required += limits.yield_margin * (1.0 - urgency)
             yielded.append(peer.agent)
         # The yielder keeps clear of where the peer says it goes, where its velocity takes it
-        # (a path can be half a second old) and where it is; the other only of where it is.
+        # (a path can be half a second old) and where it is. The one with the right of way
+        # keeps clear of where the peer is and, until it has stood for `_STALL_GRACE_S`,
+        # of where the peer says it goes: the yielder makes the room (its extra margin), and
+        # a robot with the right of way held up by a yielder's plan never waits on it.
         guesses = [predict_peer(peer, times, use_path=False)]
         if give_way:
             guesses.append(predict_peer(peer, times))
             guesses.append(predict_peer(replace(peer, path=None), times))
+        elif stalled < _STALL_GRACE_S:
+            guesses.append(predict_peer(peer, times))
         pushers.append((np.asarray(peer.position, dtype=np.float64), required))
         for guess in guesses:
             futures.append(guess)
@@ -448,8 +456,11 @@ def plan_motion(
             approach = 1.0
     statics = len(hazards)  # edges and zones first; the peers' hazard (if any) after them
     if futures:
-        ahead_of = np.stack(futures)  # (P, S, 2)
-        apart = np.linalg.norm(positions[:, None, :, :] - ahead_of[None, :, :, :], axis=-1)
+        # Every rollout point against the peer then, and where the rollout would come to rest
+        # against where the peer is at the horizon: a robot that cannot stop short of a peer
+        # by the next tick has no lawful move left then.
+        ahead_of = np.stack([np.vstack([f, f[-1:]]) for f in futures])  # (P, S + 1, 2)
+        apart = np.linalg.norm(checked[:, None, :, :] - ahead_of[None, :, :, :], axis=-1)
         hazards.append((apart, np.array(gaps), np.array(needs)))
 
     penetration = np.zeros(count)

@@ -28,6 +28,7 @@ from swarmd.vehicle.model import VehicleModel
 from swarmd.workspace import Workspace
 from swarmd.zenoh_runtime import DEFAULT_RX_THREADS, MAX_RX_THREADS
 from swarmd.zone_config import Polygon, ZoneConfig, no_go_polygons
+from swarmd.zones import MAX_ACTIVE_ZONE_VERTICES, MAX_ACTIVE_ZONES
 
 Identifier = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
 ENV_PREFIX = "SWARMD_"
@@ -246,11 +247,14 @@ class RecordConfig(Section):
 class PlannerConfig(Section):
     """`[planner]`: the local planner between the controller and the vehicle (metres)."""
 
+    # Upper bounds are physical: a ground robot's body, its neighbours' distance and the
+    # slack around them are metres, not kilometres (a typo in units is refused here rather
+    # than leaving the planner no lawful move); the body must also fit the field (below).
     enabled: bool = True
-    min_separation_m: float = Field(1.0, ge=0.0)
-    robot_radius_m: float = Field(0.3, ge=0.0)
-    margin_m: float = Field(0.1, ge=0.0)
-    yield_margin_m: float = Field(0.3, ge=0.0)
+    min_separation_m: float = Field(1.0, ge=0.0, le=50.0)
+    robot_radius_m: float = Field(0.3, ge=0.0, le=10.0)
+    margin_m: float = Field(0.1, ge=0.0, le=10.0)
+    yield_margin_m: float = Field(0.3, ge=0.0, le=10.0)
     horizon_s: float = Field(2.0, gt=0.0, le=10.0)
 
 
@@ -271,7 +275,7 @@ class DaemonConfig(Section):
     vehicle: VehicleConfig = VehicleConfig()
     record: RecordConfig = RecordConfig()
     security: SecurityConfig = SecurityConfig()
-    zones: list[ZoneConfig] = Field(default_factory=list)
+    zones: list[ZoneConfig] = Field(default_factory=list, max_length=MAX_ACTIVE_ZONES)
     """No-go zones (`swarmd.zone_config`): the target is zero inside, robots keep out."""
     planner: PlannerConfig = PlannerConfig()
 
@@ -280,6 +284,19 @@ class DaemonConfig(Section):
         table = self.role_table()
         if self.role not in table:
             raise ValueError(f"role {self.role!r} is not in the role table {sorted(table)}")
+        return self
+
+    @model_validator(mode="after")
+    def _planner_body_fits(self) -> DaemonConfig:
+        if not self.planner.enabled:
+            return self
+        workspace, _ = self.workspace.build()
+        body = self.planner.robot_radius_m + self.planner.margin_m
+        if 2.0 * body >= min(workspace.width, workspace.height):
+            raise ValueError(
+                f"[planner] robot_radius_m + margin_m = {body:g} m leaves no room in the "
+                f"{workspace.width:g} m x {workspace.height:g} m workspace"
+            )
         return self
 
     @model_validator(mode="after")
@@ -399,7 +416,11 @@ def parse_config(
                 "sw_/ne_ corners, or origin_lat/origin_lon of the local rectangle"
             )
         config.dynamics.build(workspace)
-        no_go_polygons(config.zones, workspace, frame)
+        vertices = sum(len(p) for p in no_go_polygons(config.zones, workspace, frame))
+        if vertices > MAX_ACTIVE_ZONE_VERTICES:
+            raise ValueError(
+                f"zones: {vertices} vertices in all, at most {MAX_ACTIVE_ZONE_VERTICES}"
+            )
         if config.loop.ck_publish_hz > config.loop.rate_hz:
             raise ValueError("loop.ck_publish_hz cannot exceed loop.rate_hz")
         if config.vehicle.sim.start_m is not None:

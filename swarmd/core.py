@@ -88,7 +88,7 @@ from swarmd.rate_limits import OriginLimiter, RateLimit
 from swarmd.settings import CoreSettings
 from swarmd.signing import Verifier
 from swarmd.vehicle.base import VehicleCommand
-from swarmd.zones import ZoneBook, target_phik, zone_polygons
+from swarmd.zones import ZoneBook, over_budget, target_phik, zone_polygons
 
 # Re-announcements of newly learned events and commands per tick, at most: under a flood
 # the rest reach the others through their digests.
@@ -423,6 +423,9 @@ class AgentCore(Gossip, ControlStep):
                     f"{zone.id} rev {zone.revision} is older than rev {previous.revision}",
                 )
             ]
+        too_many = over_budget(self.settings.no_go_zones, self._zones.active(), zone)
+        if too_many is not None:
+            return [Rejected("zone:too_many", f"{zone.id}: {too_many}")]
         if pushed and not self._command_limiter.take(zone.operator, now):
             # Zones are operators' orders like commands: the same bucket per operator.
             return [Rejected("zone:rate_limited", f"{zone.id} from {zone.operator}")]

@@ -17,7 +17,41 @@ from agents.targets import DEFAULT_RESOLUTION, Target
 from protocol.models import Zone
 from swarmd.books import Outcome
 
-__all__ = ["ZoneBook", "target_density", "target_phik", "zone_polygons"]
+__all__ = [
+    "MAX_ACTIVE_ZONES",
+    "MAX_ACTIVE_ZONE_VERTICES",
+    "ZoneBook",
+    "over_budget",
+    "target_density",
+    "target_phik",
+    "zone_polygons",
+]
+
+MAX_ACTIVE_ZONES = 32
+"""No-go zones in force at once, the config's and the operators' together: every tick the
+planner checks the near ones, and the target is composed again for each change."""
+MAX_ACTIVE_ZONE_VERTICES = 512
+"""Their vertices together. The autopilot's fence carries as many as its storage takes
+(`[vehicle.mavlink] fence_max_points`, the workspace's first)."""
+
+
+def over_budget(
+    config: Sequence[Sequence[tuple[float, float]]], active: Iterable[Zone], zone: Zone
+) -> str | None:
+    """Why activating `zone` (new, or replacing the active zone of its id) would put more
+    than `MAX_ACTIVE_ZONES` zones or `MAX_ACTIVE_ZONE_VERTICES` vertices in force; None if
+    it fits (a clear always fits)."""
+    if zone.status != "active":
+        return None
+    others = [z for z in active if z.id != zone.id]
+    count = len(config) + len(others) + 1
+    vertices = sum(len(p) for p in config) + sum(len(z.polygon) for z in others)
+    vertices += len(zone.polygon)
+    if count > MAX_ACTIVE_ZONES:
+        return f"{count} zones in force, at most {MAX_ACTIVE_ZONES}"
+    if vertices > MAX_ACTIVE_ZONE_VERTICES:
+        return f"{vertices} zone vertices in force, at most {MAX_ACTIVE_ZONE_VERTICES}"
+    return None
 
 
 class ZoneBook:

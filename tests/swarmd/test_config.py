@@ -60,6 +60,23 @@ def test_environment_overrides_fields() -> None:
         ({**BASE, "zenoh": {"acl": {"robots": ["r1"]}}}, "[zenoh.acl] needs [zenoh.tls]"),
         ({**BASE, "typo": 1}, "typo: unknown field"),
         ({**BASE, "roles": {"scout": {"on_ee": "attract"}}}, "scout"),
+        # Absurd planner lengths (metres typed as millimetres, a sign slip): refused.
+        (
+            {**BASE, "planner": {"min_separation_m": 1000.0}},
+            "planner.min_separation_m: Input should be less than or equal to 50",
+        ),
+        (
+            {**BASE, "planner": {"robot_radius_m": 300.0}},
+            "planner.robot_radius_m: Input should be less than or equal to 10",
+        ),
+        ({**BASE, "planner": {"margin_m": 1e308}}, "planner.margin_m: Input should be less"),
+        ({**BASE, "planner": {"yield_margin_m": -1.0}}, "planner.yield_margin_m: Input should"),
+        ({**BASE, "planner": {"margin_m": float("nan")}}, "planner.margin_m"),
+        ({**BASE, "planner": {"horizon_s": 1e9}}, "planner.horizon_s: Input should be less"),
+        (
+            {**BASE, "workspace": {"width_m": 8, "height_m": 8}, "planner": {"robot_radius_m": 4}},
+            "leaves no room in the 8 m x 8 m workspace",
+        ),
     ],
 )
 def test_bad_config_names_the_field(data: dict[str, object], message: str) -> None:

@@ -125,6 +125,41 @@ def test_a_zone_outside_a_narrow_workspace_is_rejected() -> None:
     assert reasons(effects) == ["zone:outside_workspace"] and len(core.zones) == 0
 
 
+def test_zones_past_the_budget_are_rejected_and_counted(core: AgentCore) -> None:
+    from swarmd.zones import MAX_ACTIVE_ZONE_VERTICES, MAX_ACTIVE_ZONES
+
+    core.feed(tick(0.0))
+
+    def small(i: int) -> Zone:
+        x, y = 0.02 + 0.03 * (i % 30), 0.02 + 0.3 * (i // 30)
+        return zone(f"z{i}", polygon=((x, y), (x + 0.02, y), (x + 0.02, y + 0.02)))
+
+    for i in range(MAX_ACTIVE_ZONES):
+        assert reasons(core.feed(put_zone(small(i), now=0.01 * i, via="reply"))) == []
+    effects = core.feed(put_zone(small(MAX_ACTIVE_ZONES), now=1.0, via="reply"))
+    assert reasons(effects) == ["zone:too_many"] and len(core.zones) == MAX_ACTIVE_ZONES
+    assert len(core.no_go_zones()) == MAX_ACTIVE_ZONES
+    # A clear always fits, and frees the room for another.
+    cleared = zone("z0", revision=1, status="cleared", polygon=small(0).polygon)
+    assert reasons(core.feed(put_zone(cleared, now=1.1, via="reply"))) == []
+    assert reasons(core.feed(put_zone(small(MAX_ACTIVE_ZONES), now=1.2, via="reply"))) == []
+    assert len(core.no_go_zones()) == MAX_ACTIVE_ZONES
+    # Vertices count too: a few zones of 64 vertices each reach the vertex budget first.
+    fresh = AgentCore(settings())
+    fresh.feed(tick(0.0))
+    ring = [
+        (0.5 + 0.1 * np.cos(a), 0.5 + 0.1 * np.sin(a))
+        for a in np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
+    ]
+    taken = 0
+    for i in range(MAX_ACTIVE_ZONE_VERTICES // 64 + 1):
+        got = reasons(fresh.feed(put_zone(zone(f"r{i}", polygon=tuple(ring)), via="reply")))
+        taken += got == []
+        if got:
+            assert got == ["zone:too_many"]
+    assert taken == MAX_ACTIVE_ZONE_VERTICES // 64
+
+
 def test_zones_are_in_the_digest_served_and_relayed(core: AgentCore) -> None:
     empty = core.digest()
     core.feed(put_event(event()))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +65,11 @@ def test_geojson_inline_and_from_a_file(tmp_path: Path) -> None:
         ([{"geojson": '{"type": "Point", "coordinates": [8, 47]}'}], GEO, "not a Polygon"),
         ([{"geojson": "{not json"}], GEO, "geojson is not JSON"),
         ([{"geojson_file": "/nonexistent/z.geojson"}], GEO, "cannot read"),
+        ([{"polygon": [[0.2, 0.2], [0.4, 0.2], [0.3, 0.4]]}] * 33, None,
+         "zones: List should have at most 32 items"),
+        ([{"polygon": [[0.5 + 0.3 * math.cos(a / 40), 0.5 + 0.3 * math.sin(a / 40)]
+                       for a in range(0, 251, 4)]}] * 9,
+         None, "vertices in all, at most 512"),
     ],
 )  # fmt: skip
 def test_bad_zones_are_one_line_naming_the_zone(
