@@ -305,11 +305,12 @@ def _escape_direction(
     here: FloatArray,
     lengths: tuple[float, float],
     body: float,
-    zones: list[FloatArray],
+    zones: list[tuple[float, FloatArray]],
     peers: list[tuple[FloatArray, float]],
     reach: float,
 ) -> FloatArray:
     """The way out (2,), not normalised: the sum of unit pushes away from the edges, zones
+    (each as its signed distance at `here` and that distance's gradient, `_ZONE_PROBES`)
     and peers (position, clearance needed) that are within `reach` of their limit; zero in
     the open."""
     x, y = float(here[0]), float(here[1])
@@ -319,14 +320,9 @@ def _escape_direction(
             _push(y - body, reach) - _push(lengths[1] - y - body, reach),
         ]
     )
-    step = 1e-4 * max(lengths)
-    offsets = np.array([[step, 0.0], [-step, 0.0], [0.0, step], [0.0, -step]])
-    for zone in zones:
-        signed = polygon_signed_distance(here[None, :] + offsets, zone)
-        gradient = np.array([signed[0] - signed[1], signed[2] - signed[3]])
+    for centre, gradient in zones:
         norm = float(np.linalg.norm(gradient))
         if norm > 0.0:
-            centre = float(polygon_signed_distance(here[None, :], zone)[0])
             out += _push(centre - body, reach) * gradient / norm
     for position, needed in peers:
         away = here - position
@@ -334,6 +330,14 @@ def _escape_direction(
         if gap > 1e-12:
             out += _push(gap - needed, reach) * away / gap
     return out
+
+
+def _zone_probes(here: FloatArray, lengths: tuple[float, float]) -> FloatArray:
+    """`here` (2,) and four points a step (1e-4 of the field) east, west, north and south
+    of it: (5, 2), where a zone's signed distance and its gradient are taken."""
+    step = 1e-4 * max(lengths)
+    offsets = np.array([[0.0, 0.0], [step, 0.0], [-step, 0.0], [0.0, step], [0.0, -step]])
+    return np.asarray(here[None, :] + offsets)
 
 
 def plan_motion(
@@ -405,27 +409,41 @@ def plan_motion(
     ]
     reach = limits.speed * limits.horizon + float(np.max(brake, initial=0.0))
     near = [zone for zone in world.zones if _box_gap(s[0:2], zone) <= reach + body + soft_room]
+    zone_escapes: list[tuple[float, FloatArray]] = []
     if near:
-        flat = checked.reshape(-1, 2)
+        # One call per zone: the rollouts' points, then here and the gradient's probes.
+        flat = np.vstack([checked.reshape(-1, 2), _zone_probes(s[0:2], world.lengths)])
         signed = np.stack([polygon_signed_distance(flat, z) for z in near], axis=1)
+        probes = signed[-5:]  # (5, Z)
+        for index in range(len(near)):
+            gradient = np.array(
+                [probes[1, index] - probes[2, index], probes[3, index] - probes[4, index]]
+            )
+            zone_escapes.append((float(probes[0, index]), gradient))
         hazards.append(
             (
-                signed.reshape(count, steps + 1, len(near)).transpose(0, 2, 1),
-                np.array([polygon_signed_distance(here, z)[0] for z in near]),
+                signed[:-5].reshape(count, steps + 1, len(near)).transpose(0, 2, 1),
+                probes[0].copy(),
                 np.full(len(near), body),
             )
         )
 
     times = limits.dt * np.arange(1, steps + 1, dtype=np.float64)
+    # How far from here any checked point lies: bounds which peers' guesses can matter.
+    from_here = checked - here[None, :, :]
+    spread = float(np.sqrt(np.max(np.einsum("csj,csj->cs", from_here, from_here))))
     yielded: list[str] = []
     pushers: list[tuple[FloatArray, float]] = []
     futures: list[FloatArray] = []
     gaps: list[float] = []
     needs: list[float] = []
     approach = 0.0
+    escape_reach = _ESCAPE_RANGE * max(limits.separation, body, 1e-9)
+    approach_range = _APPROACH_RANGE * max(limits.separation, 1e-9)
+    x0, y0 = float(s[0]), float(s[1])
     for peer in world.peers:
-        gap_now = float(np.hypot(peer.position[0] - s[0], peer.position[1] - s[1]))
-        peer_speed = float(np.hypot(*peer.velocity))
+        gap_now = math.hypot(peer.position[0] - x0, peer.position[1] - y0)
+        peer_speed = math.hypot(*peer.velocity)
         if gap_now > 2.0 * reach + peer_speed * (limits.horizon + peer.age) + limits.separation:
             continue
         give_way = yields_to(agent, peer.agent)
@@ -433,6 +451,19 @@ def plan_motion(
         if give_way:
             required += limits.yield_margin * (1.0 - urgency)
             yielded.append(peer.agent)
+        # How far any guess of this peer can be from where it is now: its velocity held,
+        # or any point of its path (the farthest vertex bounds every interpolated point).
+        peer_reach = peer_speed * (limits.horizon + peer.age)
+        if peer.path is not None and len(peer.path) >= 2:
+            off = peer.path - np.asarray(peer.position)
+            peer_reach = max(peer_reach, math.sqrt(float(np.max(np.einsum("ij,ij->i", off, off)))))
+        if (
+            gap_now - peer_reach >= spread + required + soft_room
+            and gap_now - required >= escape_reach
+            and gap_now >= approach_range
+        ):
+            # Out of reach of every rollout, of the way out and of the keep-right rule.
+            continue
         # The yielder keeps clear of where the peer says it goes, where its velocity takes it
         # (a path can be half a second old) and where it is. The one with the right of way
         # keeps clear of where the peer is and, until it has stood for `_STALL_GRACE_S`,
@@ -446,13 +477,20 @@ def plan_motion(
             guesses.append(predict_peer(peer, times))
         pushers.append((np.asarray(peer.position, dtype=np.float64), required))
         for guess in guesses:
+            # A guess that stays farther than every checked point can reach plus its hard
+            # and soft clearance adds nothing to any rollout's penetration or closeness.
+            offset = guess - s[None, 0:2]
+            if float(np.min(np.einsum("ij,ij->i", offset, offset))) >= (
+                spread + required + soft_room
+            ) ** 2 and gap_now >= spread + required + soft_room:
+                continue
             futures.append(guess)
             gaps.append(gap_now)
             needs.append(required)
         # Coming at us, within range: prefer turning right (negative omega).
         relative = np.asarray(peer.position) - s[0:2]
         closing = float(relative @ (np.asarray(peer.velocity) - v_now))
-        if gap_now < _APPROACH_RANGE * max(limits.separation, 1e-9) and closing < 0.0:
+        if gap_now < approach_range and closing < 0.0:
             approach = 1.0
     statics = len(hazards)  # edges and zones first; the peers' hazard (if any) after them
     if futures:
@@ -460,7 +498,8 @@ def plan_motion(
         # against where the peer is at the horizon: a robot that cannot stop short of a peer
         # by the next tick has no lawful move left then.
         ahead_of = np.stack([np.vstack([f, f[-1:]]) for f in futures])  # (P, S + 1, 2)
-        apart = np.linalg.norm(checked[:, None, :, :] - ahead_of[None, :, :, :], axis=-1)
+        delta = checked[:, None, :, :] - ahead_of[None, :, :, :]
+        apart = np.sqrt(np.einsum("cpsj,cpsj->cps", delta, delta))
         hazards.append((apart, np.array(gaps), np.array(needs)))
 
     penetration = np.zeros(count)
@@ -486,9 +525,9 @@ def plan_motion(
         s[0:2],
         world.lengths,
         body,
-        near,
+        zone_escapes,
         pushers,
-        _ESCAPE_RANGE * max(limits.separation, body, 1e-9),
+        escape_reach,
     )
     escape_norm = float(np.linalg.norm(escape))
     way_out = escape / escape_norm if escape_norm > 1e-9 else np.zeros(2)

@@ -24,8 +24,9 @@ import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
@@ -249,11 +250,30 @@ def halving_time(sliding: FloatArray, baseline: float, dt: float) -> float:
 # -- the command ----------------------------------------------------------------------------
 
 
-def _pool_map(function: Any, jobs: list[Any], processes: int) -> list[Any]:
+def _pool_map(
+    function: Any, jobs: list[Any], processes: int, progress: Path | None = None
+) -> list[Any]:
+    """Every job's result, in order; with `progress`, each `GroundResult` is also appended
+    to that file as one JSON line (with the machine's load) as soon as it is done, so a long
+    run that is cut short leaves what it measured."""
+
+    def note(result: Any) -> None:
+        if progress is not None and isinstance(result, GroundResult):
+            with progress.open("a") as out:
+                out.write(json.dumps({**asdict(result), "machine": machine_load()}) + "\n")
+
     if processes <= 1 or len(jobs) <= 1:
-        return [function(job) for job in jobs]
+        results = []
+        for job in jobs:
+            results.append(function(job))
+            note(results[-1])
+        return results
     with get_context("spawn").Pool(processes) as pool:
-        return pool.map(function, jobs, chunksize=1)
+        results = []
+        for result in pool.imap(function, jobs, chunksize=1):
+            note(result)
+            results.append(result)
+        return results
 
 
 def ground(
@@ -268,13 +288,17 @@ def ground(
     dd_weight: Annotated[float, typer.Option(min=1e-3, help="DD weight.")] = 1.0,
     processes: Annotated[int, typer.Option(min=1, help="Worker processes.")] = 2,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON only.")] = False,
+    progress: Annotated[
+        Path | None, typer.Option(help="Append each obstacle run's counts here (JSON lines).")
+    ] = None,
 ) -> None:
     """Obstacles, separation, edges and stalls of N rovers on the ground, and DD timing."""
     if quick:
         seeds, duration, dd_seeds = min(seeds, 3), min(duration, 60.0), min(dd_seeds, 4)
     started = time.perf_counter()
-    jobs = [(s, z, agents, duration, speed) for z in (True, False) for s in range(seeds)]
-    results: list[GroundResult] = _pool_map(ground_run, jobs, processes)
+    # Seed by seed, with then without the zones: a run cut short leaves whole pairs.
+    jobs = [(s, z, agents, duration, speed) for s in range(seeds) for z in (True, False)]
+    results: list[GroundResult] = _pool_map(ground_run, jobs, processes, progress)
     with_zones = [r for r in results if r.zones]
     without = [r for r in results if not r.zones]
     counts = {
