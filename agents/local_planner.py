@@ -189,12 +189,14 @@ def predict_peer(peer: PeerMotion, times: FloatArray, use_path: bool = True) -> 
     """Where the peer will be at `times` (S,) seconds from now: (S, 2).
 
     Along its intended path while that covers the time (interpolated), else its velocity
-    held from its last state; `use_path=False` holds its last position.
+    held from its last state; `use_path=False`: where it is now (its last state moved on by
+    its velocity for the state's `age`), held there.
     """
     t = np.asarray(times, dtype=np.float64)
     here = np.asarray(peer.position, dtype=np.float64)
     if not use_path:
-        return np.broadcast_to(here, (t.size, 2)).copy()
+        now = here + peer.age * np.asarray(peer.velocity, dtype=np.float64)
+        return np.broadcast_to(now, (t.size, 2)).copy()
     path = peer.path
     if path is not None and len(path) >= 2:
         along = (t + peer.path_age) / peer.path_dt
@@ -442,7 +444,10 @@ def plan_motion(
     approach_range = _APPROACH_RANGE * max(limits.separation, 1e-9)
     x0, y0 = float(s[0]), float(s[1])
     for peer in world.peers:
-        gap_now = math.hypot(peer.position[0] - x0, peer.position[1] - y0)
+        # Where the peer is now: its last state moved on by its velocity for the state's age.
+        px = peer.position[0] + peer.age * peer.velocity[0]
+        py = peer.position[1] + peer.age * peer.velocity[1]
+        gap_now = math.hypot(px - x0, py - y0)
         peer_speed = math.hypot(*peer.velocity)
         if gap_now > 2.0 * reach + peer_speed * (limits.horizon + peer.age) + limits.separation:
             continue
@@ -455,7 +460,7 @@ def plan_motion(
         # or any point of its path (the farthest vertex bounds every interpolated point).
         peer_reach = peer_speed * (limits.horizon + peer.age)
         if peer.path is not None and len(peer.path) >= 2:
-            off = peer.path - np.asarray(peer.position)
+            off = peer.path - np.array([px, py])
             peer_reach = max(peer_reach, math.sqrt(float(np.max(np.einsum("ij,ij->i", off, off)))))
         if (
             gap_now - peer_reach >= spread + required + soft_room
@@ -475,20 +480,22 @@ def plan_motion(
             guesses.append(predict_peer(replace(peer, path=None), times))
         elif stalled < _STALL_GRACE_S:
             guesses.append(predict_peer(peer, times))
-        pushers.append((np.asarray(peer.position, dtype=np.float64), required))
+        pushers.append((np.array([px, py]), required))
         for guess in guesses:
             # A guess that stays farther than every checked point can reach plus its hard
             # and soft clearance adds nothing to any rollout's penetration or closeness.
             offset = guess - s[None, 0:2]
-            if float(np.min(np.einsum("ij,ij->i", offset, offset))) >= (
-                spread + required + soft_room
-            ) ** 2 and gap_now >= spread + required + soft_room:
+            if (
+                float(np.min(np.einsum("ij,ij->i", offset, offset)))
+                >= (spread + required + soft_room) ** 2
+                and gap_now >= spread + required + soft_room
+            ):
                 continue
             futures.append(guess)
             gaps.append(gap_now)
             needs.append(required)
         # Coming at us, within range: prefer turning right (negative omega).
-        relative = np.asarray(peer.position) - s[0:2]
+        relative = np.array([px, py]) - s[0:2]
         closing = float(relative @ (np.asarray(peer.velocity) - v_now))
         if gap_now < approach_range and closing < 0.0:
             approach = 1.0

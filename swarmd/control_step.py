@@ -83,6 +83,9 @@ class ControlStep:
     def digest(self) -> str:
         raise NotImplementedError
 
+    def _sent_age(self, sent: float, now: float) -> float:
+        raise NotImplementedError
+
     def no_go_zones(self) -> tuple[FloatArray, ...]:
         raise NotImplementedError
 
@@ -108,6 +111,7 @@ class ControlStep:
                 dequantize_path(message.plan, self.basis.lengths),
                 message.plan_dt,
                 now,
+                self._sent_age(message.time, now),
             )
         self._into_sum(message.agent, message.as_array(), message.weight, plan)
 

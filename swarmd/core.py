@@ -284,7 +284,12 @@ class AgentCore(Gossip, ControlStep):
             case StateIn(message):
                 self.peers.note_state(message.agent, message.role, message.position, item.now)
                 self.planning.motion.note_state(
-                    message.agent, message.position, message.heading, message.speed, item.now
+                    message.agent,
+                    message.position,
+                    message.heading,
+                    message.speed,
+                    item.now,
+                    self._sent_age(message.time, item.now),
                 )
                 self._compare_digest(message.agent, message.digest, item.now)
                 return []
@@ -406,6 +411,11 @@ class AgentCore(Gossip, ControlStep):
             ),
         ]
         return effects + self._books_changed(now)
+
+    def _sent_age(self, sent: float, now: float) -> float:
+        """How long ago (s) a message stamped `sent` (its sender's wall clock) was sent, by
+        our wall clock; 0 until the core knows its wall clock."""
+        return now + self._wall_offset - sent if self._wall_known else 0.0
 
     def _take_zone(self, zone: Zone, wire: bytes, now: float, pushed: bool = False) -> list[Effect]:
         outside = [p for p in zone.polygon if not self.settings.workspace.contains(p, 1e-9)]

@@ -53,20 +53,32 @@ class PeerMotionBook:
         heading: float,
         speed: float,
         now: float,
+        sent_age: float = 0.0,
     ) -> None:
-        """A peer's shared state: position (units), heading (rad), speed (units/s)."""
+        """A peer's shared state: position (units), heading (rad), speed (units/s), taken
+        `sent_age` s before `now` (its own time stamp against ours: the network's delay and
+        the wait for our tick; 0 when unknown)."""
         if agent == self.own_agent:
             return
         velocity = (speed * math.cos(heading), speed * math.sin(heading))
-        self._states[agent] = ((float(position[0]), float(position[1])), velocity, now)
+        at = now - self._age(sent_age)
+        self._states[agent] = ((float(position[0]), float(position[1])), velocity, at)
         self._trim(self._states)
 
-    def note_path(self, agent: str, path: FloatArray, dt: float, now: float) -> None:
-        """A peer's intended path (P, 2) units, one point every `dt` s from when it was sent."""
+    def note_path(
+        self, agent: str, path: FloatArray, dt: float, now: float, sent_age: float = 0.0
+    ) -> None:
+        """A peer's intended path (P, 2) units, one point every `dt` s from when it was sent
+        (`sent_age` s before `now`)."""
         if agent == self.own_agent or len(path) < 2:
             return
-        self._paths[agent] = (np.asarray(path, dtype=np.float64), dt, now)
+        self._paths[agent] = (np.asarray(path, dtype=np.float64), dt, now - self._age(sent_age))
         self._trim(self._paths)
+
+    def _age(self, sent_age: float) -> float:
+        # A stamp from a skewed clock must neither make a state newer than its arrival nor
+        # older than the timeout that drops it.
+        return min(max(sent_age, 0.0), 0.5 * self.timeout) if math.isfinite(sent_age) else 0.0
 
     def _trim(self, table: dict[str, _Shared] | dict[str, _SharedPath]) -> None:
         if len(table) > self.max_peers:

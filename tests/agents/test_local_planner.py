@@ -131,7 +131,8 @@ def test_priority_and_prediction() -> None:
     assert yields_to("b", "a") and not yields_to("a", "b")
     peer = PeerMotion("p", (1.0, 1.0), (1.0, 0.0), age=0.5)
     np.testing.assert_allclose(predict_peer(peer, np.array([0.5])), [[2.0, 1.0]])
-    np.testing.assert_allclose(predict_peer(peer, np.array([0.5]), use_path=False), [[1.0, 1.0]])
+    # Held: where it is now (its state 0.5 s old, at 1 unit/s), not where it was.
+    np.testing.assert_allclose(predict_peer(peer, np.array([0.5]), use_path=False), [[1.5, 1.0]])
     path = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
     along = PeerMotion("p", (0.0, 0.0), (0.0, 0.0), path=path, path_dt=0.5, path_age=0.25)
     np.testing.assert_allclose(predict_peer(along, np.array([0.5])), [[1.5, 0.0]])
