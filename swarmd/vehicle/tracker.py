@@ -116,8 +116,22 @@ class Tracker:
     ) -> tuple[float, float] | None:
         """(forward m/s, yaw rate rad/s) onto the planned path, or None to drive the command
         as it is (no path, reversing, or the path ends here)."""
-        if not path or forward <= 0.0:
+        if forward <= 0.0:
             return None
+        aimed = self._aim(path, pos, heading)
+        if aimed is None:
+            return None
+        distance, alpha = aimed
+        if abs(alpha) > _PIVOT_RAD:
+            return 0.0, math.copysign(self.model.turn_rate_max, alpha)
+        # The arc through the aim point: curvature 2 sin(alpha) / distance.
+        return forward * math.cos(alpha), 2.0 * forward * math.sin(alpha) / distance
+
+    def _aim(
+        self, path: tuple[tuple[float, float], ...], pos: tuple[float, float], heading: float
+    ) -> tuple[float, float] | None:
+        """(distance m, bearing off the heading rad) of the path's first point at least
+        `_LOOKAHEAD_M` away (else its last), or None with no usable path."""
         finite = [p for p in path if math.isfinite(p[0]) and math.isfinite(p[1])]
         if not finite:
             return None
@@ -125,11 +139,7 @@ class Tracker:
         distance = math.dist(aim, pos)
         if distance < 0.5 * self.model.progress_m:
             return None
-        alpha = wrap_pi(math.atan2(aim[1] - pos[1], aim[0] - pos[0]) - heading)
-        if abs(alpha) > _PIVOT_RAD:
-            return 0.0, math.copysign(self.model.turn_rate_max, alpha)
-        # The arc through the aim point: curvature 2 sin(alpha) / distance.
-        return forward * math.cos(alpha), 2.0 * forward * math.sin(alpha) / distance
+        return distance, wrap_pi(math.atan2(aim[1] - pos[1], aim[0] - pos[0]) - heading)
 
     def _needs_recovery(
         self, command: VehicleCommand, pos: tuple[float, float], heading: float, now: float
@@ -153,6 +163,12 @@ class Tracker:
             ve, vn = self.brake_cut(command.velocity_en, pos)
             if math.hypot(ve, vn) > _MOVING:
                 err = abs(wrap_pi(math.atan2(vn, ve) - heading))
+        elif command.path_en:
+            # Pivoting towards the planned path (`_pursue`) is progress too: a skid-steer
+            # rover turning round at 0.8 rad/s needs 4 s, twice the watchdog.
+            aimed = self._aim(command.path_en, pos, heading)
+            if aimed is not None:
+                err = abs(aimed[1])
         if (
             self._anchor is None
             or math.dist(pos, self._anchor) > self.model.progress_m
@@ -170,9 +186,24 @@ class Tracker:
             min(max(pos[1], min(inset, h / 2)), max(h - inset, h / 2)),
         )
         if math.dist(goal, pos) < self.model.recovery_m / 2:
-            # Stuck in the open (an obstacle, a wheel in a ditch): back off the way it came.
+            # Stuck in the open (an obstacle, a wheel in a ditch): back off the way it came,
+            # but never towards an edge: the back-off point too stays `inset` inside.
             r = self.model.recovery_m
-            goal = (pos[0] - r * math.cos(heading), pos[1] - r * math.sin(heading))
+            back = (pos[0] - r * math.cos(heading), pos[1] - r * math.sin(heading))
+            back = (
+                min(max(back[0], min(inset, w / 2)), max(w - inset, w / 2)),
+                min(max(back[1], min(inset, h / 2)), max(h - inset, h / 2)),
+            )
+            if math.dist(back, pos) >= self.model.recovery_m / 2:
+                goal = back
+            else:
+                # Backing off would only press it into an edge: towards the field's middle.
+                d = math.dist((w / 2, h / 2), pos)
+                if d > 1e-9:
+                    goal = (
+                        pos[0] + r * (w / 2 - pos[0]) / d,
+                        pos[1] + r * (h / 2 - pos[1]) / d,
+                    )
         return goal
 
     def _drive_to(

@@ -77,6 +77,34 @@ def test_turning_in_place_towards_the_target_is_progress() -> None:
         heading = min(math.pi / 2, heading + 0.04)
 
 
+def test_pivoting_towards_the_planned_path_is_progress() -> None:
+    # A unicycle command whose planned path lies behind: the rover pivots at 0.8 rad/s for
+    # about 4 s (twice the watchdog); turning towards the path is progress, no recovery.
+    tracker = Tracker(MODEL, WS)
+    heading = 0.0
+    path = ((9.0, 10.0), (8.0, 10.0), (7.0, 10.0))  # due west of (10, 10)
+    for k in range(40):
+        command = VehicleCommand(velocity_en=(1.0, 0.0), path_en=path, yaw_rate=0.0)
+        out = tracker.track(command, (10.0, 10.0), heading, k * 0.1)
+        assert not out.recovering, k
+        heading = min(math.pi - 0.1, heading + 0.08)
+    assert tracker.recoveries == 0
+
+
+def test_a_recovery_never_backs_off_towards_an_edge() -> None:
+    # Stuck 1.8 m from the west edge, facing east: backing off "the way it came" would drive
+    # it out of the field (the mavlink coverage run's fence breach). The goal stays inside.
+    tracker = Tracker(MODEL, WS)
+    pos = (1.8, 10.0)
+    for k in range(40):
+        out = tracker.track(VehicleCommand(velocity_en=(0.0, 0.0), yaw_rate=0.5), pos, 0.0, k * 0.1)
+        if out.recovering:
+            break
+    assert out.recovering
+    # Facing east, its goal inside the field is ahead: it drives forward, never reverses west.
+    assert out.forward > 0.0
+
+
 def test_a_stop_or_no_command_is_never_stuck() -> None:
     tracker = Tracker(MODEL, WS)
     for k in range(50):

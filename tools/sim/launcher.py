@@ -126,6 +126,8 @@ def daemon_config(
         config["vehicle"]["mavlink"] = {
             "connection": f"udpout:127.0.0.1:{mavlink_port}",
             "allow_arm": True,
+            # Nobody is there to resume a rover the fence held: setup runs again by itself.
+            "fence_breach_policy": "resume",
         }
     return config
 
