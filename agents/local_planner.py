@@ -292,6 +292,23 @@ def _box_gap(point: FloatArray, polygon: FloatArray) -> float:
     return float(np.linalg.norm(np.maximum(0.0, np.maximum(low - point, point - high))))
 
 
+def _clearance_to(points: FloatArray, polygon: FloatArray, beyond: float) -> FloatArray:
+    """Signed distance (N,) from points (N, 2) to the polygon, exact for the points within
+    `beyond` of its bounding box and for the last five (`_zone_probes`); for the others,
+    their distance to the box, which is no more than their true distance and at least
+    `beyond`: a clearance that far out weighs nothing in the planner's sums, so the choice
+    is the same as with every distance exact, for a fraction of the cost."""
+    low = np.min(polygon, axis=0)
+    high = np.max(polygon, axis=0)
+    outside = np.maximum(0.0, np.maximum(low[None, :] - points, points - high[None, :]))
+    gap = np.sqrt(np.einsum("ij,ij->i", outside, outside))
+    exact = gap < beyond
+    exact[-5:] = True
+    out = gap.copy()
+    out[exact] = polygon_signed_distance(points[exact], polygon)
+    return out
+
+
 def _wall_clearance(points: FloatArray, lengths: tuple[float, float]) -> FloatArray:
     x, y = points[..., 0], points[..., 1]
     return np.asarray(np.minimum(np.minimum(x, lengths[0] - x), np.minimum(y, lengths[1] - y)))
@@ -415,7 +432,7 @@ def plan_motion(
     if near:
         # One call per zone: the rollouts' points, then here and the gradient's probes.
         flat = np.vstack([checked.reshape(-1, 2), _zone_probes(s[0:2], world.lengths)])
-        signed = np.stack([polygon_signed_distance(flat, z) for z in near], axis=1)
+        signed = np.stack([_clearance_to(flat, z, body + soft_room) for z in near], axis=1)
         probes = signed[-5:]  # (5, Z)
         for index in range(len(near)):
             gradient = np.array(
