@@ -306,7 +306,7 @@ def test_tcp_endpoint_and_control_port() -> None:
 def test_runs_as_a_process() -> None:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
-    sock.settimeout(8.0)
+    sock.settimeout(30.0)  # the interpreter and pymavlink start slowly on a busy machine
     port = sock.getsockname()[1]
     root = Path(__file__).resolve().parents[2]
     proc = subprocess.Popen(
