@@ -166,18 +166,30 @@ def yields_to(agent: str, other: str) -> bool:
     return other < agent
 
 
-def predict_peer(peer: PeerMotion, times: FloatArray, use_path: bool = True) -> FloatArray:
+def predict_peer(
+    peer: PeerMotion, times: FloatArray, use_path: bool = True, decel: float | None = None
+) -> FloatArray:
     """Where the peer will be at `times` (S,) seconds from now: (S, 2).
 
     Along its intended path while that covers the time (interpolated), else its velocity
-    held from its last state; `use_path=False`: where it is now (its last state moved on by
-    its velocity for the state's `age`), held there.
+    held from its last state; `use_path=False`: from where it is now (its last state moved
+    on by its velocity for the state's `age`), braking along its velocity at `decel`
+    (unit/s^2) to a stop, or held there with no `decel`. Braking is what every robot can
+    fall back on: a robot that keeps clear of where its peers would come to rest keeps a
+    way out that needs nobody's plan.
     """
     t = np.asarray(times, dtype=np.float64)
     here = np.asarray(peer.position, dtype=np.float64)
     if not use_path:
-        now = here + peer.age * np.asarray(peer.velocity, dtype=np.float64)
-        return np.broadcast_to(now, (t.size, 2)).copy()
+        velocity = np.asarray(peer.velocity, dtype=np.float64)
+        now = here + peer.age * velocity
+        speed = float(np.hypot(velocity[0], velocity[1]))
+        if decel is None or speed <= 0.0:
+            return np.broadcast_to(now, (t.size, 2)).copy()
+        stop = speed / decel
+        ts = np.minimum(t, stop)
+        travelled = speed * ts - 0.5 * decel * ts * ts
+        return np.asarray(now[None, :] + travelled[:, None] * (velocity / speed)[None, :])
     path = peer.path
     if path is not None and len(path) >= 2:
         along = (t + peer.path_age) / peer.path_dt
@@ -400,6 +412,7 @@ def plan_motion(
     futures: list[FloatArray] = []
     gaps: list[float] = []
     needs: list[float] = []
+    firm: list[bool] = []  # the guess is where the peer would stop (not where it says it goes)
     approach = 0.0
     escape_reach = _ESCAPE_RANGE * max(limits.separation, body, 1e-9)
     approach_range = _APPROACH_RANGE * max(limits.separation, 1e-9)
@@ -435,7 +448,7 @@ def plan_motion(
         # keeps clear of where the peer is and, until it has stood for `_STALL_GRACE_S`,
         # of where the peer says it goes: the yielder makes the room (its extra margin), and
         # a robot with the right of way held up by a yielder's plan never waits on it.
-        guesses = [predict_peer(peer, times, use_path=False)]
+        guesses = [predict_peer(peer, times, use_path=False, decel=limits.decel)]
         if give_way:
             guesses.append(predict_peer(peer, times))
             guesses.append(predict_peer(replace(peer, path=None), times))
@@ -455,6 +468,7 @@ def plan_motion(
             futures.append(guess)
             gaps.append(gap_now)
             needs.append(required)
+            firm.append(guess is guesses[0])
         # Coming at us, within range: prefer turning right (negative omega).
         relative = np.array([px, py]) - s[0:2]
         closing = float(relative @ (np.asarray(peer.velocity) - v_now))
@@ -465,18 +479,30 @@ def plan_motion(
         # Every rollout point against the peer then, and where the rollout would come to rest
         # against where the peer is at the horizon: a robot that cannot stop short of a peer
         # by the next tick has no lawful move left then.
-        ahead_of = np.stack([np.vstack([f, f[-1:]]) for f in futures])  # (P, S + 1, 2)
-        delta = checked[:, None, :, :] - ahead_of[None, :, :, :]
-        apart = np.sqrt(np.einsum("cpsj,cpsj->cps", delta, delta))
-        hazards.append((apart, np.array(gaps), np.array(needs)))
+        # Where the peers would stop first, where they say they go after: when nothing is
+        # lawful, a robot breaks a peer's plan before it breaks the room to stop.
+        for tier in (True, False):
+            chosen = [i for i, f in enumerate(firm) if f is tier]
+            if not chosen:
+                continue
+            ahead_of = np.stack([np.vstack([futures[i], futures[i][-1:]]) for i in chosen])
+            delta = checked[:, None, :, :] - ahead_of[None, :, :, :]  # (C, P, S + 1, 2)
+            apart = np.sqrt(np.einsum("cpsj,cpsj->cps", delta, delta))
+            hazards.append(
+                (apart, np.array([gaps[i] for i in chosen]), np.array([needs[i] for i in chosen]))
+            )
+    promised = statics + (1 if any(firm) else 0)  # index of the plans' hazard, if any
 
     penetration = np.zeros(count)
     fixed = np.zeros(count)  # penetration of the static hazards alone
     current = 0.0
     closeness = np.zeros(count)
+    firm_pen = np.zeros(count)  # ... and of those with where the peers would stop
     for index, (clearance, clearance_now, needed) in enumerate(hazards):
         if index == statics:
             fixed = penetration.copy()
+        if index == promised:
+            firm_pen = penetration.copy()
         now_pen = np.maximum(0.0, needed - clearance_now)  # (Q,)
         worst = np.max(np.maximum(0.0, needed[None, :, None] - clearance), axis=2)  # (C, Q)
         current = max(current, float(np.max(now_pen)))
@@ -487,6 +513,8 @@ def plan_motion(
         closeness += np.sum(np.max(soft, axis=2) ** 2, axis=1)
     if statics == len(hazards):
         fixed = penetration.copy()
+    if promised >= len(hazards):
+        firm_pen = penetration.copy()
 
     # -- cost: follow the plan (less and less while stalled) ------------------------------
     escape = _escape_direction(
@@ -546,7 +574,7 @@ def plan_motion(
     else:
         # Edges and zones before peers: with room to stop, the static hazards always leave a
         # lawful choice, so a crowd never pushes a robot into a zone or over the edge.
-        best = int(np.lexsort((cost, penetration, fixed))[0])
+        best = int(np.lexsort((cost, penetration, firm_pen, fixed))[0])
     chosen = controls[best].copy()
     return LocalPlan(
         control=chosen,

@@ -133,6 +133,9 @@ def test_priority_and_prediction() -> None:
     np.testing.assert_allclose(predict_peer(peer, np.array([0.5])), [[2.0, 1.0]])
     # Held: where it is now (its state 0.5 s old, at 1 unit/s), not where it was.
     np.testing.assert_allclose(predict_peer(peer, np.array([0.5]), use_path=False), [[1.5, 1.0]])
+    # Braking from there at 2 unit/s^2: 0.1875 on after 0.25 s, at rest 0.25 on from 0.5 s.
+    braking = predict_peer(peer, np.array([0.25, 1.0]), use_path=False, decel=2.0)
+    np.testing.assert_allclose(braking, [[1.6875, 1.0], [1.75, 1.0]])
     path = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
     along = PeerMotion("p", (0.0, 0.0), (0.0, 0.0), path=path, path_dt=0.5, path_age=0.25)
     np.testing.assert_allclose(predict_peer(along, np.array([0.5])), [[1.5, 0.0]])
