@@ -22,9 +22,12 @@ robot always has a lawful move (standing still, for the static constraints) and 
 
 The priority rule (`yields_to`): of two robots, the one with the smaller id keeps its right of
 way. The other yields: it keeps clear of where the first is going (its shared intended path,
-or its velocity held), with an extra `yield_margin`. The one with the right of way keeps
-clear only of where the other is now. Both prefer to pass a peer coming at them on its left
-(keep right), so a head-on meeting resolves to one side, and the yielder makes the room.
+and its velocity held), with an extra `yield_margin`. The one with the right of way keeps
+clear of where the other is now and of where it says it goes (its path, else its velocity),
+without the extra margin, and, once it has stood still for `_STALL_GRACE_S`, only of where
+the other is: the yielder's plan never holds it up, so the two never wait on each other.
+Both prefer to pass a peer coming at them on its left (keep right), so a head-on meeting
+resolves to one side, and the yielder makes the room.
 
 Units: any one length unit (the core uses workspace units) and seconds; angles in radians,
 counter-clockwise from the x axis.
@@ -37,6 +40,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
+
+from agents.planner_geometry import (
+    box_gap,
+    clearance_to,
+    polygon_signed_distance,
+    wall_clearance,
+    zone_probes,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -155,43 +166,30 @@ def yields_to(agent: str, other: str) -> bool:
     return other < agent
 
 
-def polygon_signed_distance(points: FloatArray, polygon: FloatArray) -> FloatArray:
-    """Signed distance (N,) from points (N, 2) to a simple polygon (M, 2): < 0 inside.
-
-    Raises ValueError for a polygon of fewer than 3 vertices or arrays of the wrong shape.
-    """
-    p = np.asarray(points, dtype=np.float64)
-    v = np.asarray(polygon, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 2:
-        raise ValueError(f"points must have shape (N, 2), got {p.shape}")
-    if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] < 3:
-        raise ValueError(f"polygon must have shape (M >= 3, 2), got {v.shape}")
-    a = v
-    b = np.roll(v, -1, axis=0)
-    ab = b - a
-    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
-    ap = p[:, None, :] - a[None, :, :]
-    t = np.clip(np.einsum("nmj,mj->nm", ap, ab) / length2, 0.0, 1.0)
-    gap = ap - t[..., None] * ab[None, :, :]
-    distance = np.sqrt(np.min(np.einsum("nmj,nmj->nm", gap, gap), axis=1))
-    py = p[:, 1:2]
-    straddles = (a[None, :, 1] > py) != (b[None, :, 1] > py)
-    dy = np.where(ab[:, 1] == 0.0, 1.0, ab[:, 1])
-    crossing_x = a[None, :, 0] + (py - a[None, :, 1]) * ab[None, :, 0] / dy[None, :]
-    inside = np.count_nonzero(straddles & (p[:, 0:1] < crossing_x), axis=1) % 2 == 1
-    return np.asarray(np.where(inside, -distance, distance))
-
-
-def predict_peer(peer: PeerMotion, times: FloatArray, use_path: bool = True) -> FloatArray:
+def predict_peer(
+    peer: PeerMotion, times: FloatArray, use_path: bool = True, decel: float | None = None
+) -> FloatArray:
     """Where the peer will be at `times` (S,) seconds from now: (S, 2).
 
     Along its intended path while that covers the time (interpolated), else its velocity
-    held from its last state; `use_path=False` holds its last position.
+    held from its last state; `use_path=False`: from where it is now (its last state moved
+    on by its velocity for the state's `age`), braking along its velocity at `decel`
+    (unit/s^2) to a stop, or held there with no `decel`. Braking is what every robot can
+    fall back on: a robot that keeps clear of where its peers would come to rest keeps a
+    way out that needs nobody's plan.
     """
     t = np.asarray(times, dtype=np.float64)
     here = np.asarray(peer.position, dtype=np.float64)
     if not use_path:
-        return np.broadcast_to(here, (t.size, 2)).copy()
+        velocity = np.asarray(peer.velocity, dtype=np.float64)
+        now = here + peer.age * velocity
+        speed = float(np.hypot(velocity[0], velocity[1]))
+        if decel is None or speed <= 0.0:
+            return np.broadcast_to(now, (t.size, 2)).copy()
+        stop = speed / decel
+        ts = np.minimum(t, stop)
+        travelled = speed * ts - 0.5 * decel * ts * ts
+        return np.asarray(now[None, :] + travelled[:, None] * (velocity / speed)[None, :])
     path = peer.path
     if path is not None and len(path) >= 2:
         along = (t + peer.path_age) / peer.path_dt
@@ -280,18 +278,6 @@ def _holonomic_rollouts(
     return positions, speeds, headings
 
 
-def _box_gap(point: FloatArray, polygon: FloatArray) -> float:
-    """Distance from a point (2,) to a polygon's bounding box (0 inside it)."""
-    low = np.min(polygon, axis=0)
-    high = np.max(polygon, axis=0)
-    return float(np.linalg.norm(np.maximum(0.0, np.maximum(low - point, point - high))))
-
-
-def _wall_clearance(points: FloatArray, lengths: tuple[float, float]) -> FloatArray:
-    x, y = points[..., 0], points[..., 1]
-    return np.asarray(np.minimum(np.minimum(x, lengths[0] - x), np.minimum(y, lengths[1] - y)))
-
-
 def _push(extra: float, reach: float) -> float:
     """How hard a hazard `extra` beyond the clearance it needs pushes: 1 at the limit, 0 at
     `reach` beyond it, up to 2 when already broken."""
@@ -302,11 +288,12 @@ def _escape_direction(
     here: FloatArray,
     lengths: tuple[float, float],
     body: float,
-    zones: list[FloatArray],
+    zones: list[tuple[float, FloatArray]],
     peers: list[tuple[FloatArray, float]],
     reach: float,
 ) -> FloatArray:
     """The way out (2,), not normalised: the sum of unit pushes away from the edges, zones
+    (each as its signed distance at `here` and that distance's gradient, `_ZONE_PROBES`)
     and peers (position, clearance needed) that are within `reach` of their limit; zero in
     the open."""
     x, y = float(here[0]), float(here[1])
@@ -316,14 +303,9 @@ def _escape_direction(
             _push(y - body, reach) - _push(lengths[1] - y - body, reach),
         ]
     )
-    step = 1e-4 * max(lengths)
-    offsets = np.array([[step, 0.0], [-step, 0.0], [0.0, step], [0.0, -step]])
-    for zone in zones:
-        signed = polygon_signed_distance(here[None, :] + offsets, zone)
-        gradient = np.array([signed[0] - signed[1], signed[2] - signed[3]])
+    for centre, gradient in zones:
         norm = float(np.linalg.norm(gradient))
         if norm > 0.0:
-            centre = float(polygon_signed_distance(here[None, :], zone)[0])
             out += _push(centre - body, reach) * gradient / norm
     for position, needed in peers:
         away = here - position
@@ -395,34 +377,52 @@ def plan_motion(
     # Each hazard: clearances (C, Q, S'), its clearance now (Q,), the clearance it needs (Q,).
     hazards: list[tuple[FloatArray, FloatArray, FloatArray]] = [
         (
-            _wall_clearance(checked, world.lengths)[:, None, :],
-            _wall_clearance(here, world.lengths),
+            wall_clearance(checked, world.lengths)[:, None, :],
+            wall_clearance(here, world.lengths),
             np.array([body]),
         )
     ]
     reach = limits.speed * limits.horizon + float(np.max(brake, initial=0.0))
-    near = [zone for zone in world.zones if _box_gap(s[0:2], zone) <= reach + body + soft_room]
+    near = [zone for zone in world.zones if box_gap(s[0:2], zone) <= reach + body + soft_room]
+    zone_escapes: list[tuple[float, FloatArray]] = []
     if near:
-        flat = checked.reshape(-1, 2)
-        signed = np.stack([polygon_signed_distance(flat, z) for z in near], axis=1)
+        # One call per zone: the rollouts' points, then here and the gradient's probes.
+        flat = np.vstack([checked.reshape(-1, 2), zone_probes(s[0:2], world.lengths)])
+        signed = np.stack([clearance_to(flat, z, body + soft_room) for z in near], axis=1)
+        probes = signed[-5:]  # (5, Z)
+        for index in range(len(near)):
+            gradient = np.array(
+                [probes[1, index] - probes[2, index], probes[3, index] - probes[4, index]]
+            )
+            zone_escapes.append((float(probes[0, index]), gradient))
         hazards.append(
             (
-                signed.reshape(count, steps + 1, len(near)).transpose(0, 2, 1),
-                np.array([polygon_signed_distance(here, z)[0] for z in near]),
+                signed[:-5].reshape(count, steps + 1, len(near)).transpose(0, 2, 1),
+                probes[0].copy(),
                 np.full(len(near), body),
             )
         )
 
     times = limits.dt * np.arange(1, steps + 1, dtype=np.float64)
+    # How far from here any checked point lies: bounds which peers' guesses can matter.
+    from_here = checked - here[None, :, :]
+    spread = float(np.sqrt(np.max(np.einsum("csj,csj->cs", from_here, from_here))))
     yielded: list[str] = []
     pushers: list[tuple[FloatArray, float]] = []
     futures: list[FloatArray] = []
     gaps: list[float] = []
     needs: list[float] = []
+    firm: list[bool] = []  # the guess is where the peer would stop (not where it says it goes)
     approach = 0.0
+    escape_reach = _ESCAPE_RANGE * max(limits.separation, body, 1e-9)
+    approach_range = _APPROACH_RANGE * max(limits.separation, 1e-9)
+    x0, y0 = float(s[0]), float(s[1])
     for peer in world.peers:
-        gap_now = float(np.hypot(peer.position[0] - s[0], peer.position[1] - s[1]))
-        peer_speed = float(np.hypot(*peer.velocity))
+        # Where the peer is now: its last state moved on by its velocity for the state's age.
+        px = peer.position[0] + peer.age * peer.velocity[0]
+        py = peer.position[1] + peer.age * peer.velocity[1]
+        gap_now = math.hypot(px - x0, py - y0)
+        peer_speed = math.hypot(*peer.velocity)
         if gap_now > 2.0 * reach + peer_speed * (limits.horizon + peer.age) + limits.separation:
             continue
         give_way = yields_to(agent, peer.agent)
@@ -430,35 +430,79 @@ def plan_motion(
         if give_way:
             required += limits.yield_margin * (1.0 - urgency)
             yielded.append(peer.agent)
+        # How far any guess of this peer can be from where it is now: its velocity held,
+        # or any point of its path (the farthest vertex bounds every interpolated point).
+        peer_reach = peer_speed * (limits.horizon + peer.age)
+        if peer.path is not None and len(peer.path) >= 2:
+            off = peer.path - np.array([px, py])
+            peer_reach = max(peer_reach, math.sqrt(float(np.max(np.einsum("ij,ij->i", off, off)))))
+        if (
+            gap_now - peer_reach >= spread + required + soft_room
+            and gap_now - required >= escape_reach
+            and gap_now >= approach_range
+        ):
+            # Out of reach of every rollout, of the way out and of the keep-right rule.
+            continue
         # The yielder keeps clear of where the peer says it goes, where its velocity takes it
-        # (a path can be half a second old) and where it is; the other only of where it is.
-        guesses = [predict_peer(peer, times, use_path=False)]
+        # (a path can be half a second old) and where it is. The one with the right of way
+        # keeps clear of where the peer is and, until it has stood for `_STALL_GRACE_S`,
+        # of where the peer says it goes: the yielder makes the room (its extra margin), and
+        # a robot with the right of way held up by a yielder's plan never waits on it.
+        guesses = [predict_peer(peer, times, use_path=False, decel=limits.decel)]
         if give_way:
             guesses.append(predict_peer(peer, times))
             guesses.append(predict_peer(replace(peer, path=None), times))
-        pushers.append((np.asarray(peer.position, dtype=np.float64), required))
+        elif stalled < _STALL_GRACE_S:
+            guesses.append(predict_peer(peer, times))
+        pushers.append((np.array([px, py]), required))
         for guess in guesses:
+            # A guess that stays farther than every checked point can reach plus its hard
+            # and soft clearance adds nothing to any rollout's penetration or closeness.
+            offset = guess - s[None, 0:2]
+            if (
+                float(np.min(np.einsum("ij,ij->i", offset, offset)))
+                >= (spread + required + soft_room) ** 2
+                and gap_now >= spread + required + soft_room
+            ):
+                continue
             futures.append(guess)
             gaps.append(gap_now)
             needs.append(required)
+            firm.append(guess is guesses[0])
         # Coming at us, within range: prefer turning right (negative omega).
-        relative = np.asarray(peer.position) - s[0:2]
+        relative = np.array([px, py]) - s[0:2]
         closing = float(relative @ (np.asarray(peer.velocity) - v_now))
-        if gap_now < _APPROACH_RANGE * max(limits.separation, 1e-9) and closing < 0.0:
+        if gap_now < approach_range and closing < 0.0:
             approach = 1.0
     statics = len(hazards)  # edges and zones first; the peers' hazard (if any) after them
     if futures:
-        ahead_of = np.stack(futures)  # (P, S, 2)
-        apart = np.linalg.norm(positions[:, None, :, :] - ahead_of[None, :, :, :], axis=-1)
-        hazards.append((apart, np.array(gaps), np.array(needs)))
+        # Every rollout point against the peer then, and where the rollout would come to rest
+        # against where the peer is at the horizon: a robot that cannot stop short of a peer
+        # by the next tick has no lawful move left then.
+        # Where the peers would stop first, where they say they go after: when nothing is
+        # lawful, a robot breaks a peer's plan before it breaks the room to stop.
+        for tier in (True, False):
+            chosen = [i for i, f in enumerate(firm) if f is tier]
+            if not chosen:
+                continue
+            ahead_of = np.stack([np.vstack([futures[i], futures[i][-1:]]) for i in chosen])
+            delta = checked[:, None, :, :] - ahead_of[None, :, :, :]  # (C, P, S + 1, 2)
+            apart = np.sqrt(np.einsum("cpsj,cpsj->cps", delta, delta))
+            hazards.append(
+                (apart, np.array([gaps[i] for i in chosen]), np.array([needs[i] for i in chosen]))
+            )
+    promised = statics + (1 if any(firm) else 0)  # index of the plans' hazard, if any
 
     penetration = np.zeros(count)
     fixed = np.zeros(count)  # penetration of the static hazards alone
     current = 0.0
     closeness = np.zeros(count)
+    firm_pen = np.zeros(count)  # ... and of those with where the peers would stop
     for index, (clearance, clearance_now, needed) in enumerate(hazards):
         if index == statics:
             fixed = penetration.copy()
+        if index == promised:
+            firm_pen = penetration.copy()
         now_pen = np.maximum(0.0, needed - clearance_now)  # (Q,)
         worst = np.max(np.maximum(0.0, needed[None, :, None] - clearance), axis=2)  # (C, Q)
         current = max(current, float(np.max(now_pen)))
@@ -469,15 +513,17 @@ def plan_motion(
         closeness += np.sum(np.max(soft, axis=2) ** 2, axis=1)
     if statics == len(hazards):
         fixed = penetration.copy()
+    if promised >= len(hazards):
+        firm_pen = penetration.copy()
 
     # -- cost: follow the plan (less and less while stalled) ------------------------------
     escape = _escape_direction(
         s[0:2],
         world.lengths,
         body,
-        near,
+        zone_escapes,
         pushers,
-        _ESCAPE_RANGE * max(limits.separation, body, 1e-9),
+        escape_reach,
     )
     escape_norm = float(np.linalg.norm(escape))
     way_out = escape / escape_norm if escape_norm > 1e-9 else np.zeros(2)
@@ -528,7 +574,7 @@ def plan_motion(
     else:
         # Edges and zones before peers: with room to stop, the static hazards always leave a
         # lawful choice, so a crowd never pushes a robot into a zone or over the edge.
-        best = int(np.lexsort((cost, penetration, fixed))[0])
+        best = int(np.lexsort((cost, penetration, firm_pen, fixed))[0])
     chosen = controls[best].copy()
     return LocalPlan(
         control=chosen,

@@ -85,6 +85,9 @@ class ControlStep:
     def digest(self) -> str:
         raise NotImplementedError
 
+    def _sent_age(self, sent: float, now: float) -> float:
+        raise NotImplementedError
+
     def no_go_zones(self) -> tuple[FloatArray, ...]:
         raise NotImplementedError
 
@@ -106,7 +109,9 @@ class ControlStep:
             path = dequantize_path(message.plan, self.basis.lengths)
             if abs(message.plan_dt - self.settings.dt) <= 1e-6 * self.settings.dt:
                 plan = path
-            self.planning.motion.note_path(message.agent, path, message.plan_dt, now)
+            self.planning.motion.note_path(
+                message.agent, path, message.plan_dt, now, self._sent_age(message.time, now)
+            )
         self._into_sum(message.agent, message.as_array(), message.weight, plan)
 
     def _into_sum(

@@ -88,7 +88,7 @@ from swarmd.rate_limits import OriginLimiter, RateLimit
 from swarmd.settings import CoreSettings
 from swarmd.signing import Verifier
 from swarmd.vehicle.base import VehicleCommand
-from swarmd.zones import ZoneBook, target_phik, zone_polygons
+from swarmd.zones import ZoneBook, over_budget, target_phik, zone_polygons
 
 # Re-announcements of newly learned events and commands per tick, at most: under a flood
 # the rest reach the others through their digests.
@@ -294,7 +294,12 @@ class AgentCore(Gossip, ControlStep):
             case StateIn(message):
                 self.peers.note_state(message.agent, message.role, message.position, item.now)
                 self.planning.motion.note_state(
-                    message.agent, message.position, message.heading, message.speed, item.now
+                    message.agent,
+                    message.position,
+                    message.heading,
+                    message.speed,
+                    item.now,
+                    self._sent_age(message.time, item.now),
                 )
                 self._compare_digest(message.agent, message.digest, item.now)
                 return []
@@ -417,6 +422,11 @@ class AgentCore(Gossip, ControlStep):
         ]
         return effects + self._books_changed(now)
 
+    def _sent_age(self, sent: float, now: float) -> float:
+        """How long ago (s) a message stamped `sent` (its sender's wall clock) was sent, by
+        our wall clock; 0 until the core knows its wall clock."""
+        return now + self._wall_offset - sent if self._wall_known else 0.0
+
     def _take_zone(self, zone: Zone, wire: bytes, now: float, pushed: bool = False) -> list[Effect]:
         outside = [p for p in zone.polygon if not self.settings.workspace.contains(p, 1e-9)]
         if outside:
@@ -433,6 +443,9 @@ class AgentCore(Gossip, ControlStep):
                     f"{zone.id} rev {zone.revision} is older than rev {previous.revision}",
                 )
             ]
+        too_many = over_budget(self.settings.no_go_zones, self._zones.active(), zone)
+        if too_many is not None:
+            return [Rejected("zone:too_many", f"{zone.id}: {too_many}")]
         if pushed and not self._command_limiter.take(zone.operator, now):
             # Zones are operators' orders like commands: the same bucket per operator.
             return [Rejected("zone:rate_limited", f"{zone.id} from {zone.operator}")]
