@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,9 +36,13 @@ class SumPart:
     weight: float  # seconds, as received
     tick: int  # the tick from which it has been decaying in the sum
     # The predicted path (P + 1, 2); segment i (points i - 1 to i, dt seconds) is credited at
-    # tick + i. Only the points are kept (the increments are recomputed when taken out),
-    # so that a snapshot of the core stays small.
+    # tick + i. A snapshot keeps only the points, so that it stays small: the segments'
+    # ticks and increments are kept in memory (`segments`) for the drop, and recomputed
+    # from the points, to the same bits, when a restored part is taken out.
     points: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    segments: tuple[NDArray[np.int64], FloatArray] | None = None
+
+    snapshot_exclude: ClassVar[tuple[str, ...]] = ("segments",)
 
 
 class SwarmSum:
@@ -104,16 +109,19 @@ class SwarmSum:
         self.integral -= factor * part.integral
         self.weight -= factor * part.weight
         if part.points.shape[0] >= 2:
-            ticks, increments = self._segments(part)
-            credited = ticks <= self._tick
-            if credited.any():
-                # Credited at their ticks, decaying since.
-                factors = self.decay ** (self._tick - ticks[credited]).astype(np.float64)
-                self.integral -= np.tensordot(factors, increments[credited], axes=1)
+            ticks, increments = part.segments or self._segments(part)
+            # The ticks are increasing: the first `count` segments have been credited.
+            count = int(np.searchsorted(ticks, self._tick, side="right"))
+            if count:
+                # Credited at their ticks, decaying since. (`np.dot` of the flattened
+                # increments is what `np.tensordot(factors, increments, axes=1)` computes.)
+                factors = self.decay ** (self._tick - ticks[:count]).astype(np.float64)
+                credited = np.dot(factors[None, :], increments[:count].reshape(count, -1))
+                self.integral -= credited.reshape(self.integral.shape)
                 self.weight -= self.dt * float(factors.sum())
-            if not credited.all():
-                slots = ticks[~credited] % self.lookahead
-                self._ring[slots] -= increments[~credited]
+            if count < ticks.shape[0]:
+                slots = ticks[count:] % self.lookahead
+                self._ring[slots] -= increments[count:]
                 self._ring_weight[slots] -= self.dt
         if not self._parts:
             # Nothing left: clear rounding residue instead of carrying it forever.
@@ -159,7 +167,7 @@ class SwarmSum:
         self.weight += part.weight
         if points is not None and points.shape[0] >= 2:
             part.points = points[: self.lookahead + 1].copy()
-            ticks, increments = self._segments(part)
+            part.segments = ticks, increments = self._segments(part)
             # At most `lookahead` segments: their slots are distinct.
             slots = ticks % self.lookahead
             self._ring[slots] += increments

@@ -138,3 +138,66 @@ def test_a_plan_out_of_range_is_refused_by_the_model() -> None:
     for plan in ((1, 2, 3), (0, 70000), (0, -1), tuple(range(66))):
         with pytest.raises(ValidationError):
             CkUpdate.model_validate({**fields, "plan": plan})
+
+
+class _RecomputingSum(SwarmSum):
+    """The sum as it was before the segments were kept (round 2): `drop` recomputes each
+    part's increments from its points and takes them out with `np.tensordot` over a mask."""
+
+    def drop(self, peer: str) -> None:
+        part = self._parts.pop(peer, None)
+        if part is None:
+            return
+        factor = self._factor(part.tick)
+        self.integral -= factor * part.integral
+        self.weight -= factor * part.weight
+        if part.points.shape[0] >= 2:
+            ticks, increments = self._segments(part)
+            credited = ticks <= self._tick
+            if credited.any():
+                factors = self.decay ** (self._tick - ticks[credited]).astype(np.float64)
+                self.integral -= np.tensordot(factors, increments[credited], axes=1)
+                self.weight -= self.dt * float(factors.sum())
+            if not credited.all():
+                slots = ticks[~credited] % self.lookahead
+                self._ring[slots] -= increments[~credited]
+                self._ring_weight[slots] -= self.dt
+        if not self._parts:
+            self.integral.fill(0.0)
+            self.weight = 0.0
+            self._ring.fill(0.0)
+            self._ring_weight.fill(0.0)
+
+
+@pytest.mark.parametrize("memory", [None, 5.0])
+def test_kept_segments_give_the_same_bits_as_recomputing_them(memory: float | None) -> None:
+    # Coverage figures (#14) rest on the sum: keeping each part's increments (and a part
+    # restored from a snapshot, which has none kept) must not change a single bit.
+    basis = CosineBasis(10, (1.0, 0.6667))
+    rng = np.random.default_rng(7)
+    kept, old = SwarmSum(basis, DT, memory, 30), _RecomputingSum(basis, DT, memory, 30)
+    names = [f"p{i}" for i in range(6)]
+    for tick in range(300):
+        kept.advance(tick)
+        old.advance(tick)
+        for name in names:
+            if rng.random() < 0.3:
+                c = rng.normal(size=basis.shape)
+                weight = float(rng.uniform(0.0, 20.0))
+                length = int(rng.integers(0, 40))
+                plan = rng.uniform(0.0, 0.66, (length, 2)) if length else None
+                kept.receive(name, c, weight, plan)
+                old.receive(name, c, weight, plan)
+        if tick % 17 == 0:
+            gone = names[int(rng.integers(len(names)))]
+            kept.drop(gone)
+            old.drop(gone)
+        if tick % 23 == 0:
+            for part in kept._parts.values():
+                part.segments = None  # as a part restored from a snapshot
+        assert kept.weight == old.weight
+        assert np.array_equal(kept.integral, old.integral)
+        assert np.array_equal(kept._ring, old._ring)
+        increments, seconds = kept.ahead(5)
+        expected, expected_seconds = old.ahead(5)
+        assert np.array_equal(increments, expected) and seconds == expected_seconds
