@@ -177,16 +177,20 @@ class StateFanout:
         self.watch_pub = session.declare_publisher(
             self.watch_key, congestion_control=drop, allowed_destination=_REMOTE
         )
+        self.watch_match = MatchWatch(self.watch_pub)
         self.sync_key = keys.sync_key(swarm, agent)
         self.sync_pub = session.declare_publisher(self.sync_key, congestion_control=drop)
         self.near_cell: Cell | None = None
         self.near_key = ""
         self.near_pub: Any = None
+        self.near_match: MatchWatch | None = None
         self._last_sync = -float("inf")
         self._last_books: tuple[object, ...] | None = None
         self.sent = {"watch": 0, "near": 0, "sync": 0, "skipped": 0}
 
     def _move_near(self, cell: Cell) -> None:
+        if self.near_match is not None:
+            self.near_match.undeclare()
         if self.near_pub is not None:
             _undeclare(self.near_pub, "near publisher")
         self.near_key = keys.near_key(self.swarm, self.agent, cell)
@@ -195,6 +199,7 @@ class StateFanout:
             congestion_control=zenoh.CongestionControl.DROP,
             allowed_destination=_REMOTE,
         )
+        self.near_match = MatchWatch(self.near_pub)
         self.near_cell = cell
 
     def send(self, state: AgentState, now: float) -> None:
@@ -204,9 +209,9 @@ class StateFanout:
         if cell != self.near_cell:
             self._move_near(cell)
         routes: list[tuple[str, Any, str]] = []
-        if _matching(self.watch_pub):
+        if self.watch_match.matching(now):
             routes.append((self.watch_key, self.watch_pub, "watch"))
-        if _matching(self.near_pub):
+        if self.near_match is not None and self.near_match.matching(now):
             routes.append((self.near_key, self.near_pub, "near"))
         books = (
             state.digest,
@@ -228,13 +233,56 @@ class StateFanout:
             self.sent[name] += 1
 
     def undeclare(self) -> None:
+        for match in (self.watch_match, self.near_match):
+            if match is not None:
+                match.undeclare()
         for publisher in (self.watch_pub, self.sync_pub, self.near_pub):
             if publisher is not None:
                 _undeclare(publisher, "state publisher")
         self.near_pub = None
+        self.near_match = None
 
 
 _REMOTE = zenoh.Locality.REMOTE
+
+
+MATCH_RECHECK_S = 1.0
+"""How often `MatchWatch` asks Zenoh itself, in case a change notice was missed."""
+
+
+class MatchWatch:
+    """Whether a publisher has a remote subscriber now, without asking Zenoh every tick.
+
+    Asking (`matching_status`) cost the loop 8 % of its time at 4 daemons (py-spy,
+    notes/h-cost-round3.md): it crosses into Zenoh's routing tables at every state. Zenoh's
+    matching listener says when the answer changes instead; the answer is asked again
+    every `MATCH_RECHECK_S`, so a lost notice costs at most that much of a watcher's stream.
+    """
+
+    def __init__(self, publisher: Any) -> None:
+        self.publisher = publisher
+        self.listener: Any = None
+        try:
+            self.listener = publisher.declare_matching_listener(self._changed)
+        except Exception as err:  # a closing session: fall back to asking every time
+            log.debug("matching listener: %s", err)
+        self._matching = _matching(publisher)
+        self._checked = -float("inf")
+
+    def _changed(self, status: Any) -> None:  # on a Zenoh thread
+        self._matching = bool(status.matching)
+
+    def matching(self, now: float) -> bool:
+        """Whether a remote subscriber matches (`now`: monotonic seconds)."""
+        if self.listener is None or now - self._checked >= MATCH_RECHECK_S:
+            self._matching = _matching(self.publisher)
+            self._checked = now
+        return self._matching
+
+    def undeclare(self) -> None:
+        if self.listener is not None:
+            _undeclare(self.listener, "matching listener")
+            self.listener = None
 
 
 def _matching(publisher: Any) -> bool:

@@ -103,6 +103,7 @@ def test_state_routes(sessions: list[zenoh.Session]) -> None:
         keys.all_state(SWARM), lambda s: watched.append(s.payload.to_bytes())
     )
     buses = [sender, near, far]
+    operator_left = False
     try:
         here, there = (0.45, 0.45), (0.95, 0.05)
         now = time.monotonic()
@@ -144,7 +145,26 @@ def test_state_routes(sessions: list[zenoh.Session]) -> None:
         assert 3 <= len(far_seqs) <= 7, far_seqs
         assert 15 in far_seqs and 16 in far_seqs, far_seqs
         assert sender.fanout.sent["sync"] < TICKS // 3
-    finally:
+
+        # The operator leaves: Zenoh's matching notice stops the watch route (no watcher,
+        # no state on agent/<a>/state), without the loop asking Zenoh at every state.
         operator.undeclare()
+        operator_left = True
+
+        def unwatched() -> bool:
+            message = state("tx", 20_000, here, "0" * 16)
+            sender.publish(keys.state_key(SWARM, "tx"), message, time.monotonic())
+            return not sender.fanout.watch_match.matching(time.monotonic())
+
+        _wait(unwatched, 10.0, "the watch route to see that nobody watches")
+        before = sender.fanout.sent["watch"]
+        for seq in range(5):
+            message = state("tx", 30_000 + seq, here, "0" * 16)
+            sender.publish(keys.state_key(SWARM, "tx"), message, time.monotonic())
+        assert sender.fanout.sent["watch"] == before
+        assert sender.fanout.sent["near"] >= TICKS  # the neighbour is still heard
+    finally:
+        if not operator_left:
+            operator.undeclare()
         for bus in buses:
             bus.undeclare()
