@@ -37,7 +37,7 @@ from protocol.models import AgentState, Message
 from swarmd import zenoh_runtime
 from swarmd.admission import relay_payload
 from swarmd.config import ZenohConfig
-from swarmd.fanout import NEAR_CELL, StateFanout, StateInbox
+from swarmd.fanout import NEAR_CELL, StateFanout, StateInbox, direct
 
 log = logging.getLogger("swarmd.bus")
 
@@ -465,7 +465,10 @@ class SwarmBus:
         )
         for selector in selectors:
             self.session.get(
-                selector, self.replies, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE
+                selector,
+                direct(self.replies),
+                timeout=timeout,
+                consolidation=zenoh.ConsolidationMode.NONE,
             )
 
     def undeclare(self) -> None:

@@ -118,7 +118,10 @@ class StateInbox:
 
     def _subscribe(self, key: str) -> Any:
         handler: Any = self._make_handler(self.ring)
-        subscriber = self.session.declare_subscriber(key, handler, allowed_origin=_REMOTE)
+        # A Python handler runs on the Zenoh thread (`direct`): one of its own would be
+        # started and stopped at every move of the neighbourhood.
+        zenoh_handler = direct(handler) if _is_python_handler(handler) else handler
+        subscriber = self.session.declare_subscriber(key, zenoh_handler, allowed_origin=_REMOTE)
         self._handlers[id(subscriber)] = handler
         return subscriber
 
@@ -263,7 +266,7 @@ class MatchWatch:
         self.publisher = publisher
         self.listener: Any = None
         try:
-            self.listener = publisher.declare_matching_listener(self._changed)
+            self.listener = publisher.declare_matching_listener(direct(self._changed))
         except Exception as err:  # a closing session: fall back to asking every time
             log.debug("matching listener: %s", err)
         self._matching = _matching(publisher)
@@ -283,6 +286,26 @@ class MatchWatch:
         if self.listener is not None:
             _undeclare(self.listener, "matching listener")
             self.listener = None
+
+
+def _is_python_handler(handler: Any) -> bool:
+    """Whether `handler` is a Python callable, not one of Zenoh's own channels."""
+    zenoh_channels = (zenoh.handlers.RingChannel, zenoh.handlers.FifoChannel)
+    return callable(handler) and not isinstance(handler, zenoh_channels)
+
+
+def direct(callback: Callable[[Any], None]) -> Any:
+    """`callback` as a Zenoh handler that runs on the Zenoh thread that received the item.
+
+    A plain Python callable given to Zenoh gets a Python thread of its own, started when the
+    entity is declared (or the query sent) and stopped when it goes: 390-480 us of the
+    calling thread's wall time per `Session.get` and about 800 us per subscriber declared and
+    undeclared, against 20 and 6 us direct (/tmp/cost/getmicro.py, notes/h-cost-round3.md).
+    The control loop asks peers (three gets) at every anti-entropy fetch and moves its
+    neighbourhood subscriptions as the robot drives. Give it only callbacks that copy bytes
+    into a deque: the Zenoh thread holds the GIL while they run.
+    """
+    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 def _matching(publisher: Any) -> bool:
