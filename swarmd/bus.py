@@ -415,6 +415,16 @@ class SwarmBus:
         rings["state"] = self.state_sub.evicted
         return rings
 
+    def queries_waiting(self) -> bool:
+        """Whether any of our queryables holds a query (one test per tick, not four polls)."""
+        rings = self._rings
+        return bool(
+            rings["event_queries"].queue
+            or rings["cmd_queries"].queue
+            or rings["zone_queries"].queue
+            or rings["ctl_queries"].queue
+        )
+
     def next_query(self, queryable: Any) -> zenoh.Query | None:
         """The oldest query waiting on one of our queryables, or None."""
         source = self._ring_of.get(id(queryable), queryable)

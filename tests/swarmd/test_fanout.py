@@ -168,3 +168,18 @@ def test_state_routes(sessions: list[zenoh.Session]) -> None:
             operator.undeclare()
         for bus in buses:
             bus.undeclare()
+
+
+def test_queries_waiting_says_when_a_peer_asked(sessions: list[zenoh.Session]) -> None:
+    # The loop skips its queryables when nothing waits; a peer's fetch must still be seen.
+    bus = SwarmBus(sessions[0], SWARM, "tx")
+    try:
+        assert not bus.queries_waiting()
+        sessions[1].get(keys.events_query(SWARM), lambda reply: None, timeout=5.0)
+        _wait(bus.queries_waiting, 10.0, "the peer's query to arrive")
+        query = bus.next_query(bus.event_queryable)
+        assert query is not None
+        del query
+        assert not bus.queries_waiting()
+    finally:
+        bus.undeclare()
