@@ -151,14 +151,14 @@ class SwarmSum:
             raise ValueError(f"weight must be a finite number >= 0, got {weight!r}")
         with np.errstate(over="ignore", invalid="ignore"):
             integral = c * weight
-        if not math.isfinite(float(integral.sum())) or not np.all(np.isfinite(integral)):
+        if not math.isfinite(float(integral.sum())) or not np.isfinite(integral).all():
             raise ValueError("coefficients times weight must be finite")
         points = None
         if plan is not None:
             points = np.asarray(plan, dtype=np.float64)
             if points.ndim != 2 or points.shape[1] != 2:
                 raise ValueError(f"plan must have shape (L, 2), got {points.shape}")
-            if not np.all(np.isfinite(points)):
+            if not np.isfinite(points).all():
                 raise ValueError("plan must be finite")
         # Checked in full: from here on nothing raises, so a refused part changes nothing.
         self.drop(peer)
