@@ -425,6 +425,18 @@ class SwarmBus:
             or rings["ctl_queries"].queue
         )
 
+    def waiting_queryables(self) -> list[tuple[Any, int]]:
+        """The queryables to answer from this tick, each with how many queries at most:
+        none when no query waits, the common case (`queries_waiting`)."""
+        if not self.queries_waiting():
+            return []
+        return [
+            (self.event_queryable, 64),
+            (self.cmd_queryable, 64),
+            (self.zone_queryable, 64),
+            (self.ctl_queryable, 16),
+        ]
+
     def next_query(self, queryable: Any) -> zenoh.Query | None:
         """The oldest query waiting on one of our queryables, or None."""
         source = self._ring_of.get(id(queryable), queryable)

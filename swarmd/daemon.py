@@ -361,14 +361,7 @@ class Daemon:
             self.count_rejection("ingress:framing", "a datagram that is not <key> NUL <message>")
 
     def answer_queries(self, bus: SwarmBus, now: float) -> None:
-        if not bus.queries_waiting():  # the common case: nobody asked since the last tick
-            return
-        for queryable, limit in (
-            (bus.event_queryable, 64),
-            (bus.cmd_queryable, 64),
-            (bus.zone_queryable, 64),
-            (bus.ctl_queryable, 16),
-        ):
+        for queryable, limit in bus.waiting_queryables():
             for _ in range(limit):
                 query = bus.next_query(queryable)
                 if query is None:

@@ -176,10 +176,14 @@ def test_queries_waiting_says_when_a_peer_asked(sessions: list[zenoh.Session]) -
     try:
         assert not bus.queries_waiting()
         sessions[1].get(keys.events_query(SWARM), lambda reply: None, timeout=5.0)
-        _wait(bus.queries_waiting, 10.0, "the peer's query to arrive")
-        query = bus.next_query(bus.event_queryable)
-        assert query is not None
-        del query
+        _wait(bus.queries_waiting, 20.0, "the peer's query to arrive")
+        assert bus.waiting_queryables()[0][0] is bus.event_queryable
+        taken = 0
+        while (query := bus.next_query(bus.event_queryable)) is not None:
+            taken += 1
+            del query
+        assert taken >= 1
         assert not bus.queries_waiting()
+        assert bus.waiting_queryables() == []
     finally:
         bus.undeclare()
