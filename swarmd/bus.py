@@ -37,7 +37,7 @@ from protocol.models import AgentState, Message
 from swarmd import zenoh_runtime
 from swarmd.admission import relay_payload
 from swarmd.config import ZenohConfig
-from swarmd.fanout import NEAR_CELL, StateFanout, StateInbox
+from swarmd.fanout import NEAR_CELL, StateFanout, StateInbox, direct
 
 log = logging.getLogger("swarmd.bus")
 
@@ -415,6 +415,28 @@ class SwarmBus:
         rings["state"] = self.state_sub.evicted
         return rings
 
+    def queries_waiting(self) -> bool:
+        """Whether any of our queryables holds a query (one test per tick, not four polls)."""
+        rings = self._rings
+        return bool(
+            rings["event_queries"].queue
+            or rings["cmd_queries"].queue
+            or rings["zone_queries"].queue
+            or rings["ctl_queries"].queue
+        )
+
+    def waiting_queryables(self) -> list[tuple[Any, int]]:
+        """The queryables to answer from this tick, each with how many queries at most:
+        none when no query waits, the common case (`queries_waiting`)."""
+        if not self.queries_waiting():
+            return []
+        return [
+            (self.event_queryable, 64),
+            (self.cmd_queryable, 64),
+            (self.zone_queryable, 64),
+            (self.ctl_queryable, 16),
+        ]
+
     def next_query(self, queryable: Any) -> zenoh.Query | None:
         """The oldest query waiting on one of our queryables, or None."""
         source = self._ring_of.get(id(queryable), queryable)
@@ -465,7 +487,10 @@ class SwarmBus:
         )
         for selector in selectors:
             self.session.get(
-                selector, self.replies, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE
+                selector,
+                direct(self.replies),
+                timeout=timeout,
+                consolidation=zenoh.ConsolidationMode.NONE,
             )
 
     def undeclare(self) -> None:
