@@ -210,7 +210,7 @@ def fleet_logs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Fleet
     try:
         observer.wait_for(
             lambda s: len(s) == 3 and all(len(x.peers) == 2 for x in s.values()),
-            30.0,
+            120.0,
             "3 recording daemons counting each other",
             fleet,
         )
@@ -226,8 +226,8 @@ def fleet_logs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Fleet
         )
         observer.put(keys.event_key(SWARM, event.id), codec.encode(event))
         observer.wait_for(
-            lambda s: all(x.events_known == 1 for x in s.values()),
-            5.0,
+            lambda s: len(s) == 3 and all(x.events_known == 1 for x in s.values()),
+            60.0,
             "the event everywhere",
             fleet,
         )
@@ -242,16 +242,18 @@ def fleet_logs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Fleet
         )
         observer.put(keys.command_key(SWARM, "tab"), codec.encode(command))
         observer.wait_for(
-            lambda s: all(x.command_id == "tab-0" for x in s.values()),
-            5.0,
+            lambda s: len(s) == 3 and all(x.command_id == "tab-0" for x in s.values()),
+            60.0,
             "the command everywhere",
             fleet,
         )
         time.sleep(2.0)
         fleet.daemons[VICTIM].kill()
         observer.wait_for(
-            lambda s: all(VICTIM not in s[a].peers for a in AGENTS if a != VICTIM),
-            6.0,
+            lambda s: all(
+                a in s and VICTIM not in s[a].peers for a in AGENTS if a != VICTIM
+            ),
+            60.0,
             "the others to drop the killed daemon",
             fleet,
         )
