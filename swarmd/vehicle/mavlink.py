@@ -5,7 +5,7 @@ I/O (`swarmd.vehicle.roverlink`). This module owns the rest: the transport, the 
 encoder, and one I/O thread started by `start()` that reads, feeds the link, ticks it, and
 writes what it returns. `read`, `send`, `stop` and `request_resume` only touch the link under a
 lock, so none blocks on the link; what they produce goes out within one I/O turn (<= 10 ms).
-`close()` waits (at most `stop_ack_timeout_s`) for a HOLD in flight to be acknowledged.
+`close()` waits (at most `stop_ack_timeout_s`, the stop budget) for a HOLD in flight to land.
 
 Frames: see `swarmd.geodesy`. LOCAL_POSITION_NED is relative to the EKF origin and in
 ArduPilot's own projection, so it is converted through WGS84, never added as an offset.

@@ -52,9 +52,13 @@ class MavlinkConfig(BaseModel):
     # (ArduPilot logs fence totals in a byte, so never more than 255); one it refuses anyway
     # leaves the workspace's inclusion fence up alone (`swarmd.vehicle.rover_fence`).
     fence_max_points: int = Field(default=100, ge=4, le=255)
-    # stop(): how long close() waits for the HOLD's COMMAND_ACK before closing the link
-    # (a HOLD sent just before the link closes is lost: 0 of 3 on real rovers).
-    stop_ack_timeout_s: float = Field(default=1.0, gt=0.0, le=10.0)
+    # stop(): the stop budget. DO_SET_MODE HOLD goes out again every stop_retry_s until its
+    # COMMAND_ACK or a HEARTBEAT showing HOLD, and close() keeps the link open that long at
+    # most (a HOLD sent just before the link closes is lost: 0 of 3 on real rovers). On a
+    # loaded machine one ACK took up to 1.2 s (notes/h-mav-round3.md); 3 s leaves systemd's
+    # TimeoutStopSec (10 s, deploy/swarmd@.service) room for the rest of the shutdown.
+    stop_ack_timeout_s: float = Field(default=3.0, gt=0.0, le=8.0)
+    stop_retry_s: float = Field(default=0.25, gt=0.0, le=2.0)
 
     # No autopilot HEARTBEAT this long after start(): logged once (the driver keeps waiting);
     # not GUIDED + armed + a usable position this long after: logged once.

@@ -29,6 +29,8 @@ class PendingCommand:
     label: str
     on_result: ResultCallback | None = None
     timeout_s: float | None = None
+    # None: the queue's own number of attempts.
+    max_attempts: int | None = None
     attempts: int = 0
     sent_at: float = 0.0
 
@@ -50,9 +52,12 @@ class CommandQueue:
         label: str,
         on_result: ResultCallback | None = None,
         timeout_s: float | None = None,
+        max_attempts: int | None = None,
     ) -> None:
         p = (*tuple(params), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)[:7]
-        self._queue.append(PendingCommand(command, p, label, on_result, timeout_s))  # type: ignore[arg-type]
+        self._queue.append(
+            PendingCommand(command, p, label, on_result, timeout_s, max_attempts)  # type: ignore[arg-type]
+        )
 
     def cancel(self, commands: Iterable[int]) -> None:
         """Forget queued and in-flight commands of these ids (their callbacks never run)."""
@@ -71,7 +76,7 @@ class CommandQueue:
             timeout = cmd.timeout_s if cmd.timeout_s is not None else self.timeout_s
             if now - cmd.sent_at < timeout:
                 continue
-            if cmd.attempts >= self.attempts:
+            if cmd.attempts >= self._attempts(cmd):
                 del self._inflight[cmd_id]
                 log.warning("mavlink: %s: no COMMAND_ACK after %d tries", cmd.label, cmd.attempts)
                 self.counters.count("command_timeout")
@@ -89,6 +94,9 @@ class CommandQueue:
             out.append(self._message(cmd, now, target))
         self._queue = waiting
         return out
+
+    def _attempts(self, cmd: PendingCommand) -> int:
+        return cmd.max_attempts if cmd.max_attempts is not None else self.attempts
 
     @staticmethod
     def _message(cmd: PendingCommand, now: float, target: tuple[int, int]) -> Any:
@@ -113,7 +121,9 @@ class CommandQueue:
         if result == mavlink2.MAV_RESULT_IN_PROGRESS:
             cmd.sent_at = now
             return
-        if result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED and cmd.attempts < self.attempts:
+        if result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED and cmd.attempts < self._attempts(
+            cmd
+        ):
             cmd.sent_at = now - timeout + 0.2
             return
         del self._inflight[cmd.command]

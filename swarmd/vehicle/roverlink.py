@@ -15,8 +15,9 @@ fire events. An event with no entry for the current phase changes nothing.
   we did not ask for (RC switch, a GCS, a failsafe) is a human override.
 - human_override: no targets, no mode changes, until `resume`; with resume_policy="auto" also
   when someone else puts it back in GUIDED (armed).
-- stopping: HOLD asked for, waiting for its COMMAND_ACK (the driver closes the link only after
-  it, bounded by stop_ack_timeout_s); stopped: after that. A later non-stop `command` goes
+- stopping: HOLD asked for (and a zero-velocity target to brake at once), asked again every
+  stop_retry_s until its COMMAND_ACK or a HEARTBEAT in HOLD (the driver closes the link only
+  after that, bounded by stop_ack_timeout_s); stopped: after that. A later non-stop `command` goes
   back to setup, since the HOLD was ours to undo.
 - link_lost: nothing heard for link_timeout_s; back to setup when it returns. A mode change
   seen on the way back is judged only once a time_boot_ms says whether the autopilot rebooted.
@@ -168,7 +169,7 @@ class RoverLink(OverrideJudge):
             self.note = f"fence breach {self.breach.count}: the autopilot holds; {then}"
             log.warning("mavlink: the autopilot's fence holds the rover (%s): %s", why, then)
         elif new is Phase.STOPPING:
-            self._begin_stop()
+            self._begin_stop(braking=old is Phase.ACTIVE)
         elif new is Phase.LINK_LOST:
             self.counters.count("link_lost")
             log.warning(
@@ -439,7 +440,7 @@ class RoverLink(OverrideJudge):
             return
         self.fire(Event.READY)
 
-    def _begin_stop(self) -> None:
+    def _begin_stop(self, braking: bool) -> None:
         if self.target is None:
             self.fire(Event.STOP_DONE, "no autopilot to stop")
             return
@@ -450,22 +451,25 @@ class RoverLink(OverrideJudge):
                     self._observe(ar.MODE_HOLD, None)
                 elif self.phase is Phase.STOPPING:
                     log.warning("mavlink: HOLD refused or unanswered; zero-velocity target")
-                    self._outbox.append(
-                        self.targets.hold_heading(
-                            self._target(), self._here(), self.tm.heading, self._now
-                        )
-                    )
+                    self._outbox.append(self._hold_heading(self._now))
                 self.fire(Event.STOP_DONE, "HOLD " + ("acknowledged" if result == 0 else "failed"))
 
+            # Brake now, whatever the mode change takes (GUIDED stops on a zero target).
+            if braking:
+                self._outbox.append(self._hold_heading(self._now))
             self._mode_wanted = ar.MODE_HOLD
-            # Retried quickly: the driver closes the link stop_ack_timeout_s after asking.
+            # Sent again every stop_retry_s until its ACK or a HEARTBEAT in HOLD: on a loaded
+            # machine one answer can take a second (notes/h-mav-round3.md); the driver closes
+            # the link stop_ack_timeout_s after asking at the latest.
+            retry = self.config.stop_retry_s
             self.commands.cancel((ar.CMD_DO_SET_MODE,))
             self.commands.submit(
                 ar.CMD_DO_SET_MODE,
                 (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ar.MODE_HOLD),
                 "mode HOLD",
                 done,
-                timeout_s=self.config.stop_ack_timeout_s / self.config.command_attempts,
+                timeout_s=retry,
+                max_attempts=max(1, math.floor(self.config.stop_ack_timeout_s / retry)),
             )
         else:
             self._outbox.append(self._hold_heading(self._now))
@@ -564,6 +568,10 @@ class RoverLink(OverrideJudge):
         self._observe(
             int(msg.custom_mode), bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
         )
+        if self.phase is Phase.STOPPING and self.mode == ar.MODE_HOLD:
+            # The autopilot holds: its ACK was lost or is late, the HOLD landed all the same.
+            self.commands.cancel((ar.CMD_DO_SET_MODE,))
+            self.fire(Event.STOP_DONE, "HOLD seen in a HEARTBEAT")
 
     def _on_ack(self, msg: Any, now: float) -> None:
         self.commands.on_ack(msg, now, self.config.source_system)

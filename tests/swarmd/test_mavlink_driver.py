@@ -309,6 +309,39 @@ def test_stop_holds_before_the_link_closes_every_time(transport: str) -> None:
     assert held == runs
 
 
+def test_stop_keeps_asking_for_hold_through_a_link_gap_longer_than_one_try() -> None:
+    # On a loaded machine the simulator answered none of three tries within 1 s (its loop
+    # starved for up to 0.7 s): the HOLD is asked for again until it lands, within the budget.
+    sim = make_sim()
+    drv = make_driver(sim)
+    with running((sim, drv)):
+        pump([drv], 0.3, EAST)
+        sim.drop_link(1.5)
+        drv.stop(time.monotonic())
+        drv.close()
+        assert sim.snapshot().mode == "HOLD"
+        assert sim.snapshot().counters.get("dropped_in", 0) >= 1
+    assert drv.link.phase.value == "stopped"
+
+
+def test_stop_done_on_a_heartbeat_in_hold_when_the_acks_are_lost(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    sim = make_sim()
+    drv = make_driver(sim)
+    with running((sim, drv)):
+        pump([drv], 0.3, EAST)
+        sim.mute_acks(30.0)
+        caplog.set_level("INFO", logger="swarmd.vehicle.mavlink")
+        drv.stop(time.monotonic())
+        drv.close()
+        assert sim.snapshot().mode == "HOLD"
+        assert sim.snapshot().counters.get("ack_muted", 0) >= 1
+    assert drv.link.phase.value == "stopped"
+    text = " ".join(r.getMessage() for r in caplog.records)
+    assert "HOLD seen in a HEARTBEAT" in text and "zero-velocity target" not in text
+
+
 def test_autopilot_reboot_resumes_by_itself_and_is_no_override() -> None:
     sim = make_sim()
     drv = make_driver(sim)

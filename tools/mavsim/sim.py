@@ -60,7 +60,7 @@ class RoverSimulator(GuidedRules, Telemetry, ControlPort):
 
     Endpoints are `(host, port)` pairs; with none given it listens on UDP 127.0.0.1 on a free
     port (see `udp_port` / `connection`). The side channel for tests: `set_mode_from_rc`,
-    `set_armed_from_rc`, `drop_link`, `inject_raw`, `inject_message`, `snapshot`,
+    `set_armed_from_rc`, `drop_link`, `mute_acks`, `inject_raw`, `inject_message`, `snapshot`,
     `statustexts`.
     """
 
@@ -120,6 +120,7 @@ class RoverSimulator(GuidedRules, Telemetry, ControlPort):
         self._intervals[mav.MAVLINK_MSG_ID_HEARTBEAT] = 1.0
         self._due: dict[int, float] = {}
         self._drop_until = 0.0
+        self._mute_acks_until = 0.0
         self._last_gcs_hb: float | None = None
         self._fs_bits = False
         self._fs_start = 0.0
@@ -236,6 +237,11 @@ class RoverSimulator(GuidedRules, Telemetry, ControlPort):
         """Radio out of range: nothing goes out and everything that comes in is lost."""
         with self._lock:
             self._drop_until = time.monotonic() + max(0.0, seconds)
+
+    def mute_acks(self, seconds: float) -> None:
+        """Commands still act but their COMMAND_ACKs are lost (a lossy radio's one way)."""
+        with self._lock:
+            self._mute_acks_until = time.monotonic() + max(0.0, seconds)
 
     def inject_raw(self, data: bytes) -> None:
         """Put raw bytes on the link towards every peer (garbage, corrupted frames)."""
@@ -369,6 +375,9 @@ class RoverSimulator(GuidedRules, Telemetry, ControlPort):
 
     def _ack(self, command: int, result: int, src: tuple[int, int]) -> None:
         self._count(f"ack_{command}_{result}")
+        if time.monotonic() < self._mute_acks_until:
+            self._count("ack_muted")
+            return
         self._send(self._mav.command_ack_encode(command, result, 0, 0, src[0], src[1]))
 
     def _count(self, key: str) -> None:
