@@ -93,22 +93,33 @@ class TargetBuilder:
         )
 
     def follow(
-        self, target: tuple[int, int], command: VehicleCommand, pose: Pose, now: float
+        self,
+        target: tuple[int, int],
+        command: VehicleCommand,
+        pose: Pose,
+        now: float,
+        age_s: float = 0.0,
     ) -> list[Any]:
-        """The messages that express `command` (maybe none: an unchanged position target)."""
+        """The messages that express `command` (maybe none: an unchanged position target);
+        `age_s` is how old the pose is (s)."""
         if self.config.command_mode == "position":
             return self._position(target, command, pose, now)
-        return [self._velocity(target, command, pose, now)]
+        return [self._velocity(target, command, pose, now, age_s)]
 
     def _velocity(
-        self, target: tuple[int, int], command: VehicleCommand, pose: Pose, now: float
+        self,
+        target: tuple[int, int],
+        command: VehicleCommand,
+        pose: Pose,
+        now: float,
+        age_s: float,
     ) -> Any:
-        pos_en, _, heading, here, _ = pose
+        pos_en, vel_en, heading, here, _ = pose
         ve, vn = command.velocity_en
         if not (math.isfinite(ve) and math.isfinite(vn)):
             self.counters.count("bad_command")
             return self.hold_heading(target, here, heading, now)
-        tracked = self.tracker.track(command, pos_en, heading, now)
+        tracked = self.tracker.track(command, pos_en, heading, now, vel_en, age_s)
         if tracked.velocity_en is None:
             # Turn rate + speed: ArduRover takes the speed's sign from vx, so say it in the
             # body frame, vx forward. Yaw rate is clockwise in NED, CCW in ours.

@@ -235,7 +235,10 @@ class RoverLink(OverrideJudge):
                 # target): halt in place rather than coast on the last target.
                 self._outbox.append(self._hold_heading(now))
             else:
-                self._outbox.extend(self.targets.follow(self._target(), command, self._pose(), now))
+                age = now - self.tm.pos_time if self.tm.pos_time is not None else 0.0
+                self._outbox.extend(
+                    self.targets.follow(self._target(), command, self._pose(), now, age)
+                )
         return self._step(now)
 
     def stop(self, now: float) -> LinkStep:

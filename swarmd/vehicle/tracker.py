@@ -5,13 +5,15 @@ Frames: EN metres in the workspace, heading and yaw rate CCW from East (rad, rad
 
 - Turn rates are cut to the vehicle's (never command a turn it cannot make).
 - Speed towards an edge is cut to what still stops `edge_margin_m` short of it at the braking
-  limit: v <= sqrt(2 * decel_max * (distance - margin)).
+  limit: v <= sqrt(2 * decel_max * (distance - margin - drift)), drift what the rover covers
+  before the target lands (the position's age plus `command_lead_s`, at its measured speed).
 - A planned path (`path_en`, the local planner's safe rollout) is followed by pure pursuit:
   the turn rate that puts the vehicle on the arc through the path's point `_LOOKAHEAD_M`
   ahead (so a slow turn does not leave the planned path), far off it a turn in place first.
 - Progress watchdog: commanded to move (speed or turn) but moved less than `progress_m` for
-  `watchdog_s`, or outside the workspace: a recovery manoeuvre drives (forwards or in reverse,
-  whichever needs less turning) to a point `recovery_m` inside the field, then hands back.
+  `watchdog_s` (`edge_watchdog_s` when only turning at an edge), or outside the workspace: a
+  recovery manoeuvre drives (forwards or in reverse, whichever needs less turning) to a
+  point `recovery_m` inside the field, then hands back.
 """
 
 from __future__ import annotations
@@ -58,23 +60,44 @@ class Tracker:
         self._anchor = None
         self._goal = None
 
-    def brake_cut(self, v: tuple[float, float], pos: tuple[float, float]) -> tuple[float, float]:
-        """Each EN component towards an edge, cut to stop `edge_margin_m` short of it (m/s)."""
+    def brake_cut(
+        self,
+        v: tuple[float, float],
+        pos: tuple[float, float],
+        moving: tuple[float, float] = (0.0, 0.0),
+        lead_s: float = 0.0,
+    ) -> tuple[float, float]:
+        """Each EN component towards an edge, cut to stop `edge_margin_m` short of it (m/s).
+
+        `moving` (EN m/s) is the measured velocity: for `lead_s` (s) the rover goes on at it
+        (and may speed up at accel_max) before this target lands, so the room shrinks by that.
+        """
         m = self.model
         out = []
-        for value, x, size in (
-            (v[0], pos[0], self.workspace.width),
-            (v[1], pos[1], self.workspace.height),
+        for value, x, size, now_v in (
+            (v[0], pos[0], self.workspace.width, moving[0]),
+            (v[1], pos[1], self.workspace.height, moving[1]),
         ):
-            room = (size - x if value > 0.0 else x) - m.edge_margin_m
+            towards = max(0.0, now_v if value > 0.0 else -now_v)
+            drift = towards * lead_s + 0.5 * m.accel_max * lead_s * lead_s
+            room = (size - x if value > 0.0 else x) - m.edge_margin_m - drift
             allowed = math.sqrt(2.0 * m.decel_max * max(0.0, room))
             out.append(math.copysign(min(abs(value), allowed), value))
         return out[0], out[1]
 
     def track(
-        self, command: VehicleCommand, pos: tuple[float, float], heading: float, now: float
+        self,
+        command: VehicleCommand,
+        pos: tuple[float, float],
+        heading: float,
+        now: float,
+        velocity: tuple[float, float] = (0.0, 0.0),
+        age_s: float = 0.0,
     ) -> Tracked:
+        """`velocity` (EN m/s) is the measured one and `age_s` (s) how old `pos` is: the
+        edge braking allows for both (`brake_cut`)."""
         m = self.model
+        lead = max(0.0, age_s) + m.command_lead_s
         if self._needs_recovery(command, pos, heading, now):
             self.recoveries += 1
             self._goal = self._recovery_goal(pos, heading)
@@ -97,7 +120,9 @@ class Tracker:
             followed = self._pursue(command.path_en, pos, heading, forward)
             if followed is not None:
                 forward, rate = followed
-            ve, vn = self.brake_cut((forward * math.cos(heading), forward * math.sin(heading)), pos)
+            ve, vn = self.brake_cut(
+                (forward * math.cos(heading), forward * math.sin(heading)), pos, velocity, lead
+            )
             forward = ve * math.cos(heading) + vn * math.sin(heading)
             rate = max(-m.turn_rate_max, min(m.turn_rate_max, rate))
             return Tracked(forward=forward, yaw_rate=rate)
@@ -105,7 +130,7 @@ class Tracker:
         speed = math.hypot(ve, vn)
         if speed > m.speed_max:
             ve, vn = ve * m.speed_max / speed, vn * m.speed_max / speed
-        return Tracked(velocity_en=self.brake_cut((ve, vn), pos))
+        return Tracked(velocity_en=self.brake_cut((ve, vn), pos, velocity, lead))
 
     def _pursue(
         self,
@@ -176,7 +201,21 @@ class Tracker:
         ):
             self._anchor, self._anchor_at, self._anchor_err = pos, now, err
             return False
-        return now - self._anchor_at >= self.model.watchdog_s
+        waited = now - self._anchor_at
+        return waited >= self.model.watchdog_s or (
+            waited >= self.model.edge_watchdog_s and self._pinned(command, pos)
+        )
+
+    def _pinned(self, command: VehicleCommand, pos: tuple[float, float]) -> bool:
+        """At an edge (within edge_margin_m + progress_m) and asked only to turn in place
+        (issue 16's deadlock: no speed, turns that flip before they complete). A command
+        that drives into the edge or along it keeps the full watchdog."""
+        m = self.model
+        band = m.edge_margin_m + m.progress_m
+        w, h = self.workspace.width, self.workspace.height
+        if min(pos[0], pos[1], w - pos[0], h - pos[1]) >= band:
+            return False
+        return math.hypot(*command.velocity_en) <= _MOVING
 
     def _recovery_goal(self, pos: tuple[float, float], heading: float) -> tuple[float, float]:
         inset = self.model.edge_margin_m + self.model.recovery_m

@@ -24,7 +24,9 @@ def test_turn_rates_are_cut_to_the_vehicles() -> None:
 
 
 @pytest.mark.parametrize(
-    ("north", "expected"), [(10.0, 3.0), (19.0, 1.095), (19.5, 0.0), (19.9, 0.0)]
+    # At 19 m: room 1 m - margin 0.5 m - 0.045 m it may gain at accel_max in command_lead_s.
+    ("north", "expected"),
+    [(10.0, 3.0), (19.0, 1.045), (19.5, 0.0), (19.9, 0.0)],
 )
 def test_speed_towards_an_edge_stops_short_of_it(north: float, expected: float) -> None:
     tracker = Tracker(MODEL, WS)
@@ -50,7 +52,8 @@ def test_the_edge_deadlock_becomes_a_recovery_and_hands_back() -> None:
             break
         t += 0.1
     assert out is not None and out.recovering
-    assert MODEL.watchdog_s <= t <= MODEL.watchdog_s + 0.2
+    # Pinned at the edge, the shorter watchdog: nothing there but the edge to wait for.
+    assert MODEL.edge_watchdog_s <= t <= MODEL.edge_watchdog_s + 0.2
     # Facing the edge, the way in is behind: it reverses.
     assert out.forward < 0.0
     # Once inside by recovery_m, the controller's commands count again.
@@ -60,6 +63,37 @@ def test_the_edge_deadlock_becomes_a_recovery_and_hands_back() -> None:
     )
     assert not back.recovering and back.yaw_rate == pytest.approx(0.5)
     assert tracker.recoveries == 1
+
+
+def test_edge_braking_allows_for_a_stale_position_and_the_speed_it_has() -> None:
+    # Under load the position is 0.3 s old and the next target lands 0.3 s later: at 1.5 m/s
+    # that is 0.9 m the rover still covers, so braking starts that much earlier.
+    tracker = Tracker(MODEL, WS)
+    command = VehicleCommand(velocity_en=(0.0, 1.5))
+    fresh = tracker.track(command, (10.0, 17.5), math.pi / 2, 0.0, (0.0, 0.0), 0.0)
+    stale = tracker.track(command, (10.0, 17.5), math.pi / 2, 0.0, (0.0, 1.5), 0.3)
+    assert fresh.velocity_en is not None and stale.velocity_en is not None
+    assert fresh.velocity_en[1] == pytest.approx(1.5)
+    room = 2.5 - MODEL.edge_margin_m - 1.5 * 0.6 - 0.5 * MODEL.accel_max * 0.36
+    assert stale.velocity_en[1] == pytest.approx(math.sqrt(2 * MODEL.decel_max * room))
+    # Moving away from the edge, the speed it has takes no room from the way in.
+    away = tracker.track(command, (10.0, 17.5), math.pi / 2, 0.0, (0.0, -1.5), 0.3)
+    assert away.velocity_en is not None and away.velocity_en[1] == pytest.approx(1.5)
+
+
+def test_the_long_watchdog_in_the_open_and_when_sent_inwards() -> None:
+    # Stuck in the open, or at the edge but sent inwards: the full watchdog_s.
+    for pos, command in (
+        ((10.0, 10.0), VehicleCommand(velocity_en=(0.0, 0.0), yaw_rate=0.5)),
+        ((10.0, 19.6), VehicleCommand(velocity_en=(0.0, -1.0))),
+    ):
+        tracker = Tracker(MODEL, WS)
+        fired = next(
+            k * 0.1
+            for k in range(60)
+            if tracker.track(command, pos, math.pi / 2, k * 0.1).recovering
+        )
+        assert MODEL.watchdog_s <= fired <= MODEL.watchdog_s + 0.2
 
 
 def test_outside_the_field_recovers_at_once() -> None:
