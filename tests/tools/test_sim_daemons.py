@@ -212,3 +212,31 @@ def test_tracks_hold_a_running_daemon_before_its_first_and_after_its_last_state(
     assert a_ticks == set(range(41))
     assert all(x == 0.5 for _, agent, x, *_ in rows if agent == "a")
     assert b_ticks == set(range(20))
+
+
+def test_mavlink_rovers_get_a_drivable_field_at_rover_speed(tmp_path: Path) -> None:
+    # The unit field at 2 m/s was a 2 m field: every rover tripped its fence. It is at least
+    # ROVER_FIELD_MIN_M now, the rovers no faster than ROVER_SPEED_MPS; a scenario whose
+    # speed already stretches it further (tools.bench.ground_mavlink's) is unchanged.
+    from tools.bench.ground_mavlink import rover_scenario
+    from tools.sim.inprocess import resolve_agents
+    from tools.sim.launcher import (
+        ROVER_FIELD_MIN_M,
+        ROVER_SPEED_MPS,
+        daemon_config,
+        field_scale,
+    )
+    from tools.sim.scenario import load_scenario
+
+    def config(scenario: Any) -> dict[str, Any]:
+        stretch = field_scale(scenario, "mavlink")
+        agent = resolve_agents(scenario)[0]
+        return daemon_config(scenario, agent, 7447, [], tmp_path, "sim", "mavlink", 14550, stretch)
+
+    uniform = config(load_scenario("uniform"))
+    assert uniform["workspace"]["width_m"] >= ROVER_FIELD_MIN_M
+    assert uniform["dynamics"]["max_speed_mps"] == pytest.approx(ROVER_SPEED_MPS)
+    rover = config(rover_scenario(0, 3, 120.0))
+    assert rover["workspace"]["width_m"] == pytest.approx(50.0)
+    assert rover["dynamics"]["max_speed_mps"] == pytest.approx(ROVER_SPEED_MPS)
+    assert field_scale(load_scenario("uniform"), "sim") == 1.0

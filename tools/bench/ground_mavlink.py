@@ -4,9 +4,10 @@ against the centralized oracle at the same speed from the same starts.
     python -m tools.bench.ground_mavlink [--seeds 0,1] [--agents 3] [--duration 120]
         [--vehicle mavlink|sim] [--out DIR]
 
-The built-in benchmark targets are the paper's unit field crossed in a second: a rover
-there is a 2 m field at 2 m/s (`tools.sim.launcher.field_scale`), which no rover can drive
-(its braking distance is most of the field; it trips its own fence). Here the field is
+The built-in benchmark targets are the paper's unit field crossed in a second: at rover
+speed that would be a 2 m field at 2 m/s, which no rover can drive, so the launcher gives
+them at least a 25 m field at 2 m/s (`tools.sim.launcher.field_scale`), slower than the
+scenario's agents in its own units. Here the field is
 crossed in `FIELD_M / SPEED_MPS` seconds, as on the real rovers of issue #16 (25 m at
 1 m/s, unicycle, 0.8 rad/s, the local planner on); the launcher stretches it to its rover
 speed (2 m/s), which keeps the crossings per second. The metric is

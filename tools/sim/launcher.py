@@ -58,6 +58,11 @@ RESEND_S = 1.0
 # drives at this speed, and the simulated autopilots sit at this origin.
 ROVER_SPEED_MPS = 2.0
 MAVSIM_ORIGIN = (-35.363261, 149.165230)
+# ... and no smaller than this (the unit field at 2 m/s would be 2 m, which a rover cannot
+# drive: its braking distance is most of the field and every rover trips its fence). A field
+# stretched further than the speed asks for keeps the rovers at ROVER_SPEED_MPS (slower, in
+# the scenario's units, than its agents: `rover_speed_factor`).
+ROVER_FIELD_MIN_M = 25.0
 
 
 def field_scale(scenario: Scenario, vehicle: str) -> float:
@@ -67,7 +72,19 @@ def field_scale(scenario: Scenario, vehicle: str) -> float:
     agents = resolve_agents(scenario)
     workspace = Workspace(scenario.workspace.width, scenario.workspace.height)
     fastest_mps = max(a.dynamics.speed for a in agents) / workspace.scale
-    return ROVER_SPEED_MPS / fastest_mps
+    shortest = min(scenario.workspace.width, scenario.workspace.height)
+    return max(ROVER_SPEED_MPS / fastest_mps, ROVER_FIELD_MIN_M / shortest)
+
+
+def rover_speed_factor(scenario: Scenario, vehicle: str) -> float:
+    """What the rovers' speeds (and accelerations) are multiplied by, beyond the stretch, so
+    that none is faster than ROVER_SPEED_MPS (1 unless ROVER_FIELD_MIN_M set the stretch)."""
+    if vehicle != "mavlink":
+        return 1.0
+    agents = resolve_agents(scenario)
+    workspace = Workspace(scenario.workspace.width, scenario.workspace.height)
+    fastest_mps = max(a.dynamics.speed for a in agents) / workspace.scale
+    return min(1.0, ROVER_SPEED_MPS / (fastest_mps * field_scale(scenario, vehicle)))
 
 
 def daemon_config(
@@ -89,13 +106,15 @@ def daemon_config(
     workspace = Workspace(scenario.workspace.width * stretch, scenario.workspace.height * stretch)
     to_m = 1.0 / workspace.scale
     dyn = agent.dynamics
-    dynamics: dict[str, Any] = {"model": dyn.model, "max_speed_mps": dyn.speed * to_m}
+    # Distances scale with the field; speeds also by rover_speed_factor (at most 2 m/s).
+    to_m_s = to_m * rover_speed_factor(scenario, vehicle)
+    dynamics: dict[str, Any] = {"model": dyn.model, "max_speed_mps": dyn.speed * to_m_s}
     if dyn.turn_rate is not None:
         dynamics["max_turn_rate"] = dyn.turn_rate
     if dyn.accel is not None:
-        dynamics["max_accel_mps2"] = dyn.accel * to_m
+        dynamics["max_accel_mps2"] = dyn.accel * to_m_s
     if dyn.min_speed is not None:
-        dynamics["min_speed_mps"] = dyn.min_speed * to_m
+        dynamics["min_speed_mps"] = dyn.min_speed * to_m_s
     config: dict[str, Any] = {
         "swarm": swarm,
         "agent": agent.id,
