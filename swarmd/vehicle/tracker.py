@@ -3,7 +3,8 @@
 Sans I/O and pure but for its own small memory (the watchdog's anchor, a recovery under way).
 Frames: EN metres in the workspace, heading and yaw rate CCW from East (rad, rad/s).
 
-- Turn rates are cut to the vehicle's (never command a turn it cannot make).
+- Turn rates are cut to the vehicle's (never command a turn it cannot make); on skid steer
+  speed and turn share the motors, so both are scaled down together onto the same arc.
 - Speed towards an edge is cut to what still stops `edge_margin_m` short of it at the braking
   limit: v <= sqrt(2 * decel_max * (distance - margin - drift)), drift what the rover covers
   before the target lands (the position's age plus `command_lead_s`, at its measured speed).
@@ -120,17 +121,36 @@ class Tracker:
             followed = self._pursue(command.path_en, pos, heading, forward)
             if followed is not None:
                 forward, rate = followed
+            rate = max(-m.turn_rate_max, min(m.turn_rate_max, rate))
+            forward, rate = self._share_motors(forward, rate)
             ve, vn = self.brake_cut(
                 (forward * math.cos(heading), forward * math.sin(heading)), pos, velocity, lead
             )
             forward = ve * math.cos(heading) + vn * math.sin(heading)
-            rate = max(-m.turn_rate_max, min(m.turn_rate_max, rate))
             return Tracked(forward=forward, yaw_rate=rate)
         ve, vn = command.velocity_en
         speed = math.hypot(ve, vn)
         if speed > m.speed_max:
             ve, vn = ve * m.speed_max / speed, vn * m.speed_max / speed
         return Tracked(velocity_en=self.brake_cut((ve, vn), pos, velocity, lead))
+
+    def _share_motors(self, forward: float, rate: float) -> tuple[float, float]:
+        """(forward m/s, yaw rate rad/s) the vehicle can do, on the same arc.
+
+        Skid steering shares the motors, steering first: at yaw rate r there is only
+        speed_max (1 - |r| / turn_rate_max) left for speed, so 2 m/s with a full-rate turn
+        pivots in place (the MAVLink coverage run: the controller planned 2.5 m arcs, the
+        rover turned on the spot and the watchdog backed it off every 2 s). Both are scaled
+        down together until they fit, which keeps the curvature r / v the plan asked for.
+        """
+        m = self.model
+        if not m.skid_steer:
+            return forward, rate
+        need = abs(forward) + m.speed_max * abs(rate) / m.turn_rate_max
+        if need <= m.speed_max:
+            return forward, rate
+        share = m.speed_max / need
+        return forward * share, rate * share
 
     def _pursue(
         self,

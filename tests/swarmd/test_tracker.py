@@ -189,3 +189,25 @@ def test_following_a_path_in_closed_loop_stays_on_it() -> None:
         )
         worst = max(worst, abs(math.dist(pos, (10.0, 14.0)) - 4.0))
     assert worst < 0.15
+
+
+def test_skid_steer_shares_the_motors_on_the_planned_arc() -> None:
+    # The controller's unicycle asks 2 m/s with a full-rate turn (a 2.5 m arc); a skid-steer
+    # rover has nothing left for speed at the full rate and would pivot on the spot. Both
+    # come down together: within the motors' budget, on the same arc.
+    tracker = Tracker(MODEL, WS)
+    out = tracker.track(VehicleCommand(velocity_en=(2.0, 0.0), yaw_rate=0.8), (10, 10), 0.0, 0.0)
+    assert out.forward > 0.5
+    assert out.forward + MODEL.speed_max * abs(out.yaw_rate) / MODEL.turn_rate_max == (
+        pytest.approx(MODEL.speed_max)
+    )
+    assert out.yaw_rate / out.forward == pytest.approx(0.8 / 2.0)
+    # Within the budget, or a turn in place, nothing changes; nor without skid steer.
+    gentle = tracker.track(VehicleCommand(velocity_en=(1.0, 0.0), yaw_rate=0.2), (10, 10), 0.0, 0.1)
+    assert (gentle.forward, gentle.yaw_rate) == pytest.approx((1.0, 0.2))
+    pivot = tracker.track(VehicleCommand(velocity_en=(0.0, 0.0), yaw_rate=0.8), (10, 10), 0.0, 0.2)
+    assert (pivot.forward, pivot.yaw_rate) == pytest.approx((0.0, 0.8))
+    steered = Tracker(VehicleModel(skid_steer=False), WS).track(
+        VehicleCommand(velocity_en=(2.0, 0.0), yaw_rate=0.8), (10, 10), 0.0, 0.0
+    )
+    assert (steered.forward, steered.yaw_rate) == pytest.approx((2.0, 0.8))
