@@ -391,12 +391,15 @@ def test_skid_steer_rover_driven_into_the_edge_recovers_within_5_s() -> None:
         pump([drv], 8.0, dither, until=lambda _: truth_en(sim)[1] < north_at_edge - 0.5)
         recovered_after = time.monotonic() - t0
         print(f"edge recovery on the skid-steer rover simulator: {recovered_after:.1f} s", end=" ")
-        watchdog = drv.link.targets.tracker.model.watchdog_s
-        print(f"(after the dithering commands start; watchdog {watchdog:g} s)")
+        model = drv.link.targets.tracker.model
+        print(
+            f"(after the dithering commands start; watchdog {model.watchdog_s:g} s, "
+            f"{model.edge_watchdog_s:g} s when only turning at an edge)"
+        )
         assert truth_en(sim)[1] < north_at_edge - 0.5
         # Recovered, not stuck (the real rover sat for 170 s). The 5 s is a wall-clock
-        # figure (3.4-4.6 s measured at load 11-20, printed above); a starved 2-core CI machine
-        # was measured at 6.3 s, so the test allows 2x.
+        # figure, printed above (1.4-2.7 s measured at load ~30, notes/h-mav-round3.md; 6.3 s
+        # on a starved machine before the edge watchdog), so the test allows 2x.
         assert recovered_after < 10.0
         assert 0.0 <= truth_en(sim)[1] <= ws.height
 
