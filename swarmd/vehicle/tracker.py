@@ -132,7 +132,48 @@ class Tracker:
         speed = math.hypot(ve, vn)
         if speed > m.speed_max:
             ve, vn = ve * m.speed_max / speed, vn * m.speed_max / speed
+        ve, vn = self._turn_inwards((ve, vn), pos, heading, velocity)
         return Tracked(velocity_en=self.brake_cut((ve, vn), pos, velocity, lead))
+
+    def _turn_inwards(
+        self,
+        v: tuple[float, float],
+        pos: tuple[float, float],
+        heading: float,
+        moving: tuple[float, float],
+    ) -> tuple[float, float]:
+        """A velocity target whose turn (the autopilot takes the shorter way round) would
+        sweep the heading through an edge's outward normal while the rover is within its
+        stopping distance of that edge: first towards the inward normal instead.
+
+        The U-turn along an edge: a rover driving east at 2 m/s, 0.46 m from the south
+        edge, sent west, turned through south while braking and left the field (the fence
+        held it; `swarmctl sim uniform --daemons --vehicle mavlink`). Aimed north first it
+        turns through north, inside; the next ticks carry on to the command.
+        """
+        m = self.model
+        speed = math.hypot(*v)
+        if speed <= _MOVING:
+            return v
+        turn = wrap_pi(math.atan2(v[1], v[0]) - heading)
+        band = m.edge_margin_m + m.progress_m + math.hypot(*moving) ** 2 / (2.0 * m.decel_max)
+        w, h = self.workspace.width, self.workspace.height
+        # (distance to the edge, its outward normal's angle)
+        for distance, outward in (
+            (pos[0], math.pi),
+            (w - pos[0], 0.0),
+            (pos[1], -math.pi / 2),
+            (h - pos[1], math.pi / 2),
+        ):
+            if distance >= band:
+                continue
+            to_normal = wrap_pi(outward - heading)
+            # The sweep from the heading to the target passes the outward normal.
+            sweeps = to_normal * turn > 0.0 and abs(to_normal) < abs(turn)
+            if sweeps and abs(turn) > math.pi / 2:
+                inward = outward + math.pi
+                return speed * math.cos(inward), speed * math.sin(inward)
+        return v
 
     def _share_motors(self, forward: float, rate: float) -> tuple[float, float]:
         """(forward m/s, yaw rate rad/s) the vehicle can do, on the same arc.

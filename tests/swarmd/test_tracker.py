@@ -211,3 +211,25 @@ def test_skid_steer_shares_the_motors_on_the_planned_arc() -> None:
         VehicleCommand(velocity_en=(2.0, 0.0), yaw_rate=0.8), (10, 10), 0.0, 0.0
     )
     assert (steered.forward, steered.yaw_rate) == pytest.approx((2.0, 0.8))
+
+
+def test_a_u_turn_along_an_edge_turns_through_the_field() -> None:
+    # Driving east 0.46 m from the south edge at 1.9 m/s, sent west: the shorter way round
+    # from heading 0 to pi is ambiguous, and through south it left the field while braking.
+    tracker = Tracker(MODEL, WS)
+    out = tracker.track(
+        VehicleCommand(velocity_en=(-2.0, -0.05)), (10.0, 0.46), 0.0, 0.0, (1.9, 0.0)
+    )
+    assert out.velocity_en is not None
+    assert out.velocity_en[1] > 1.0  # first north, into the field
+    # Once facing north the rest of the turn is inside: the command as it is.
+    after = tracker.track(
+        VehicleCommand(velocity_en=(-2.0, 0.0)), (10.0, 1.5), math.pi / 2, 0.1, (0.0, 0.5)
+    )
+    assert after.velocity_en == pytest.approx((-2.0, 0.0))
+    # In the open, or turning away from the edge, nothing changes.
+    for pos, heading in (((10.0, 10.0), 0.0), ((10.0, 0.46), 0.2)):
+        free = Tracker(MODEL, WS).track(
+            VehicleCommand(velocity_en=(-2.0, 0.3)), pos, heading, 0.0, (1.9, 0.0)
+        )
+        assert free.velocity_en == pytest.approx((-2.0, 0.3))
