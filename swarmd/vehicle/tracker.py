@@ -3,15 +3,18 @@
 Sans I/O and pure but for its own small memory (the watchdog's anchor, a recovery under way).
 Frames: EN metres in the workspace, heading and yaw rate CCW from East (rad, rad/s).
 
-- Turn rates are cut to the vehicle's (never command a turn it cannot make).
+- Turn rates are cut to the vehicle's (never command a turn it cannot make); on skid steer
+  speed and turn share the motors, so both are scaled down together onto the same arc.
 - Speed towards an edge is cut to what still stops `edge_margin_m` short of it at the braking
-  limit: v <= sqrt(2 * decel_max * (distance - margin)).
+  limit: v <= sqrt(2 * decel_max * (distance - margin - drift)), drift what the rover covers
+  before the target lands (the position's age plus `command_lead_s`, at its measured speed).
 - A planned path (`path_en`, the local planner's safe rollout) is followed by pure pursuit:
   the turn rate that puts the vehicle on the arc through the path's point `_LOOKAHEAD_M`
   ahead (so a slow turn does not leave the planned path), far off it a turn in place first.
 - Progress watchdog: commanded to move (speed or turn) but moved less than `progress_m` for
-  `watchdog_s`, or outside the workspace: a recovery manoeuvre drives (forwards or in reverse,
-  whichever needs less turning) to a point `recovery_m` inside the field, then hands back.
+  `watchdog_s` (`edge_watchdog_s` when only turning at an edge), or outside the workspace: a
+  recovery manoeuvre drives (forwards or in reverse, whichever needs less turning) to a
+  point `recovery_m` inside the field, then hands back.
 """
 
 from __future__ import annotations
@@ -58,23 +61,44 @@ class Tracker:
         self._anchor = None
         self._goal = None
 
-    def brake_cut(self, v: tuple[float, float], pos: tuple[float, float]) -> tuple[float, float]:
-        """Each EN component towards an edge, cut to stop `edge_margin_m` short of it (m/s)."""
+    def brake_cut(
+        self,
+        v: tuple[float, float],
+        pos: tuple[float, float],
+        moving: tuple[float, float] = (0.0, 0.0),
+        lead_s: float = 0.0,
+    ) -> tuple[float, float]:
+        """Each EN component towards an edge, cut to stop `edge_margin_m` short of it (m/s).
+
+        `moving` (EN m/s) is the measured velocity: for `lead_s` (s) the rover goes on at it
+        (and may speed up at accel_max) before this target lands, so the room shrinks by that.
+        """
         m = self.model
         out = []
-        for value, x, size in (
-            (v[0], pos[0], self.workspace.width),
-            (v[1], pos[1], self.workspace.height),
+        for value, x, size, now_v in (
+            (v[0], pos[0], self.workspace.width, moving[0]),
+            (v[1], pos[1], self.workspace.height, moving[1]),
         ):
-            room = (size - x if value > 0.0 else x) - m.edge_margin_m
+            towards = max(0.0, now_v if value > 0.0 else -now_v)
+            drift = towards * lead_s + 0.5 * m.accel_max * lead_s * lead_s
+            room = (size - x if value > 0.0 else x) - m.edge_margin_m - drift
             allowed = math.sqrt(2.0 * m.decel_max * max(0.0, room))
             out.append(math.copysign(min(abs(value), allowed), value))
         return out[0], out[1]
 
     def track(
-        self, command: VehicleCommand, pos: tuple[float, float], heading: float, now: float
+        self,
+        command: VehicleCommand,
+        pos: tuple[float, float],
+        heading: float,
+        now: float,
+        velocity: tuple[float, float] = (0.0, 0.0),
+        age_s: float = 0.0,
     ) -> Tracked:
+        """`velocity` (EN m/s) is the measured one and `age_s` (s) how old `pos` is: the
+        edge braking allows for both (`brake_cut`)."""
         m = self.model
+        lead = max(0.0, age_s) + m.command_lead_s
         if self._needs_recovery(command, pos, heading, now):
             self.recoveries += 1
             self._goal = self._recovery_goal(pos, heading)
@@ -97,15 +121,77 @@ class Tracker:
             followed = self._pursue(command.path_en, pos, heading, forward)
             if followed is not None:
                 forward, rate = followed
-            ve, vn = self.brake_cut((forward * math.cos(heading), forward * math.sin(heading)), pos)
-            forward = ve * math.cos(heading) + vn * math.sin(heading)
             rate = max(-m.turn_rate_max, min(m.turn_rate_max, rate))
+            forward, rate = self._share_motors(forward, rate)
+            ve, vn = self.brake_cut(
+                (forward * math.cos(heading), forward * math.sin(heading)), pos, velocity, lead
+            )
+            forward = ve * math.cos(heading) + vn * math.sin(heading)
             return Tracked(forward=forward, yaw_rate=rate)
         ve, vn = command.velocity_en
         speed = math.hypot(ve, vn)
         if speed > m.speed_max:
             ve, vn = ve * m.speed_max / speed, vn * m.speed_max / speed
-        return Tracked(velocity_en=self.brake_cut((ve, vn), pos))
+        ve, vn = self._turn_inwards((ve, vn), pos, heading, velocity)
+        return Tracked(velocity_en=self.brake_cut((ve, vn), pos, velocity, lead))
+
+    def _turn_inwards(
+        self,
+        v: tuple[float, float],
+        pos: tuple[float, float],
+        heading: float,
+        moving: tuple[float, float],
+    ) -> tuple[float, float]:
+        """A velocity target whose turn (the autopilot takes the shorter way round) would
+        sweep the heading through an edge's outward normal while the rover is within its
+        stopping distance of that edge: first towards the inward normal instead.
+
+        The U-turn along an edge: a rover driving east at 2 m/s, 0.46 m from the south
+        edge, sent west, turned through south while braking and left the field (the fence
+        held it; `swarmctl sim uniform --daemons --vehicle mavlink`). Aimed north first it
+        turns through north, inside; the next ticks carry on to the command.
+        """
+        m = self.model
+        speed = math.hypot(*v)
+        if speed <= _MOVING:
+            return v
+        turn = wrap_pi(math.atan2(v[1], v[0]) - heading)
+        band = m.edge_margin_m + m.progress_m + math.hypot(*moving) ** 2 / (2.0 * m.decel_max)
+        w, h = self.workspace.width, self.workspace.height
+        # (distance to the edge, its outward normal's angle)
+        for distance, outward in (
+            (pos[0], math.pi),
+            (w - pos[0], 0.0),
+            (pos[1], -math.pi / 2),
+            (h - pos[1], math.pi / 2),
+        ):
+            if distance >= band:
+                continue
+            to_normal = wrap_pi(outward - heading)
+            # The sweep from the heading to the target passes the outward normal.
+            sweeps = to_normal * turn > 0.0 and abs(to_normal) < abs(turn)
+            if sweeps and abs(turn) > math.pi / 2:
+                inward = outward + math.pi
+                return speed * math.cos(inward), speed * math.sin(inward)
+        return v
+
+    def _share_motors(self, forward: float, rate: float) -> tuple[float, float]:
+        """(forward m/s, yaw rate rad/s) the vehicle can do, on the same arc.
+
+        Skid steering shares the motors, steering first: at yaw rate r there is only
+        speed_max (1 - |r| / turn_rate_max) left for speed, so 2 m/s with a full-rate turn
+        pivots in place (the MAVLink coverage run: the controller planned 2.5 m arcs, the
+        rover turned on the spot and the watchdog backed it off every 2 s). Both are scaled
+        down together until they fit, which keeps the curvature r / v the plan asked for.
+        """
+        m = self.model
+        if not m.skid_steer:
+            return forward, rate
+        need = abs(forward) + m.speed_max * abs(rate) / m.turn_rate_max
+        if need <= m.speed_max:
+            return forward, rate
+        share = m.speed_max / need
+        return forward * share, rate * share
 
     def _pursue(
         self,
@@ -176,7 +262,21 @@ class Tracker:
         ):
             self._anchor, self._anchor_at, self._anchor_err = pos, now, err
             return False
-        return now - self._anchor_at >= self.model.watchdog_s
+        waited = now - self._anchor_at
+        return waited >= self.model.watchdog_s or (
+            waited >= self.model.edge_watchdog_s and self._pinned(command, pos)
+        )
+
+    def _pinned(self, command: VehicleCommand, pos: tuple[float, float]) -> bool:
+        """At an edge (within edge_margin_m + progress_m) and asked only to turn in place
+        (issue 16's deadlock: no speed, turns that flip before they complete). A command
+        that drives into the edge or along it keeps the full watchdog."""
+        m = self.model
+        band = m.edge_margin_m + m.progress_m
+        w, h = self.workspace.width, self.workspace.height
+        if min(pos[0], pos[1], w - pos[0], h - pos[1]) >= band:
+            return False
+        return math.hypot(*command.velocity_en) <= _MOVING
 
     def _recovery_goal(self, pos: tuple[float, float], heading: float) -> tuple[float, float]:
         inset = self.model.edge_margin_m + self.model.recovery_m

@@ -309,6 +309,39 @@ def test_stop_holds_before_the_link_closes_every_time(transport: str) -> None:
     assert held == runs
 
 
+def test_stop_keeps_asking_for_hold_through_a_link_gap_longer_than_one_try() -> None:
+    # On a loaded machine the simulator answered none of three tries within 1 s (its loop
+    # starved for up to 0.7 s): the HOLD is asked for again until it lands, within the budget.
+    sim = make_sim()
+    drv = make_driver(sim)
+    with running((sim, drv)):
+        pump([drv], 0.3, EAST)
+        sim.drop_link(1.5)
+        drv.stop(time.monotonic())
+        drv.close()
+        assert sim.snapshot().mode == "HOLD"
+        assert sim.snapshot().counters.get("dropped_in", 0) >= 1
+    assert drv.link.phase.value == "stopped"
+
+
+def test_stop_done_on_a_heartbeat_in_hold_when_the_acks_are_lost(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    sim = make_sim()
+    drv = make_driver(sim)
+    with running((sim, drv)):
+        pump([drv], 0.3, EAST)
+        sim.mute_acks(30.0)
+        caplog.set_level("INFO", logger="swarmd.vehicle.mavlink")
+        drv.stop(time.monotonic())
+        drv.close()
+        assert sim.snapshot().mode == "HOLD"
+        assert sim.snapshot().counters.get("ack_muted", 0) >= 1
+    assert drv.link.phase.value == "stopped"
+    text = " ".join(r.getMessage() for r in caplog.records)
+    assert "HOLD seen in a HEARTBEAT" in text and "zero-velocity target" not in text
+
+
 def test_autopilot_reboot_resumes_by_itself_and_is_no_override() -> None:
     sim = make_sim()
     drv = make_driver(sim)
@@ -358,12 +391,15 @@ def test_skid_steer_rover_driven_into_the_edge_recovers_within_5_s() -> None:
         pump([drv], 8.0, dither, until=lambda _: truth_en(sim)[1] < north_at_edge - 0.5)
         recovered_after = time.monotonic() - t0
         print(f"edge recovery on the skid-steer rover simulator: {recovered_after:.1f} s", end=" ")
-        watchdog = drv.link.targets.tracker.model.watchdog_s
-        print(f"(after the dithering commands start; watchdog {watchdog:g} s)")
+        model = drv.link.targets.tracker.model
+        print(
+            f"(after the dithering commands start; watchdog {model.watchdog_s:g} s, "
+            f"{model.edge_watchdog_s:g} s when only turning at an edge)"
+        )
         assert truth_en(sim)[1] < north_at_edge - 0.5
         # Recovered, not stuck (the real rover sat for 170 s). The 5 s is a wall-clock
-        # figure (3.4-4.6 s measured at load 11-20, printed above); a starved 2-core CI machine
-        # was measured at 6.3 s, so the test allows 2x.
+        # figure, printed above (1.4-2.7 s measured at load ~30, notes/h-mav-round3.md; 6.3 s
+        # on a starved machine before the edge watchdog), so the test allows 2x.
         assert recovered_after < 10.0
         assert 0.0 <= truth_en(sim)[1] <= ws.height
 
