@@ -164,38 +164,11 @@ class Daemon:
         loaded = self.store.load()
         if loaded.quarantined:
             log.warning("store: %d unreadable files quarantined", len(loaded.quarantined))
-        roles = config.role_table()
-        self.settings = CoreSettings(
-            swarm=config.swarm,
-            agent=config.agent,
-            role=roles[config.role],
-            dynamics=config.dynamics.build(self.workspace),
+        self.settings = CoreSettings.from_config(
+            config,
             workspace=self.workspace,
-            k=config.k,
-            rate_hz=config.loop.rate_hz,
-            ck_publish_hz=config.loop.ck_publish_hz,
-            peer_timeout=config.loop.peer_timeout_s,
-            memory=config.memory_s,
-            controller=config.controller,
-            use_liveliness=True,
-            state_publish_hz=config.loop.state_publish_hz,
-            sync_period=config.loop.sync_period_s,
             trust_anchor=trust_anchor(config),
-            no_go_zones=config.no_go_zones(),
-            event_rate_hz=config.limits.events_per_s,
-            event_burst=config.limits.event_burst,
-            command_rate_hz=config.limits.commands_per_s,
-            command_burst=config.limits.command_burst,
-            control_rate_hz=config.limits.control_per_s,
-            control_burst=config.limits.control_burst,
             clock_offset=time.time() - time.monotonic(),
-            local_planner=config.planner.enabled,
-            min_separation_m=config.planner.min_separation_m,
-            robot_radius_m=config.planner.robot_radius_m,
-            planner_margin_m=config.planner.margin_m,
-            yield_margin_m=config.planner.yield_margin_m,
-            planner_horizon_s=config.planner.horizon_s,
-            decel_mps2=config.vehicle.model.decel_max,
         )
         self.core = AgentCore(self.settings)
         self._restoring = False

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from agents.dynamics import Dynamics
 from agents.roles import Role
 from swarmd import defaults, rate_limits
 from swarmd.workspace import Workspace
+
+if TYPE_CHECKING:
+    from swarmd.config import DaemonConfig
 
 
 @dataclass(frozen=True)
@@ -90,5 +94,73 @@ class CoreSettings:
     def dt(self) -> float:
         return 1.0 / self.rate_hz
 
+    @classmethod
+    def from_config(
+        cls,
+        config: DaemonConfig,
+        *,
+        workspace: Workspace | None = None,
+        trust_anchor: str | None = None,
+        clock_offset: float = 0.0,
+    ) -> CoreSettings:
+        """The settings a daemon's core runs with, every field read from `config`.
 
-__all__ = ["CoreSettings"]
+        `workspace`: the one the shell built from `config.workspace` (built here if None);
+        `trust_anchor`: the swarm CA's PEM, read by the shell (None: unsigned);
+        `clock_offset`: wall minus monotonic clock at start (s). `NOT_FROM_CONFIG` names the
+        fields that keep their defaults, and why.
+
+        Raises:
+            KeyError: `config.role` is not in the config's role table.
+            ValueError: a planner value is out of range (see `__post_init__`).
+        """
+        if workspace is None:
+            workspace, _ = config.workspace.build()
+        loop, limits, planner = config.loop, config.limits, config.planner
+        return cls(
+            swarm=config.swarm,
+            agent=config.agent,
+            role=config.role_table()[config.role],
+            dynamics=config.dynamics.build(workspace),
+            workspace=workspace,
+            k=config.k,
+            rate_hz=loop.rate_hz,
+            ck_publish_hz=loop.ck_publish_hz,
+            peer_timeout=loop.peer_timeout_s,
+            memory=config.memory_s,
+            controller=config.controller,
+            state_publish_hz=loop.state_publish_hz,
+            sync_period=loop.sync_period_s,
+            trust_anchor=trust_anchor,
+            clock_offset=clock_offset,
+            event_rate_hz=limits.events_per_s,
+            event_burst=limits.event_burst,
+            command_rate_hz=limits.commands_per_s,
+            command_burst=limits.command_burst,
+            control_rate_hz=limits.control_per_s,
+            control_burst=limits.control_burst,
+            no_go_zones=config.no_go_zones(),
+            local_planner=planner.enabled,
+            min_separation_m=planner.min_separation_m,
+            robot_radius_m=planner.robot_radius_m,
+            planner_margin_m=planner.margin_m,
+            yield_margin_m=planner.yield_margin_m,
+            planner_horizon_s=planner.horizon_s,
+            decel_mps2=config.vehicle.model.decel_max,
+        )
+
+
+NOT_FROM_CONFIG: dict[str, str] = {
+    "use_liveliness": "a daemon always watches Zenoh liveliness (False only in-process)",
+    "plan_points": "no config key: every daemon plans with the default",
+    "controller_options": "no config key: every daemon runs the controller's defaults",
+    "skid_steer": (
+        "[vehicle.model] skid_steer defaults to True for every vehicle, the simulated ones "
+        "too: reading it would change the planner of every sim fleet (left to the planner's "
+        "owner)"
+    ),
+}
+"""The `CoreSettings` fields `from_config` leaves at their defaults, each with its reason."""
+
+
+__all__ = ["NOT_FROM_CONFIG", "CoreSettings"]

@@ -81,7 +81,7 @@ def test_environment_overrides_fields() -> None:
 )
 def test_bad_config_names_the_field(data: dict[str, object], message: str) -> None:
     with pytest.raises(ConfigError) as err:
-        parse_config(data, environ={})  # type: ignore[arg-type]
+        parse_config(data, environ={})
     assert message in str(err.value)
     assert "\n" not in str(err.value)
 
@@ -104,3 +104,67 @@ def test_rate_limits_come_from_the_limits_table() -> None:
     assert (config.limits.events_per_s, config.limits.event_burst) == (50.0, 5000)
     with pytest.raises(ConfigError, match="limits"):
         parse_config({**BASE, "limits": {"events_per_s": 0}}, environ={})
+
+
+def _every_value_changed() -> dict[str, object]:
+    """A config in which every value `CoreSettings.from_config` reads differs from BASE's."""
+    return {
+        "swarm": "s2",
+        "agent": "r2",
+        "role": "dd_blocker",
+        "controller": "smc",
+        "k": 7,
+        "memory_s": 33.0,
+        "workspace": {"width_m": 31.0, "height_m": 17.0},
+        "dynamics": {"model": "single_integrator", "max_speed_mps": 2.5},
+        "loop": {
+            "rate_hz": 7.0,
+            "ck_publish_hz": 3.0,
+            "state_publish_hz": 4.0,
+            "peer_timeout_s": 9.0,
+            "sync_period_s": 4.5,
+        },
+        "limits": {
+            "events_per_s": 11.0,
+            "event_burst": 12.0,
+            "commands_per_s": 13.0,
+            "command_burst": 14.0,
+            "control_per_s": 15.0,
+            "control_burst": 16.0,
+        },
+        "planner": {
+            "enabled": False,
+            "min_separation_m": 2.0,
+            "robot_radius_m": 0.4,
+            "margin_m": 0.2,
+            "yield_margin_m": 0.5,
+            "horizon_s": 3.0,
+        },
+        "vehicle": {"model": {"decel_max": 2.2}},
+        "zones": [{"id": "z1", "polygon": [[0.1, 0.1], [0.4, 0.1], [0.4, 0.4]]}],
+    }
+
+
+def test_core_settings_take_every_field_from_the_config() -> None:
+    """A field added to CoreSettings must be read by `from_config` (so two configs that
+    differ everywhere give settings that differ in it) or named in NOT_FROM_CONFIG."""
+    from dataclasses import fields
+
+    from swarmd.settings import NOT_FROM_CONFIG, CoreSettings
+
+    plain = CoreSettings.from_config(parse_config(dict(BASE), environ={}))
+    changed = CoreSettings.from_config(
+        parse_config(_every_value_changed(), environ={}),
+        trust_anchor="-----BEGIN CERTIFICATE-----",
+        clock_offset=12.5,
+    )
+    names = {f.name for f in fields(CoreSettings)}
+    assert set(NOT_FROM_CONFIG) <= names, "NOT_FROM_CONFIG names a field CoreSettings lacks"
+    same = sorted(
+        name
+        for name in names - set(NOT_FROM_CONFIG)
+        if repr(getattr(plain, name)) == repr(getattr(changed, name))
+    )
+    assert same == [], f"CoreSettings fields not read from the config: {same}"
+    assert changed.rate_hz == 7.0 and changed.decel_mps2 == 2.2 and changed.k == 7
+    assert changed.workspace.width == 31.0 and changed.no_go_zones[0][1] == (0.4, 0.1)
