@@ -60,7 +60,7 @@ def test_an_absurd_value_is_refused_and_the_core_lives_on(
     core.feed(tick(0.0))
     books = (core.events.all(), core.commands.latest())
     for via in ("put", "reply"):
-        item = Received(key, payload, 0.05, via)  # type: ignore[arg-type]
+        item = Received(key, payload, 0.05, via)
         effects = core.feed(item)
         if via == "reply" and key == CK_KEY:
             assert [type(e) for e in effects] == [Rejected]  # c_k never comes as a reply

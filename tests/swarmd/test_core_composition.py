@@ -7,7 +7,7 @@ import numpy as np
 
 from swarmd.books import target_from_books
 from swarmd.core import AgentCore
-from tests.swarmd.core_inputs import command, event, put_command, put_event, settings, tick
+from core_inputs import command, event, put_command, put_event, settings, tick
 
 
 def _full_phik(core: AgentCore) -> np.ndarray:

@@ -20,7 +20,7 @@ from protocol.models import Zone
 from swarmd.books import books_digest
 from swarmd.core import AgentCore
 from swarmd.effects import Rejected
-from swarmd.inputs import LinkChange, Received
+from swarmd.inputs import LinkChange, Received, Via
 
 key_parts = st.sampled_from(
     [
@@ -73,7 +73,7 @@ times = st.floats(allow_nan=True, allow_infinity=True)
 
 @st.composite
 def received(draw: st.DrawFn) -> Received:
-    via = draw(st.sampled_from(["put", "reply", "query"]))
+    via: Via = draw(st.sampled_from(["put", "reply", "query"]))
     return Received(draw(keys_any), draw(junk), draw(times), via)
 
 
@@ -94,7 +94,7 @@ def test_feed_never_raises_and_rejections_change_nothing(inputs: list[object]) -
         if effects and all(isinstance(e, Rejected) for e in effects):
             assert (books(core), core.phi_revision) == (before[0], before[2])
             assert np.array_equal(core.phik, before[1])
-            assert all(":" in e.reason for e in effects)
+            assert all(isinstance(e, Rejected) and ":" in e.reason for e in effects)
     effects = core.feed(tick(1.0))
     assert not any(isinstance(e, Rejected) for e in effects)
 

@@ -240,7 +240,7 @@ def test_an_internal_failure_costs_one_input_and_stops_the_vehicle(core: AgentCo
     def broken(*args: object, **kwargs: object) -> object:
         raise RuntimeError("boom")
 
-    core.tick = broken  # type: ignore[method-assign]
+    core.tick = broken  # type: ignore[method-assign, assignment]
     effects = core.feed(tick(0.0))
     assert reasons(effects) == ["internal:RuntimeError"]
     assert isinstance(effects[1], Drive) and effects[1].command.stop

@@ -12,7 +12,7 @@ from swarmd.core import AgentCore
 from swarmd.effects import Persist, Rejected
 from swarmd.inputs import Received
 from swarmd.rate_limits import OVERFLOW_ORIGIN, OriginLimiter, RateLimit
-from tests.swarmd.core_inputs import SWARM, event, put_event, settings
+from core_inputs import SWARM, event, put_event, settings
 
 
 def test_bucket_admits_its_burst_then_its_rate() -> None:

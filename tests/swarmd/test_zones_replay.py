@@ -9,6 +9,7 @@ from core_inputs import settings, tick
 from test_core_zones import put_zone, zone
 
 from swarmd.core import AgentCore
+from swarmd.inputs import CoreInput
 from swarmd.recorder import McapRecorder
 from tools.logs.replay import replay_logs
 
@@ -21,7 +22,7 @@ def test_zones_in_the_header_and_in_the_inputs_replay_exactly(tmp_path: Path) ->
     for step in range(30):
         now = step * 0.1
         clock["now"] = round(now * 1e9)
-        items = [tick(now, (5.0 + 0.2 * step, 5.0))]
+        items: list[CoreInput] = [tick(now, (5.0 + 0.2 * step, 5.0))]
         if step == 10:
             items.append(put_zone(zone("new", polygon=((0.1, 0.6), (0.3, 0.6), (0.2, 0.8))), now))
         if step == 20:

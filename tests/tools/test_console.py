@@ -424,8 +424,8 @@ def test_screenshot_shows_a_real_console(page: Any, console: Console, tmp_path: 
         close = np.all(np.abs(stage - rgb) <= 12, axis=-1).sum()
         assert close >= 60, f"{name}'s colour {agent['color']} barely shows ({close} px)"
     # the shaded region's amber outline and the EE's green marker are on the map too
-    for what, rgb in (("EE marker", (0x00, 0xE6, 0x76)), ("region", (0x22, 0xD3, 0xEE))):
-        close = np.all(np.abs(stage - np.array(rgb)) <= 12, axis=-1).sum()
+    for what, colour in (("EE marker", (0x00, 0xE6, 0x76)), ("region", (0x22, 0xD3, 0xEE))):
+        close = np.all(np.abs(stage - np.array(colour)) <= 12, axis=-1).sum()
         assert close >= 30, f"no {what} on the map ({close} px)"
 
 
