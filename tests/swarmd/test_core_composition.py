@@ -4,10 +4,10 @@ commands), so the robots fly what figures, replay and the console compute."""
 from __future__ import annotations
 
 import numpy as np
+from core_inputs import command, event, put_command, put_event, settings, tick
 
 from swarmd.books import target_from_books
 from swarmd.core import AgentCore
-from core_inputs import command, event, put_command, put_event, settings, tick
 
 
 def _full_phik(core: AgentCore) -> np.ndarray:

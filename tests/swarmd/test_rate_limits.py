@@ -6,13 +6,13 @@ from __future__ import annotations
 import math
 
 import pytest
+from core_inputs import SWARM, event, put_event, settings
 
 from protocol import codec, keys
 from swarmd.core import AgentCore
 from swarmd.effects import Persist, Rejected
 from swarmd.inputs import Received
 from swarmd.rate_limits import OVERFLOW_ORIGIN, OriginLimiter, RateLimit
-from core_inputs import SWARM, event, put_event, settings
 
 
 def test_bucket_admits_its_burst_then_its_rate() -> None:
