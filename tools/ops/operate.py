@@ -18,23 +18,25 @@ from tools.ops import messages
 from tools.ops.client import (
     ClientSettings,
     client_settings,
-    collect_states,
     fetch_commands,
     fetch_events,
-    publish,
     require_swarm,
     swarm_session,
 )
+from tools.ops.delivery import confirmation, deliver, held, wait_for
 from tools.ops.options import (
+    DEFAULT_WAIT_S,
     AtOpt,
     ConfigOpt,
     ConnectOpt,
     EventIdOpt,
     LatOpt,
     LonOpt,
+    NoWaitOpt,
     OperatorOpt,
     SigmaOpt,
     SwarmOpt,
+    WaitSOpt,
 )
 from tools.zenoh_session import open_zenoh
 
@@ -109,6 +111,7 @@ def _report(
     swarm: str | None,
     connect: list[str] | None,
     operator: str | None,
+    wait_s: float | None,
 ) -> None:
     settings = _settings(config, swarm, connect, operator)
     if (at is None) == (lat is None or lon is None):
@@ -142,14 +145,27 @@ def _report(
             raise UserError(
                 f"event {event_id!r} exists already; use 'event convert' or 'event clear'"
             )
-        publish(
-            session,
-            keys.event_key(settings.swarm, event_id),
-            messages.to_wire(event, settings.signer),
-        )
+        took = _deliver_event(session, settings, event, wait_s)
     typer.echo(
         f"{kind} {event_id} at ({position[0]:.4f}, {position[1]:.4f}) sent to swarm "
-        f"{settings.swarm}"
+        f"{settings.swarm}{confirmation(took)}"
+    )
+
+
+def _deliver_event(
+    session: Any, settings: ClientSettings, event: Event, wait_s: float | None
+) -> float | None:
+    def confirmed(timeout: float) -> bool:
+        stored = fetch_events(session, settings.swarm, timeout=timeout).get(event.id)
+        return held(event, stored, Event.supersedes)
+
+    return deliver(
+        session,
+        keys.event_key(settings.swarm, event.id),
+        messages.to_wire(event, settings.signer),
+        confirmed,
+        f"event {event.id}",
+        wait_s,
     )
 
 
@@ -165,9 +181,24 @@ def event_ee(
     swarm: SwarmOpt = None,
     connect: ConnectOpt = None,
     operator: OperatorOpt = None,
+    wait_s: WaitSOpt = DEFAULT_WAIT_S,
+    no_wait: NoWaitOpt = False,
 ) -> None:
     """Report an easter egg: the swarm is drawn to it."""
-    _report("ee", at, lat, lon, sigma, weight, event_id, config, swarm, connect, operator)
+    _report(
+        "ee",
+        at,
+        lat,
+        lon,
+        sigma,
+        weight,
+        event_id,
+        config,
+        swarm,
+        connect,
+        operator,
+        wait_for(wait_s, no_wait),
+    )
 
 
 @event_app.command("dd")
@@ -182,9 +213,24 @@ def event_dd(
     swarm: SwarmOpt = None,
     connect: ConnectOpt = None,
     operator: OperatorOpt = None,
+    wait_s: WaitSOpt = DEFAULT_WAIT_S,
+    no_wait: NoWaitOpt = False,
 ) -> None:
     """Report a disabling device: explorers avoid it, dd_blockers go to it."""
-    _report("dd", at, lat, lon, sigma, weight, event_id, config, swarm, connect, operator)
+    _report(
+        "dd",
+        at,
+        lat,
+        lon,
+        sigma,
+        weight,
+        event_id,
+        config,
+        swarm,
+        connect,
+        operator,
+        wait_for(wait_s, no_wait),
+    )
 
 
 def _revise(
@@ -193,8 +239,9 @@ def _revise(
     swarm: str | None,
     connect: list[str] | None,
     operator: str | None,
+    wait_s: float | None,
     **update: Any,
-) -> Event:
+) -> tuple[Event, float | None]:
     settings = _settings(config, swarm, connect, operator)
     with swarm_session(settings) as session:
         require_swarm(session, settings)
@@ -204,12 +251,8 @@ def _revise(
             listing = ", ".join(sorted(known)) or "none"
             raise UserError(f"unknown event id {event_id!r} (known: {listing})")
         revised = messages.revised_event(current, settings.operator, time.time(), **update)
-        publish(
-            session,
-            keys.event_key(settings.swarm, event_id),
-            messages.to_wire(revised, settings.signer),
-        )
-    return revised
+        took = _deliver_event(session, settings, revised, wait_s)
+    return revised, took
 
 
 @event_app.command("clear")
@@ -219,10 +262,14 @@ def event_clear(
     swarm: SwarmOpt = None,
     connect: ConnectOpt = None,
     operator: OperatorOpt = None,
+    wait_s: WaitSOpt = DEFAULT_WAIT_S,
+    no_wait: NoWaitOpt = False,
 ) -> None:
     """Clear an event: it no longer shapes anyone's target."""
-    revised = _revise(event_id, config, swarm, connect, operator, status="cleared")
-    typer.echo(f"{event_id} cleared (revision {revised.revision})")
+    revised, took = _revise(
+        event_id, config, swarm, connect, operator, wait_for(wait_s, no_wait), status="cleared"
+    )
+    typer.echo(f"{event_id} cleared (revision {revised.revision}){confirmation(took)}")
 
 
 @event_app.command("convert")
@@ -233,12 +280,23 @@ def event_convert(
     swarm: SwarmOpt = None,
     connect: ConnectOpt = None,
     operator: OperatorOpt = None,
+    wait_s: WaitSOpt = DEFAULT_WAIT_S,
+    no_wait: NoWaitOpt = False,
 ) -> None:
     """Change an event's kind, e.g. an EE that turns out to be a DD."""
     if to not in ("ee", "dd"):
         raise UserError(f"--to must be ee or dd, got {to!r}")
-    revised = _revise(event_id, config, swarm, connect, operator, kind=to, status="active")
-    typer.echo(f"{event_id} is now {to} (revision {revised.revision})")
+    revised, took = _revise(
+        event_id,
+        config,
+        swarm,
+        connect,
+        operator,
+        wait_for(wait_s, no_wait),
+        kind=to,
+        status="active",
+    )
+    typer.echo(f"{event_id} is now {to} (revision {revised.revision}){confirmation(took)}")
 
 
 def regions_from_geojson(settings: ClientSettings, path: Path) -> list[Region]:
@@ -313,19 +371,29 @@ def _send_command(
     regions: list[Region],
     weight: float,
     command_id: str | None,
-) -> OperatorCommand:
+    wait_s: float | None,
+) -> tuple[OperatorCommand, float | None]:
+    what = f"{settings.operator}'s command"
     with swarm_session(settings) as session:
         require_swarm(session, settings)
         latest = fetch_commands(session, settings.swarm).get(settings.operator)
         command = messages.next_command(
             settings.operator, latest, action, regions, weight, time.time(), command_id
         )
-        publish(
+
+        def confirmed(timeout: float) -> bool:
+            stored = fetch_commands(session, settings.swarm, timeout=timeout)
+            return held(command, stored.get(settings.operator), OperatorCommand.supersedes)
+
+        took = deliver(
             session,
             keys.command_key(settings.swarm, settings.operator),
             messages.to_wire(command, settings.signer),
+            confirmed,
+            f"{what} {command.id} (revision {command.revision})",
+            wait_s,
         )
-    return command
+    return command, took
 
 
 @command_app.command("region")
@@ -342,6 +410,8 @@ def command_region(
     swarm: SwarmOpt = None,
     connect: ConnectOpt = None,
     operator: OperatorOpt = None,
+    wait_s: WaitSOpt = DEFAULT_WAIT_S,
+    no_wait: NoWaitOpt = False,
 ) -> None:
     """Ask the swarm to cover these regions (replaces your previous regions)."""
     settings = _settings(config, swarm, connect, operator)
@@ -366,8 +436,13 @@ def command_region(
         regions.extend(regions_from_geojson(settings, file))
     if not regions:
         raise UserError("give --points, --polygon or --file")
-    command = _send_command(settings, "set", regions, weight, command_id)
-    typer.echo(f"command {command.id} ({len(regions)} regions) sent to swarm {settings.swarm}")
+    command, took = _send_command(
+        settings, "set", regions, weight, command_id, wait_for(wait_s, no_wait)
+    )
+    typer.echo(
+        f"command {command.id} ({len(regions)} regions) sent to swarm {settings.swarm}"
+        f"{confirmation(took)}"
+    )
 
 
 @command_app.command("clear")
@@ -376,97 +451,15 @@ def command_clear(
     swarm: SwarmOpt = None,
     connect: ConnectOpt = None,
     operator: OperatorOpt = None,
+    wait_s: WaitSOpt = DEFAULT_WAIT_S,
+    no_wait: NoWaitOpt = False,
 ) -> None:
     """Clear your regions: the swarm returns to its events-only task."""
     settings = _settings(config, swarm, connect, operator)
-    command = _send_command(settings, "clear", [], 1.0, None)
-    typer.echo(f"{settings.operator}'s regions cleared (revision {command.revision})")
-
-
-def peers(
-    config: ConfigOpt = None,
-    swarm: SwarmOpt = None,
-    connect: ConnectOpt = None,
-    listen_s: Annotated[float, typer.Option("--listen", help="Seconds to listen.")] = 1.5,
-) -> None:
-    """A table of the live agents: role, position, age of the last state, loop health."""
-    if listen_s <= 0:
-        raise UserError(f"--listen must be > 0 s, got {listen_s}")
-    settings = _settings(config, swarm, connect)
-    with swarm_session(settings) as session:
-        tokens = require_swarm(session, settings)
-        received = time.time()
-        states = collect_states(session, settings.swarm, listen_s)
-    # Through one endpoint a liveliness query may reach only the daemon behind it, while
-    # the states of the whole swarm are routed to us: an agent is live if either says so.
-    alive = sorted(set(tokens) | set(states))
+    command, took = _send_command(settings, "clear", [], 1.0, None, wait_for(wait_s, no_wait))
     typer.echo(
-        f"{'agent':<12} {'role':<11} {'x':>6} {'y':>6} {'age_s':>6} {'peers':>5} "
-        f"{'metric':>9} {'overruns':>8} {'mode':<8} health"
+        f"{settings.operator}'s regions cleared (revision {command.revision}){confirmation(took)}"
     )
-    for agent in alive:
-        state = states.get(agent)
-        if state is None:
-            typer.echo(f"{agent:<12} {'?':<11} (token alive, no state heard)")
-            continue
-        health = "ok" if state.vehicle.healthy and state.vehicle.link else "UNHEALTHY"
-        if state.vehicle.human_override:
-            health += ",HUMAN"
-        typer.echo(
-            f"{agent:<12} {state.role:<11} {state.position[0]:6.3f} {state.position[1]:6.3f} "
-            f"{max(0.0, received + listen_s - state.time):6.2f} {len(state.peers):5d} "
-            f"{state.metric:9.3g} {state.loop.overruns:8d} {state.vehicle.mode:<8} {health}"
-        )
-
-
-def watch(
-    config: ConfigOpt = None,
-    swarm: SwarmOpt = None,
-    connect: ConnectOpt = None,
-    count: Annotated[int, typer.Option(help="Refreshes before exiting (0 = until Ctrl-C).")] = 0,
-    period: Annotated[float, typer.Option(help="Seconds between refreshes.")] = 1.0,
-    foxglove: Annotated[
-        bool, typer.Option("--foxglove", help="Stream to Foxglove's websocket instead of printing.")
-    ] = False,
-    foxglove_port: Annotated[int, typer.Option(help="With --foxglove: the port.")] = 8765,
-) -> None:
-    """A live view: agents, events, the active command and the swarm's ergodic metric."""
-    if foxglove:
-        from tools.ops.foxglove import foxglove as stream
-
-        stream(config=config, swarm=swarm, connect=connect, port=foxglove_port)
-        return
-    settings = _settings(config, swarm, connect)
-    shown = 0
-    with swarm_session(settings) as session:
-        require_swarm(session, settings)
-        while count == 0 or shown < count:
-            states = collect_states(session, settings.swarm, period)
-            events = fetch_events(session, settings.swarm, timeout=1.0)
-            commands = fetch_commands(session, settings.swarm, timeout=1.0)
-            lines = [time.strftime("%H:%M:%S") + f"  swarm {settings.swarm}: {len(states)} agents"]
-            for agent, state in sorted(states.items()):
-                lines.append(
-                    f"  {agent:<10} {state.role:<10} ({state.position[0]:.2f}, "
-                    f"{state.position[1]:.2f}) counts {len(state.peers)} peers, metric "
-                    f"{state.metric:.3g}, phi rev {state.phi_revision}, {state.vehicle.mode}"
-                )
-            for event in events.values():
-                lines.append(
-                    f"  event {event.id}: {event.kind} {event.status} at "
-                    f"({event.position[0]:.2f}, {event.position[1]:.2f}) "
-                    f"rev {event.revision}"
-                )
-            for command in commands.values():
-                lines.append(
-                    f"  command {command.id} from {command.operator}: {command.action}"
-                    f" ({len(command.regions)} regions)"
-                )
-            if states:
-                mean = sum(s.metric for s in states.values()) / len(states)
-                lines.append(f"  mean ergodic metric of the agents' views: {mean:.4g}")
-            typer.echo("\n".join(lines))
-            shown += 1
 
 
 def resume(
@@ -546,6 +539,8 @@ def router(
 
 
 def register(app: typer.Typer) -> None:
+    from tools.ops.view import peers, watch
+
     app.add_typer(event_app, name="event")
     app.add_typer(command_app, name="command")
     app.command("peers")(peers)

@@ -34,3 +34,18 @@ ZonePolygonOpt = Annotated[
 ZoneLonLatOpt = Annotated[
     list[str] | None, typer.Option(help="Vertices 'LON,LAT ...' in WGS84 degrees.")
 ]
+
+# -- confirmed delivery (every command that sends an event, a command or a zone) --------------
+WaitSOpt = Annotated[
+    float,
+    typer.Option(
+        "--wait-s",
+        min=0.1,
+        help="Seconds to wait until a daemon confirms it holds what was sent (sent again "
+        "every second); exit code 3 if none does.",
+    ),
+]
+NoWaitOpt = Annotated[
+    bool, typer.Option("--no-wait", help="Send once and do not wait for a confirmation.")
+]
+DEFAULT_WAIT_S = 5.0

@@ -9,7 +9,7 @@ density inside, plans around it, an exclusion fence on its autopilot.
 from __future__ import annotations
 
 import time
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from pydantic import ValidationError
@@ -22,16 +22,19 @@ from tools.ops.client import (
     ClientSettings,
     client_settings,
     fetch_zones,
-    publish,
     require_swarm,
     swarm_session,
 )
+from tools.ops.delivery import confirmation, deliver, held, wait_for
 from tools.ops.operate import check_inside, from_wgs84, parse_point, parse_points
 from tools.ops.options import (
+    DEFAULT_WAIT_S,
     ConfigOpt,
     ConnectOpt,
+    NoWaitOpt,
     OperatorOpt,
     SwarmOpt,
+    WaitSOpt,
     ZoneLonLatOpt,
     ZonePolygonOpt,
 )
@@ -84,6 +87,8 @@ def zone_add(
     swarm: SwarmOpt = None,
     connect: ConnectOpt = None,
     operator: OperatorOpt = None,
+    wait_s: WaitSOpt = DEFAULT_WAIT_S,
+    no_wait: NoWaitOpt = False,
 ) -> None:
     """Draw a no-go zone: every robot keeps out of it."""
     # `--polygon 0.1,0.1 0.3,0.1 0.2,0.3` leaves the later vertices as extra arguments.
@@ -115,10 +120,10 @@ def zone_add(
             time=time.time(),
             revision=0 if current is None else current.revision + 1,
         )
-        publish(session, keys.zone_key(settings.swarm, zone_id), _wire(zone, settings))
+        took = _deliver(session, settings, zone, wait_for(wait_s, no_wait))
     typer.echo(
         f"zone {zone_id} ({len(vertices)} vertices, rev {zone.revision}) sent to swarm "
-        f"{settings.swarm}"
+        f"{settings.swarm}{confirmation(took)}"
     )
 
 
@@ -129,6 +134,8 @@ def zone_clear(
     swarm: SwarmOpt = None,
     connect: ConnectOpt = None,
     operator: OperatorOpt = None,
+    wait_s: WaitSOpt = DEFAULT_WAIT_S,
+    no_wait: NoWaitOpt = False,
 ) -> None:
     """Clear a no-go zone: the robots may go there again."""
     settings = client_settings(config, swarm, connect, operator)
@@ -147,8 +154,8 @@ def zone_clear(
             revision=current.revision + 1,
         )
         zone = _zone(**data)
-        publish(session, keys.zone_key(settings.swarm, zone_id), _wire(zone, settings))
-    typer.echo(f"zone {zone_id} cleared (revision {zone.revision})")
+        took = _deliver(session, settings, zone, wait_for(wait_s, no_wait))
+    typer.echo(f"zone {zone_id} cleared (revision {zone.revision}){confirmation(took)}")
 
 
 @zone_app.command("list")
@@ -178,6 +185,23 @@ def _wire(zone: Zone, settings: ClientSettings) -> bytes:
         return messages.to_wire(zone, settings.signer)
     except ValueError as err:
         raise UserError(str(err).splitlines()[0]) from None
+
+
+def _deliver(
+    session: Any, settings: ClientSettings, zone: Zone, wait_s: float | None
+) -> float | None:
+    def confirmed(timeout: float) -> bool:
+        stored = fetch_zones(session, settings.swarm, timeout=timeout).get(zone.id)
+        return held(zone, stored, Zone.supersedes)
+
+    return deliver(
+        session,
+        keys.zone_key(settings.swarm, zone.id),
+        _wire(zone, settings),
+        confirmed,
+        f"zone {zone.id} (revision {zone.revision})",
+        wait_s,
+    )
 
 
 def register(app: typer.Typer) -> None:
