@@ -162,6 +162,10 @@ def meshed(count: int) -> Callable[[dict[str, AgentState]], bool]:
     return lambda s: len(s) == count and all(len(x.peers) == count - 1 for x in s.values())
 
 
+START_TIMEOUT_S = 120.0
+"""The least `observed` waits for a fleet to start (a deadline, not an expectation)."""
+
+
 @contextmanager
 def observed(
     fleet: Fleet,
@@ -171,10 +175,14 @@ def observed(
 ) -> Iterator[Observer]:
     """Start every daemon of `fleet`, join it as an observer and wait until `until` holds
     (by default: every daemon counts all the others); close the observer and stop the fleet
-    on the way out."""
+    on the way out.
+
+    `timeout` is at least `START_TIMEOUT_S`: on a loaded 2-core machine (load 20 and more)
+    four daemons took over 30 s to import, open Zenoh and publish a first state."""
     fleet.start()
     observer = Observer(fleet.swarm, fleet.endpoints)
     count = len(fleet.daemons)
+    timeout = max(timeout, START_TIMEOUT_S)
     try:
         observer.wait_for(
             until or meshed(count), timeout, what or f"{count} daemons counting each other", fleet
