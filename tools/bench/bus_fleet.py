@@ -1,8 +1,8 @@
-"""`swarmctl bench bus`: the fleet of real daemons it measures, and the statistics it keeps."""
+"""`swarmctl bench bus`: the fleet of real daemons it measures (a `LoopbackFleet`), and the
+statistics it keeps."""
 
 from __future__ import annotations
 
-import signal
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from swarmd import defaults
+from tools.bench.fleet import LoopbackFleet
 from tools.errors import UserError
 from tools.ops.observe import Received, SwarmObserver
-from tools.sim.fleet import DaemonProcess, dump_toml, free_ports, mesh_zenoh
 
 SWARM = "bench"
 READY_TIMEOUT_S = 90.0
@@ -31,86 +31,40 @@ TARGET_CK_BYTES_PER_S = 1000.0
 # -- the fleet ------------------------------------------------------------------------------
 
 
-@dataclass
-class BenchFleet:
-    """`count` daemons of one swarm on loopback, each dialling all others (`tools.sim.fleet`)."""
+class BenchFleet(LoopbackFleet):
+    """`count` daemons of swarm `bench` on loopback, each pair linked once (`one_sided`: a
+    fleet of 16 started at once, all dialling all with gossip, left 1 or 2 without links)."""
 
-    root: Path
-    count: int
-    rate_hz: float
-    state_publish_hz: float
-    ck_publish_hz: float = CK_PUBLISH_HZ
-    daemons: dict[str, DaemonProcess] = field(default_factory=dict)
-    ports: dict[str, int] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        self.root.mkdir(parents=True, exist_ok=True)
-        agents = [f"r{i:02d}" for i in range(self.count)]
-        self.ports = dict(zip(agents, free_ports(self.count), strict=True))
-        for agent, port in self.ports.items():
-            others = [p for a, p in self.ports.items() if a != agent]
-            config = {
-                "swarm": SWARM,
-                "agent": agent,
-                "data_dir": str(self.data_dir(agent)),
-                "loop": {
-                    "rate_hz": self.rate_hz,
-                    "ck_publish_hz": self.ck_publish_hz,
-                    "state_publish_hz": self.state_publish_hz,
-                },
-                "zenoh": mesh_zenoh(port, others, one_sided=True),
-            }
-            path = self.root / f"{agent}.toml"
-            path.write_text(dump_toml(config))
-            self.daemons[agent] = DaemonProcess(agent, path, self.root / f"{agent}.log")
-
-    def data_dir(self, agent: str) -> Path:
-        return self.root / f"{agent}-data"
-
-    @property
-    def endpoints(self) -> list[str]:
-        return [f"tcp/127.0.0.1:{p}" for p in self.ports.values()]
-
-    def pids(self) -> dict[str, int]:
-        return {a: d.process.pid for a, d in self.daemons.items() if d.process is not None}
-
-    def start(self) -> None:
-        for daemon in self.daemons.values():
-            daemon.start()
-
-    def check_running(self) -> None:
-        for daemon in self.daemons.values():
-            if not daemon.running:
-                code = daemon.process.returncode if daemon.process is not None else None
-                tail = daemon.log_text()[-1500:]
-                raise UserError(
-                    f"daemon {daemon.agent} exited (code {code}); its log ends:\n{tail}"
-                )
-
-    def stop(self) -> None:
-        # SIGTERM to all first so they shut down in parallel, then collect (SIGKILL after 5 s).
-        for daemon in self.daemons.values():
-            if daemon.process is not None and daemon.process.poll() is None:
-                daemon.process.send_signal(signal.SIGTERM)
-        for daemon in self.daemons.values():
-            daemon.terminate()
+    def __init__(
+        self,
+        root: Path,
+        count: int,
+        rate_hz: float,
+        state_publish_hz: float,
+        ck_publish_hz: float = CK_PUBLISH_HZ,
+    ) -> None:
+        loop = {
+            "rate_hz": rate_hz,
+            "ck_publish_hz": ck_publish_hz,
+            "state_publish_hz": state_publish_hz,
+        }
+        super().__init__(root, count, SWARM, {"loop": loop}, one_sided=True)
 
 
 def wait_ready(
-    fleet: BenchFleet,
+    fleet: LoopbackFleet,
     observer: SwarmObserver,
     timeout: float = READY_TIMEOUT_S,
     sink: Callable[[list[Received]], None] | None = None,
 ) -> float:
     """Until every daemon publishes a state that counts all the others; returns seconds."""
     start = time.monotonic()
-    want = fleet.count - 1
     while True:
         items = observer.drain()
         if sink is not None:
             sink(items)
         states = observer.states
-        if len(states) == fleet.count and all(len(s.peers) >= want for s in states.values()):
+        if fleet.meshed(states):
             return time.monotonic() - start
         if time.monotonic() - start > timeout:
             counts = {a: len(s.peers) for a, s in sorted(states.items())}

@@ -1,143 +1,53 @@
 """Real daemons on loopback for `swarmctl bench hostile` (and its tests), and what they say.
 
 A `HostileFleet` is `count` `swarmd` processes of one unsigned swarm on plain TCP loopback
-(`tools.sim.fleet`), each dialling the others. `Watch` follows their states from an observer
-session (`tools.ops.observe`): how often each publishes, how its loop ticks, what it counts
-as rejected. `exit_times` sends SIGTERM to all at once and times each exit.
+(a `tools.bench.fleet.LoopbackFleet`), each dialling the others. `Watch` follows their states
+from an observer session (`tools.ops.observe`): how often each publishes, how its loop
+ticks, what it counts as rejected. `exit_times` sends SIGTERM to all at once and times each exit.
 """
 
 from __future__ import annotations
 
 import os
-import re
-import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from protocol.models import AgentState
-from swarmd.store import read_records
+from tools.bench.fleet import LoopbackFleet
 from tools.errors import UserError
 from tools.ops.observe import SwarmObserver
-from tools.sim.fleet import DaemonProcess, dump_toml, free_ports, mesh_zenoh
 
 SWARM = "hostile"
 RATE_HZ = 10.0
 STATE_HZ = 10.0
 
 
-@dataclass
-class HostileFleet:
-    root: Path
-    count: int = 2
-    sync_period_s: float = 2.0
-    extra: dict[str, Any] = field(default_factory=dict)
-    """More config tables, merged into every daemon's config."""
-    daemons: dict[str, DaemonProcess] = field(default_factory=dict)
-    ports: dict[str, int] = field(default_factory=dict)
+class HostileFleet(LoopbackFleet):
+    """`count` daemons of swarm `hostile` at 10 Hz, each dialling all others (with gossip);
+    `extra`: more config tables, merged into every daemon's config (`merge_tables`)."""
 
-    def __post_init__(self) -> None:
-        self.root.mkdir(parents=True, exist_ok=True)
-        agents = [f"r{i:02d}" for i in range(self.count)]
-        self.ports = dict(zip(agents, free_ports(self.count), strict=True))
-        for agent in agents:
-            self.write_config(agent)
-            path = self.root / f"{agent}.toml"
-            self.daemons[agent] = DaemonProcess(agent, path, self.root / f"{agent}.log")
-
-    def write_config(self, agent: str) -> None:
-        port = self.ports[agent]
-        others = [p for a, p in self.ports.items() if a != agent]
-        config: dict[str, Any] = {
-            "swarm": SWARM,
-            "agent": agent,
-            "data_dir": str(self.data_dir(agent)),
+    def __init__(
+        self,
+        root: Path,
+        count: int = 2,
+        sync_period_s: float = 2.0,
+        extra: Mapping[str, Any] | None = None,
+    ) -> None:
+        tables = {
             "loop": {
                 "rate_hz": RATE_HZ,
                 "ck_publish_hz": 2.0,
                 "state_publish_hz": STATE_HZ,
                 "peer_timeout_s": 3.0,
-                "sync_period_s": self.sync_period_s,
+                "sync_period_s": sync_period_s,
             },
             "dynamics": {"model": "single_integrator", "max_speed_mps": 2.0},
             "workspace": {"width_m": 20.0, "height_m": 20.0},
-            "zenoh": mesh_zenoh(port, others),
         }
-        for key, value in self.extra.items():
-            if isinstance(value, dict) and isinstance(config.get(key), dict):
-                config[key] = {**config[key], **value}
-            else:
-                config[key] = value
-        (self.root / f"{agent}.toml").write_text(dump_toml(config))
-
-    def data_dir(self, agent: str) -> Path:
-        return self.root / f"{agent}-data"
-
-    @property
-    def endpoints(self) -> list[str]:
-        return [f"tcp/127.0.0.1:{p}" for p in self.ports.values()]
-
-    def start(self) -> None:
-        for daemon in self.daemons.values():
-            daemon.start()
-
-    def check_running(self) -> None:
-        for daemon in self.daemons.values():
-            if not daemon.running:
-                code = daemon.process.returncode if daemon.process is not None else None
-                raise UserError(
-                    f"daemon {daemon.agent} exited (code {code}); its log ends:\n"
-                    f"{daemon.log_text()[-1500:]}"
-                )
-
-    def alive(self) -> dict[str, bool]:
-        return {a: d.running for a, d in self.daemons.items()}
-
-    def exit_times(self, timeout: float = 30.0) -> dict[str, float | None]:
-        """SIGTERM every daemon at once; seconds until each exited (None: it did not within
-        `timeout`, and was then killed)."""
-        start = time.monotonic()
-        for daemon in self.daemons.values():
-            if daemon.process is not None and daemon.process.poll() is None:
-                daemon.process.send_signal(signal.SIGTERM)
-        out: dict[str, float | None] = {}
-        pending = {a: d for a, d in self.daemons.items() if d.process is not None}
-        while pending and time.monotonic() - start < timeout:
-            for agent, daemon in list(pending.items()):
-                assert daemon.process is not None
-                if daemon.process.poll() is not None:
-                    out[agent] = time.monotonic() - start
-                    del pending[agent]
-            time.sleep(0.005)
-        for agent in pending:
-            out[agent] = None
-        self.stop()
-        return out
-
-    def stop(self) -> None:
-        for daemon in self.daemons.values():
-            if daemon.process is not None and daemon.process.poll() is None:
-                daemon.process.send_signal(signal.SIGTERM)
-        for daemon in self.daemons.values():
-            daemon.terminate()
-
-    def stored_events(self, agent: str) -> set[str]:
-        """Ids of the events in `agent`'s store on disk (read after it stopped)."""
-        records = read_records(self.data_dir(agent))
-        return {key for kind, key in records if kind == "event"}
-
-    def log_counts(self, agent: str) -> dict[str, int]:
-        """What the daemon's last shutdown line counted: rejected and evicted messages."""
-        text = self.daemons[agent].log_text()
-        found = re.findall(
-            r"stopped after \d+ ticks \((\d+) overruns, (\d+) rejected, (\d+) ev", text
-        )
-        if not found:
-            return {}
-        overruns, rejected, evicted = (int(v) for v in found[-1])
-        return {"overruns": overruns, "rejected": rejected, "evicted": evicted}
+        super().__init__(root, count, SWARM, tables, extra=extra)
 
 
 @dataclass
@@ -162,9 +72,9 @@ class Watch:
     """Follows every daemon's state; `window` measures a stretch of time while `during`
     runs (or sleeps)."""
 
-    def __init__(self, fleet: HostileFleet) -> None:
+    def __init__(self, fleet: LoopbackFleet) -> None:
         self.fleet = fleet
-        self.observer = SwarmObserver(SWARM, fleet.endpoints, ck=False)
+        self.observer = SwarmObserver(fleet.swarm, fleet.endpoints, ck=False)
 
     @property
     def states(self) -> dict[str, AgentState]:
@@ -188,12 +98,7 @@ class Watch:
 
     def wait_meshed(self, timeout: float = 90.0) -> float:
         """Seconds until every daemon of the fleet counts all the others (see `wait`)."""
-        count = self.fleet.count
-        return self.wait(
-            lambda s: len(s) == count and all(len(x.peers) >= count - 1 for x in s.values()),
-            timeout,
-            "the daemons to count each other",
-        )
+        return self.wait(self.fleet.meshed, timeout, "the daemons to count each other")
 
     def window(self, during: Callable[[], None] | float) -> Window:
         """Run `during` (or sleep that many seconds) and measure the states meanwhile."""
@@ -271,7 +176,7 @@ def _in_thread(work: Callable[[], None]) -> Callable[[], bool]:
     return done
 
 
-def hears_everyone(session: Any, fleet: HostileFleet, timeout: float = 60.0) -> None:
+def hears_everyone(session: Any, fleet: LoopbackFleet, timeout: float = 60.0) -> None:
     """Wait until `session` hears a state from every daemon: its links are up and the
     daemons' subscriptions known, so what it puts next reaches them (a put from a session
     that is still connecting goes nowhere)."""
@@ -280,7 +185,9 @@ def hears_everyone(session: Any, fleet: HostileFleet, timeout: float = 60.0) -> 
     from protocol import keys
 
     heard: set[str] = set()
-    subscriber = session.declare_subscriber(keys.all_state(SWARM), zenoh.handlers.RingChannel(256))
+    subscriber = session.declare_subscriber(
+        keys.all_state(fleet.swarm), zenoh.handlers.RingChannel(256)
+    )
     try:
         start = time.monotonic()
         while heard != set(fleet.daemons):
