@@ -16,6 +16,7 @@ import zenoh
 from protocol import codec, keys
 from protocol.models import AgentState
 from swarmd.bus import close_session
+from tools.bench.fleet import merge_tables
 from tools.cli import main as swarmctl
 from tools.sim.fleet import DaemonProcess, dump_toml, free_ports, mesh_zenoh
 
@@ -35,12 +36,7 @@ def base_config(
         "workspace": {"width_m": 20.0, "height_m": 20.0},
         "zenoh": mesh_zenoh(port, peers),
     }
-    for key, value in overrides.items():
-        if isinstance(value, dict) and isinstance(config.get(key), dict):
-            config[key] = {**config[key], **value}
-        else:
-            config[key] = value
-    return config
+    return merge_tables(config, overrides)
 
 
 class Fleet:
@@ -82,8 +78,9 @@ class Fleet:
         for agent in agents or tuple(self.daemons):
             self.daemons[agent].start()
 
-    def stop_all(self) -> dict[str, int | None]:
-        return {a: d.terminate() for a, d in self.daemons.items()}
+    def stop_all(self, timeout: float = 5.0) -> dict[str, int | None]:
+        """SIGTERM each daemon and wait up to `timeout` for it (then SIGKILL); exit codes."""
+        return {a: d.terminate(timeout) for a, d in self.daemons.items()}
 
     def logs(self) -> str:
         return "\n".join(f"--- {a}\n{d.log_text()[-3000:]}" for a, d in self.daemons.items())
@@ -133,15 +130,19 @@ class Observer:
         timeout: float,
         what: str,
         fleet: Fleet | None = None,
+        max_age: float = 1.0,
     ) -> float:
-        """Wait until `condition(fresh states)` holds; return the seconds it took."""
+        """Wait until `condition(states heard within max_age s)` holds; return the seconds
+        it took. A larger `max_age` for conditions on what a state says rather than on its
+        being current (a starved daemon publishes late)."""
         start = time.monotonic()
         while time.monotonic() - start < timeout:
-            if condition(self.fresh()):
+            if condition(self.fresh(max_age)):
                 return time.monotonic() - start
             time.sleep(0.05)
         detail = {
-            a: (len(s.peers), s.events_known, s.phi_revision) for a, s in self.fresh().items()
+            a: (len(s.peers), s.events_known, s.phi_revision)
+            for a, s in self.fresh(max_age).items()
         }
         logs = fleet.logs() if fleet is not None else ""
         raise AssertionError(

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import ClassVar, TypeVar
+from typing import Any, ClassVar, Protocol, TypeVar
 
 import zenoh
 
@@ -32,9 +32,6 @@ class NotDeliveredError(UserError):
     exit_code: ClassVar[int] = 3
 
 
-R = TypeVar("R")
-
-
 def wait_for(wait_s: float, no_wait: bool) -> float | None:
     """The `wait_s` to give `deliver` from the `--wait-s` and `--no-wait` options."""
     return None if no_wait else wait_s
@@ -45,9 +42,32 @@ def confirmation(took: float | None) -> str:
     return "" if took is None else f" (held by a daemon after {took:.1f} s)"
 
 
-def held(sent: R, stored: R | None, supersedes: Callable[[R, R], bool]) -> bool:
+class Replica(Protocol):
+    """An event, a command or a zone: whether one replica replaces another."""
+
+    def supersedes(self, other: Any, /) -> bool: ...
+
+
+M = TypeVar("M", bound=Replica)
+
+
+def held(sent: Replica, stored: Replica | None) -> bool:
     """Whether a store holds `sent` or something newer (`stored` is its winning replica)."""
-    return stored is not None and not supersedes(sent, stored)
+    return stored is not None and not sent.supersedes(stored)
+
+
+def deliver_replica(
+    session: zenoh.Session,
+    key: str,
+    payload: bytes,
+    sent: M,
+    stored: Callable[[float], M | None],
+    what: str,
+    wait_s: float | None,
+) -> float | None:
+    """`deliver` `sent`, confirmed when `stored(query_timeout)` (what the daemons' stores
+    answer for it) is `held`."""
+    return deliver(session, key, payload, lambda timeout: held(sent, stored(timeout)), what, wait_s)
 
 
 def deliver(
@@ -93,4 +113,12 @@ def deliver(
         time.sleep(POLL_S)
 
 
-__all__ = ["NotDeliveredError", "confirmation", "deliver", "held", "wait_for"]
+__all__ = [
+    "NotDeliveredError",
+    "Replica",
+    "confirmation",
+    "deliver",
+    "deliver_replica",
+    "held",
+    "wait_for",
+]

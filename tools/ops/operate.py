@@ -23,7 +23,7 @@ from tools.ops.client import (
     require_swarm,
     swarm_session,
 )
-from tools.ops.delivery import confirmation, deliver, held, wait_for
+from tools.ops.delivery import confirmation, deliver_replica, wait_for
 from tools.ops.options import (
     DEFAULT_WAIT_S,
     AtOpt,
@@ -155,15 +155,12 @@ def _report(
 def _deliver_event(
     session: Any, settings: ClientSettings, event: Event, wait_s: float | None
 ) -> float | None:
-    def confirmed(timeout: float) -> bool:
-        stored = fetch_events(session, settings.swarm, timeout=timeout).get(event.id)
-        return held(event, stored, Event.supersedes)
-
-    return deliver(
+    return deliver_replica(
         session,
         keys.event_key(settings.swarm, event.id),
         messages.to_wire(event, settings.signer),
-        confirmed,
+        event,
+        lambda timeout: fetch_events(session, settings.swarm, timeout=timeout).get(event.id),
         f"event {event.id}",
         wait_s,
     )
@@ -380,16 +377,12 @@ def _send_command(
         command = messages.next_command(
             settings.operator, latest, action, regions, weight, time.time(), command_id
         )
-
-        def confirmed(timeout: float) -> bool:
-            stored = fetch_commands(session, settings.swarm, timeout=timeout)
-            return held(command, stored.get(settings.operator), OperatorCommand.supersedes)
-
-        took = deliver(
+        took = deliver_replica(
             session,
             keys.command_key(settings.swarm, settings.operator),
             messages.to_wire(command, settings.signer),
-            confirmed,
+            command,
+            lambda timeout: fetch_commands(session, settings.swarm, timeout).get(settings.operator),
             f"{what} {command.id} (revision {command.revision})",
             wait_s,
         )

@@ -25,7 +25,7 @@ from tools.ops.client import (
     require_swarm,
     swarm_session,
 )
-from tools.ops.delivery import confirmation, deliver, held, wait_for
+from tools.ops.delivery import confirmation, deliver_replica, wait_for
 from tools.ops.operate import check_inside, from_wgs84, parse_point, parse_points
 from tools.ops.options import (
     DEFAULT_WAIT_S,
@@ -190,15 +190,12 @@ def _wire(zone: Zone, settings: ClientSettings) -> bytes:
 def _deliver(
     session: Any, settings: ClientSettings, zone: Zone, wait_s: float | None
 ) -> float | None:
-    def confirmed(timeout: float) -> bool:
-        stored = fetch_zones(session, settings.swarm, timeout=timeout).get(zone.id)
-        return held(zone, stored, Zone.supersedes)
-
-    return deliver(
+    return deliver_replica(
         session,
         keys.zone_key(settings.swarm, zone.id),
         _wire(zone, settings),
-        confirmed,
+        zone,
+        lambda timeout: fetch_zones(session, settings.swarm, timeout=timeout).get(zone.id),
         f"zone {zone.id} (revision {zone.revision})",
         wait_s,
     )
