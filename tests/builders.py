@@ -12,7 +12,7 @@ from typing import Any
 import msgpack
 
 from protocol import codec
-from protocol.models import AgentState, LoopStats, Message, VehicleInfo
+from protocol.models import AgentState, Event, LoopStats, Message, VehicleInfo
 
 
 def vehicle_info(mode: str = "SIM", detail: str = "") -> VehicleInfo:
@@ -76,3 +76,16 @@ def pack(data: Any) -> bytes:
     """`data` as msgpack bytes (binary kept binary), to put hand-made envelopes on the wire."""
     packed: bytes = msgpack.packb(data, use_bin_type=True)
     return packed
+
+
+def dd_event(event_id: str, x: float = 0.3, revision: int = 0, at: float = 0.0) -> Event:
+    """An active DD from operator `op` at (x, 0.5), sent at wall time `at` (s)."""
+    return Event(
+        id=event_id,
+        kind="dd",
+        status="active",
+        position=(x, 0.5),
+        origin="op",
+        time=at,
+        revision=revision,
+    )

@@ -18,6 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from builders import dd_event
 from fleet_support import Fleet, Observer
 
 from protocol import codec, keys
@@ -103,15 +104,7 @@ def fleet_on(mount_point: Path, root: Path) -> Fleet:
 
 
 def event(event_id: str, x: float) -> Event:
-    return Event(
-        id=event_id,
-        kind="dd",
-        status="active",
-        position=(x, 0.5),
-        origin="op",
-        time=time.time(),
-        revision=0,
-    )
+    return dd_event(event_id, x, at=time.time())
 
 
 def check_store(data: Path, expect_events: set[str]) -> None:

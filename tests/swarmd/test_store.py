@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from builders import dd_event
 
 from protocol import codec
 from protocol.models import Event, OperatorCommand, Region
@@ -25,15 +26,7 @@ NOW = time.time()
 
 
 def dd(event_id: str, x: float = 0.3, revision: int = 0) -> Event:
-    return Event(
-        id=event_id,
-        kind="dd",
-        status="active",
-        position=(x, 0.5),
-        origin="op",
-        time=NOW,
-        revision=revision,
-    )
+    return dd_event(event_id, x, revision, at=NOW)
 
 
 def command(operator: str, revision: int = 0) -> OperatorCommand:
