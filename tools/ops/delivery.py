@@ -2,12 +2,12 @@
 
 A Zenoh put is fire-and-forget: one from a session whose links or the daemons' subscriptions
 are not yet known reaches nobody, and nothing says so. After the put, `deliver` asks the
-swarm's stores (the same queries the daemons answer for anti-entropy: `events_query`,
-`commands_query`, `zones_query`) until one daemon answers with the message or a newer
-revision of it, putting it again once a second, for at most `wait_s`; past that it raises
-`NotDeliveredError` (exit code 3), so a script can tell "the swarm has it" from "maybe lost".
-No swarm reachable at all stays the usage error it was (exit code 2, `require_swarm`):
-nothing was sent.
+daemons' books (what each has accepted and writes to its store in the tick's group commit;
+the queries they answer for anti-entropy: `events_query`, `commands_query`, `zones_query`)
+until one daemon answers with the message or a newer revision of it, putting it again once
+a second, for at most `wait_s`; past that it raises `NotDeliveredError` (exit code 3), so a
+script can tell "the swarm has it" from "maybe lost". No swarm reachable at all stays the
+usage error it was (exit code 2, `require_swarm`): nothing was sent.
 """
 
 from __future__ import annotations
@@ -65,8 +65,8 @@ def deliver_replica(
     what: str,
     wait_s: float | None,
 ) -> float | None:
-    """`deliver` `sent`, confirmed when `stored(query_timeout)` (what the daemons' stores
-    answer for it) is `held`."""
+    """`deliver` `sent`, confirmed when `stored(query_timeout)` (the winning replica the
+    daemons' books answer for it) is `held`."""
     return deliver(session, key, payload, lambda timeout: held(sent, stored(timeout)), what, wait_s)
 
 
