@@ -164,6 +164,11 @@ def test_a_bad_connection_string_is_one_line_and_exit_78(tmp_path: Path) -> None
     assert len(lines) == 1 and "udpout needs a HOST" in lines[0], done.stderr
 
 
+START_TIMEOUT_S = 120.0
+STOP_TIMEOUT_S = 60.0
+STATE_AGE_S = 5.0
+
+
 def test_daemon_runs_before_its_autopilot_and_holds_it_on_sigterm(tmp_path: Path) -> None:
     # Robots boot in any order: with no autopilot yet the daemon's loop runs and publishes
     # the vehicle's phase; when the autopilot comes it drives; SIGTERM leaves it in HOLD.
@@ -178,18 +183,27 @@ def test_daemon_runs_before_its_autopilot_and_holds_it_on_sigterm(tmp_path: Path
         ),
         tcp_listen=[("127.0.0.1", port)],
     )
+    # Deadlines, not expectations: at load 29 on 2 cores the daemon's start alone took most
+    # of the 30 s this test used to allow, and its SIGTERM shutdown (HOLD, then exit) more
+    # than the 5 s `terminate` waits before SIGKILL.
     try:
         observer.wait_for(
             lambda s: "rover1" in s and s["rover1"].vehicle.phase == "waiting_for_autopilot",
-            30.0,
+            START_TIMEOUT_S,
             "the daemon to publish its state with no autopilot",
             fleet,
+            max_age=STATE_AGE_S,
         )
         sim.start()
-        observer.wait_for(commanding, 30.0, "the daemon to take the rover once it came", fleet)
-        assert observer.fresh()["rover1"].vehicle.phase == "active"
-        codes = fleet.stop_all()
-        assert codes == {"rover1": 0}
+        observer.wait_for(
+            lambda s: commanding(s) and s["rover1"].vehicle.phase == "active",
+            START_TIMEOUT_S,
+            "the daemon to take the rover once it came",
+            fleet,
+            max_age=STATE_AGE_S,
+        )
+        codes = fleet.stop_all(timeout=STOP_TIMEOUT_S)
+        assert codes == {"rover1": 0}, fleet.logs()
         assert sim.snapshot().mode == "HOLD"
         logs = fleet.logs()
         assert logs.count("no autopilot HEARTBEAT") <= 1 and "Traceback" not in logs

@@ -40,11 +40,15 @@ def test_multicast_scouting_on_loopback(tmp_path: Path) -> None:
     fleet.start()
     observer = Observer("mc", [f"tcp/127.0.0.1:{p}" for p in ports])
     try:
+        # A deadline, not an expectation: three daemons starting at load 29 on 2 cores took
+        # most of the 30 s this used to allow before their first state; a starved daemon's
+        # newest state may be seconds old, and what counts is the peers it names.
         observer.wait_for(
             lambda s: len(s) == 3 and all(len(x.peers) == 2 for x in s.values()),
-            30.0,
+            120.0,
             "three daemons to discover each other by multicast",
             fleet,
+            max_age=5.0,
         )
     finally:
         observer.close()

@@ -164,36 +164,58 @@ def test_ready_counts_as_a_ping(manager: tuple[FakeManager, str]) -> None:
 def test_watchdog_follows_the_loop_and_stops_when_it_stalls(
     manager: tuple[FakeManager, str],
 ) -> None:
+    # Judged on the send times the notifier itself took (its clock), and on the datagrams
+    # that arrived, counted rather than timed: the receiving thread stamps late on a loaded
+    # machine, which once put a ping sent before the stall inside it.
     mgr, path = manager
     interval = 0.2  # WATCHDOG_USEC=200000: a ping is due every 0.1 s
-    n = Notifier.from_env({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": str(int(interval * 1e6))})
+    readings: list[float] = []
+
+    def clock() -> float:
+        readings.append(time.monotonic())
+        return readings[-1]
+
+    n = Notifier.from_env(
+        {"NOTIFY_SOCKET": path, "WATCHDOG_USEC": str(int(interval * 1e6))}, clock=clock
+    )
     n.ready()
-    mgr.wait_for("READY")
+    mgr.wait_for("READY", timeout=30.0)
+    sent: list[float] = []
 
-    def run_loop(seconds: float, hz: float = 100.0) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            n.watchdog()
+    def run_loop(seconds: float, least_pings: int, hz: float = 100.0) -> list[float]:
+        """Tick for `seconds` and until `least_pings` were sent (a starved thread ticks
+        rarely), at most 60 s; the send times."""
+        start = time.monotonic()
+        pings: list[float] = []
+        while time.monotonic() - start < seconds or len(pings) < least_pings:
+            assert time.monotonic() - start < 60.0, f"only {len(pings)} pings in 60 s"
+            if n.watchdog():
+                pings.append(readings[-1])
             time.sleep(1.0 / hz)
+        sent.extend(pings)
+        return pings
 
-    start = time.monotonic()
-    run_loop(1.0)
-    stall_start = time.monotonic()
-    time.sleep(0.6)  # the loop is stuck: nobody calls watchdog()
-    stall_end = time.monotonic()
-    run_loop(0.3)
-    time.sleep(0.05)
-
-    pings = [t for t, f in mgr.snapshot() if f.get("WATCHDOG") == "1" and "READY" not in f]
-    running = [t for t in pings if start <= t < stall_start]
-    stalled = [t for t in pings if stall_start + 0.02 <= t < stall_end]
-    resumed = [t for t in pings if t >= stall_end]
-    # At most one ping per interval / 2 (~10 in 1 s): the rate limit holds however busy the
-    # machine is; scheduler jitter on a loaded CI box only delays pings, so no lower bound.
-    assert 2 <= len(running) <= 11, running
+    running = run_loop(1.0, least_pings=3)
+    time.sleep(0.6)  # the loop is stuck: nobody calls watchdog(), and nothing pings
+    resumed = run_loop(0.3, least_pings=1)
+    # At most one ping per interval / 2 however busy the machine is (the rate limit, on the
+    # notifier's own clock: exact); scheduler jitter only delays pings, so no lower bound.
     gaps = [b - a for a, b in itertools.pairwise(running)]
-    assert min(gaps) >= interval / 2 - 0.005, gaps
-    print(f"watchdog pings: {len(running)} in 1 s, largest gap {max(gaps):.3f} s")
-    assert stalled == []
-    assert resumed, "pings resume with the loop"
+    assert min(gaps) >= interval / 2, gaps
+    elapsed = running[-1] - running[0]
+    assert len(running) <= elapsed / (interval / 2) + 1, running
+    print(f"watchdog pings: {len(running)} in {elapsed:.2f} s, largest gap {max(gaps):.3f} s")
+    # The first tick after the stall pings at once (more than interval / 2 went by).
+    assert resumed[0] - running[-1] >= 0.6, (running[-1], resumed)
+    # Every ping sent arrived, and nothing else did: none came while the loop was stuck.
+    deadline = time.monotonic() + 30.0
+
+    def pings_received() -> int:
+        frames = mgr.snapshot()
+        return sum(1 for _, f in frames if f.get("WATCHDOG") == "1" and "READY" not in f)
+
+    while pings_received() < len(sent) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.2)  # and a stray one would have arrived by now
+    assert pings_received() == len(sent)
     assert n.errors == 0
