@@ -21,15 +21,18 @@ from builders import agent_state, loop_stats
 
 from protocol.models import AgentState
 from tools.cli import main as swarmctl
+from tools.sim import launcher
 from tools.sim.tracks import GAP_S, Tracks
 
 DT = 0.1
+MEMORY_S = 2.0
+START_TIMEOUT_S = 240.0
 DURATION = 10.0
 SCENARIO = f"""
 name = "daemons-rows"
 description = "3 daemons; an EE at a tick; a3 dropped and restarted"
 duration = {DURATION}
-memory = 2.0  # short: the daemons' statistics from before t = 0 are forgotten by the end
+memory = {MEMORY_S}  # short: the daemons' statistics from before t = 0 are forgotten by the end
 
 [swarm]
 count = 3
@@ -61,7 +64,14 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any],
     scenario.write_text(SCENARIO)
     out = root / "run"
     stderr = io.StringIO()
-    with pytest.raises(SystemExit) as exit_, contextlib.redirect_stderr(stderr):
+    with (
+        pytest.MonkeyPatch.context() as patch,
+        pytest.raises(SystemExit) as exit_,
+        contextlib.redirect_stderr(stderr),
+    ):
+        # A deadline, not an expectation: at load 30 on 2 cores three daemons took more
+        # than the launcher's 60 s to publish a first state.
+        patch.setattr(launcher, "READY_TIMEOUT_S", START_TIMEOUT_S)
         swarmctl(["sim", str(scenario), "--daemons", "--out", str(out), "--no-figures"])
     assert exit_.value.code == 0, stderr.getvalue()
     return out, json.loads((out / "summary.json").read_text()), stderr.getvalue()
@@ -92,14 +102,22 @@ def test_summary_metric_agrees_with_the_daemons_own_view(
     run: tuple[Path, dict[str, Any], str],
 ) -> None:
     _, summary, _ = run
-    own = [v["final_metric"] for v in summary["own_view"].values()]
+    assert summary["final_states"]["a1"]["events_known"] == 1
+    # A daemon's own view is a time average over its own ticks: only one that has ticked
+    # for a memory window since it (re)started has one of this run. The restarted a3 does not
+    # always: on a loaded machine it came back for 0 to 19 ticks, and one that had not ticked
+    # yet put its first-tick view into the mean (ratio 0.02 printed). a1 and a2 always must.
+    window = MEMORY_S / summary["dt"]
+    ticks = {a: f["ticks"] for a, f in summary["final_states"].items()}
+    own = [v["final_metric"] for a, v in summary["own_view"].items() if ticks[a] >= window]
+    assert ticks["a1"] >= window and ticks["a2"] >= window, ticks
     # Not equal: each daemon pools its peers' c_k as they last arrived (stale by up to a
     # publish period) and its own statistics from before t = 0; the summary recomputes them
     # from the trajectories. The same order of magnitude (the bug this guards gave 45x; a
     # loaded machine, whose daemons tick late, was measured at 3.3x).
     ratio = summary["final_metric"] / (sum(own) / len(own))
-    assert 1 / 10 < ratio < 10, (summary["final_metric"], own)
-    assert summary["final_states"]["a1"]["events_known"] == 1
+    print(f"summary/own-view metric ratio={ratio:.2f} over {len(own)} views, ticks {ticks}")
+    assert 1 / 10 < ratio < 10, (summary["final_metric"], own, ticks)
 
 
 @pytest.mark.slow
