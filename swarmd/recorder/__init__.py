@@ -1,7 +1,7 @@
 """The daemon's flight recorder: every core input and result, to MCAP, for replay and Foxglove.
 
-File format (``swarmd-mcap/2``, `format`), one MCAP file per segment, JSON messages with
-JSON Schemas except where said:
+File format (``swarmd-mcap/3``, `format`; the reader also reads ``swarmd-mcap/2``), one
+MCAP file per segment, JSON messages with JSON Schemas except where said:
 
 * Right after the MCAP header, a metadata record ``swarmd.header`` (the full DaemonConfig,
   the code version, the CoreSettings, the events and commands the core held when the segment
@@ -13,7 +13,10 @@ JSON Schemas except where said:
   number (``seq``, also the MCAP sequence) that increases by one across all input channels
   and segments. The MCAP log time is the wall clock when the input reached the core. Bytes
   from the bus (``/swarmd/in/received``) are msgpack records that carry them unchanged,
-  without a schema. Under a flood, inputs the core only rejected are kept a few per reason
+  without a schema. Since format 3 the records a tick heard are written together as one
+  ``/swarmd/in/received_batch`` message (the writer's cost per MCAP message is then paid
+  once per tick, not once per peer message); `reader` splits batches, so both layouts read
+  as the same entries. Under a flood, inputs the core only rejected are kept a few per reason
   and second (they changed nothing; the gap they leave in ``seq`` is counted by replay).
 * ``/swarmd/out/tick`` (what a tick decided, and its other effects), ``/swarmd/out/effects``
   (the effects of any other input, when there are any), ``/swarmd/phi`` (phi_k when it
@@ -50,13 +53,17 @@ from swarmd.recorder.format import (
     source_hash,
 )
 from swarmd.recorder.inputs import (
+    BATCHED_TOPICS,
     BOOK_RESULT_TOPICS,
+    TOPIC_RECEIVED_BATCH,
     EffectsOut,
     TickIn,
     TickOut,
     admitted_messages,
+    decode_batch,
     decode_input,
     effect_json,
+    encode_batch,
     encode_input,
     encode_result,
     input_topic,
@@ -78,6 +85,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("swarmd.recorder")
 
 __all__ = [
+    "BATCHED_TOPICS",
     "BOOK_RESULT_TOPICS",
     "CHUNK_SIZE",
     "FLUSH_INTERVAL_S",
@@ -89,6 +97,7 @@ __all__ = [
     "SNAPSHOT",
     "SUFFIX",
     "TOPIC_LOCATION",
+    "TOPIC_RECEIVED_BATCH",
     "EffectsOut",
     "Entry",
     "LiveRecorder",
@@ -108,8 +117,10 @@ __all__ = [
     "Timing",
     "admitted_messages",
     "code_version",
+    "decode_batch",
     "decode_input",
     "effect_json",
+    "encode_batch",
     "encode_input",
     "encode_result",
     "find_logs",

@@ -14,7 +14,13 @@ from typing import TYPE_CHECKING, Any, cast
 from agents.dynamics import make_dynamics
 from agents.roles import Role
 from swarmd.core import CoreSettings
-from swarmd.recorder.inputs import BINARY_INPUTS, INPUT_RECORDS, RESULT_RECORDS
+from swarmd.recorder.inputs import (
+    BATCHED_TOPICS,
+    BINARY_INPUTS,
+    INPUT_RECORDS,
+    MSGPACK,
+    RESULT_RECORDS,
+)
 from swarmd.recorder.location import LOCATION_FIX_SCHEMA, TOPIC_LOCATION
 from swarmd.recorder.records import PhiChange, Record, Rejection, Timing
 from swarmd.workspace import Workspace
@@ -22,8 +28,11 @@ from swarmd.workspace import Workspace
 if TYPE_CHECKING:
     from mcap.writer import Writer
 
-FORMAT = "swarmd-mcap/2"
-"""2: JSON snapshots, c_k and state inputs in msgpack, None results not written."""
+FORMAT = "swarmd-mcap/3"
+"""2: JSON snapshots, c_k and state inputs in msgpack, None results not written.
+3: a tick's received inputs in one ``/swarmd/in/received_batch`` message."""
+READABLE_FORMATS = ("swarmd-mcap/2", FORMAT)
+"""The formats the reader reads (3 adds the batch channel; the rest is unchanged)."""
 HEADER = "swarmd.header"
 SUFFIX = ".mcap"
 CHUNK_SIZE = 64 * 1024
@@ -64,6 +73,10 @@ def register_channels(writer: Writer) -> dict[str, int]:
     for topic, encoding in BINARY_INPUTS.items():
         channels[topic] = writer.register_channel(
             topic=topic, message_encoding=encoding, schema_id=0
+        )
+    for topic in BATCHED_TOPICS:
+        channels[topic] = writer.register_channel(
+            topic=topic, message_encoding=MSGPACK, schema_id=0
         )
     return channels
 

@@ -75,6 +75,14 @@ INPUT_RECORDS: dict[str, type[Record]] = {TOPIC_TICK_IN: TickIn}
 BINARY_INPUTS: dict[str, str] = {TOPIC_RECEIVED: MSGPACK, TOPIC_LINK: MSGPACK}
 """Input channels that are not JSON -> their MCAP message encoding (no schema)."""
 
+TOPIC_RECEIVED_BATCH = "/swarmd/in/received_batch"
+"""Since ``swarmd-mcap/3``: a tick's ``/swarmd/in/received`` records in one MCAP message, a
+msgpack array of ``[log_time, sequence, record]`` (`encode_batch`), so the MCAP writer's
+per-message cost is paid once per tick, not once per peer message (issue #17)."""
+
+BATCHED_TOPICS: dict[str, str] = {TOPIC_RECEIVED_BATCH: TOPIC_RECEIVED}
+"""Batch channel -> the channel of the records it holds (the reader splits batches)."""
+
 RESULT_RECORDS: dict[str, type[Record]] = {TOPIC_TICK_OUT: TickOut, TOPIC_EFFECTS: EffectsOut}
 """Result channel -> its record model."""
 
@@ -167,6 +175,37 @@ def decode_input(topic: str, data: bytes) -> tuple[int, CoreInput]:
         seq, now, key, alive = fields
         return seq, LinkChange(key, alive, now)
     raise ValueError("not a [seq, now, key, alive] record")
+
+
+def encode_batch(records: list[tuple[int, int, bytes]]) -> bytes:
+    """One batch message from (log_time, sequence, record) triples, in the order written."""
+    return msgpack.packb(records, use_bin_type=True)
+
+
+def decode_batch(data: bytes) -> list[tuple[int, int, bytes]]:
+    """The (log_time, sequence, record) triples of a batch message (`encode_batch`).
+
+    Raises:
+        ValueError: `data` is not a msgpack array of [int, int, bytes] triples.
+    """
+    try:
+        items = msgpack.unpackb(data, raw=False)
+    except Exception as err:  # msgpack raises several types, none of them ValueError-only
+        raise ValueError(f"not msgpack: {err}") from None
+    if not isinstance(items, list):
+        raise ValueError("a batch is not an array")
+    out: list[tuple[int, int, bytes]] = []
+    for item in items:
+        if not (
+            isinstance(item, list)
+            and len(item) == 3
+            and type(item[0]) is int
+            and type(item[1]) is int
+            and isinstance(item[2], bytes)
+        ):
+            raise ValueError("a batch item is not a [log_time, sequence, record] triple")
+        out.append((item[0], item[1], item[2]))
+    return out
 
 
 def is_tick(item: CoreInput) -> bool:

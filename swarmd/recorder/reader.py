@@ -13,8 +13,14 @@ from typing import Any
 from protocol.models import Event, OperatorCommand, Zone
 from swarmd.core import AgentCore, CoreInput, CoreSettings
 from swarmd.errors import SwarmdError
-from swarmd.recorder.format import FORMAT, HEADER, RECORD_TYPES, SUFFIX, settings_from_dict
-from swarmd.recorder.inputs import decode_input, is_input_topic
+from swarmd.recorder.format import (
+    HEADER,
+    READABLE_FORMATS,
+    RECORD_TYPES,
+    SUFFIX,
+    settings_from_dict,
+)
+from swarmd.recorder.inputs import BATCHED_TOPICS, decode_batch, decode_input, is_input_topic
 from swarmd.recorder.records import Record
 from swarmd.recorder.snapshot import SNAPSHOT, SnapshotError, restore
 
@@ -74,9 +80,10 @@ class LogFile:
         except OSError as err:
             raise LogError(f"cannot read {path}: {err.strerror or err}") from None
         header = log_file.header
-        if header.get("format") != FORMAT:
+        if header.get("format") not in READABLE_FORMATS:
             if "format" in header:
-                what = f"format {header['format']!r}; this code reads {FORMAT!r}"
+                readable = ", ".join(repr(f) for f in READABLE_FORMATS)
+                what = f"format {header['format']!r}; this code reads {readable}"
             elif log_file.error:
                 what = f"not MCAP, or cut before its header: {log_file.error}"
             else:
@@ -147,14 +154,33 @@ class LogFile:
         return restore(self.snapshot)
 
     def entries(self) -> Iterator[Entry]:
+        """The file's messages in file order; a batch message (``swarmd-mcap/3``) is split
+        into the records it holds, so both layouts read the same.
+
+        Raises:
+            LogError: a batch message that is not a batch (the message names the file).
+        """
         from mcap.records import Channel, Message
 
         channels: dict[int, str] = {}
         for record in self._records(stop_at_data=False):
             if isinstance(record, Message):
                 topic = channels.get(record.channel_id)
-                if topic is not None:
+                if topic is None:
+                    continue
+                inner = BATCHED_TOPICS.get(topic)
+                if inner is None:
                     yield Entry(record.log_time, topic, record.data, record.sequence)
+                    continue
+                try:
+                    batch = decode_batch(record.data)
+                except ValueError as err:
+                    raise LogError(
+                        f"{self.path}: a {topic} message (sequence {record.sequence}) is "
+                        f"not a batch: {err}"
+                    ) from None
+                for log_time, sequence, data in batch:
+                    yield Entry(log_time, inner, data, sequence)
             elif isinstance(record, Channel):
                 channels[record.id] = record.topic
 

@@ -23,6 +23,7 @@ from swarmd.recorder.format import (
     settings_from_dict,
     settings_to_dict,
 )
+from swarmd.recorder.inputs import BATCHED_TOPICS, encode_batch
 from swarmd.recorder.repair import recover_unfinished
 from swarmd.recorder.snapshot import SNAPSHOT, SNAPSHOT_MEDIA_TYPE, snapshot
 
@@ -37,6 +38,10 @@ FLUSH_INTERVAL_S = 1.0
 COMPRESSIONS = ("zstd", "lz4", "none")
 COMPRESSION = "zstd"
 """Chunk compression (`swarmctl bench recorder --compression` compares them)."""
+BATCH_MAX = 256
+"""Received records held for one batch message at most (a tick's are normally far fewer)."""
+BATCH_OF = {inner: batch for batch, inner in BATCHED_TOPICS.items()}
+"""Channel -> the batch channel its records are written to."""
 SEGMENT_S = 30.0
 """A segment is finished (a complete MCAP file) after this long, so a crash leaves at most
 this much in an unfinished file, which the next start recovers (`repair.recover_unfinished`)."""
@@ -96,6 +101,9 @@ class McapRecorder(RecordEncoder):
         self._stream: IO[bytes] | None = None
         self._writer: Writer | None = None
         self._channels: dict[str, int] = {}
+        self._batch: list[tuple[int, int, bytes]] = []
+        """Received records not yet written: (log time, sequence, record)."""
+        self._batch_topic = ""
         self._last_flush = time.monotonic()
         self._segment_started = time.monotonic()
         self._settings_json = json.dumps(settings_to_dict(core.settings))
@@ -134,6 +142,7 @@ class McapRecorder(RecordEncoder):
         if self._writer is None:
             return
         try:
+            self._write_batch()
             self._writer.flush()
             self._last_flush = time.monotonic()
             self.flushed_seq = self.seq
@@ -145,6 +154,20 @@ class McapRecorder(RecordEncoder):
     def emit(self, topic: str, data: bytes, seq: int) -> None:
         assert self._writer is not None
         now = self.clock()
+        batch_topic = BATCH_OF.get(topic)
+        if batch_topic is not None:
+            # Held until the next other message (the tick's input at the latest), so the
+            # file holds every message in the order emitted, and a tick costs a bounded
+            # number of MCAP messages however many peers it heard.
+            if self._batch and batch_topic != self._batch_topic:
+                self._write_batch()
+            self._batch_topic = batch_topic
+            self._batch.append((now, seq & 0xFFFFFFFF, data))
+            if len(self._batch) >= BATCH_MAX:
+                self._write_batch()
+            return
+        if self._batch:
+            self._write_batch()
         self._writer.add_message(
             self._channels[topic],
             log_time=now,
@@ -153,11 +176,25 @@ class McapRecorder(RecordEncoder):
             sequence=seq & 0xFFFFFFFF,
         )
 
+    def _write_batch(self) -> None:
+        """Writes the held records as one message (log time and sequence of the first)."""
+        batch, self._batch = self._batch, []
+        if not batch or self._writer is None:
+            return
+        self._writer.add_message(
+            self._channels[self._batch_topic],
+            log_time=batch[0][0],
+            data=encode_batch(batch),
+            publish_time=batch[-1][0],
+            sequence=batch[0][1],
+        )
+
     def after_result(self) -> None:
         now = time.monotonic()
         if now - self._last_flush < self.flush_interval:
             return
         assert self._writer is not None and self._stream is not None
+        self._write_batch()
         self._writer.flush()
         self._last_flush = now
         self.flushed_seq = self.seq
@@ -239,6 +276,7 @@ class McapRecorder(RecordEncoder):
         self._prune()
 
     def _close_segment(self) -> None:
+        self._write_batch()
         writer, stream = self._writer, self._stream
         self._writer = self._stream = None
         if writer is not None:
@@ -264,6 +302,7 @@ class McapRecorder(RecordEncoder):
 
     def fail(self, err: Exception) -> None:
         super().fail(err)
+        self._batch = []
         stream = self._stream
         self._writer = self._stream = None
         if stream is not None:

@@ -25,7 +25,9 @@ from swarmd.inputs import Tick
 from swarmd.recorder import (
     FORMAT,
     HEADER,
+    SNAPSHOT,
     Entry,
+    LogError,
     LogFile,
     McapRecorder,
     SnapshotError,
@@ -36,7 +38,7 @@ from swarmd.recorder import (
     rewrite,
     snapshot,
 )
-from swarmd.recorder.inputs import BINARY_INPUTS
+from swarmd.recorder.inputs import BATCHED_TOPICS, BINARY_INPUTS, decode_batch
 from swarmd.recorder.snapshot import CoreSnapshot
 from swarmd.vehicle.base import VehicleState
 from tools.logs.logplot import write_plots
@@ -49,7 +51,9 @@ AGENTS = ["r1", "r2", "r3"]
 VICTIM = "r3"
 
 
-def record_in_process(folder: Path, duration: float, max_bytes: int) -> dict[str, McapRecorder]:
+def record_in_process(
+    folder: Path, duration: float, max_bytes: int, flush_interval: float = 0.0
+) -> dict[str, McapRecorder]:
     scenario = load_scenario("ee-dd").model_copy(update={"duration": duration})
     scenario = scenario.with_agents(3)
     swarm = InProcessSwarm(scenario)
@@ -61,7 +65,7 @@ def record_in_process(folder: Path, duration: float, max_bytes: int) -> dict[str
             core,
             max_bytes=max_bytes,
             keep=100,
-            flush_interval=0.0,
+            flush_interval=flush_interval,
             clock=lambda: clock["now"],
         )
         recorders[agent] = recorder
@@ -130,6 +134,73 @@ def test_edited_input_reports_divergence(tmp_path: Path) -> None:
     rewrite(source, gappy, lambda e: None if e.is_input and e.sequence == missing else e.data)
     report = replay_logs([gappy])[0]
     assert not report.ok and report.divergence is not None, report.describe()
+
+
+def write_format_2(source: Path, target: Path) -> None:
+    """`source` in the layout of ``swarmd-mcap/2``: one MCAP message per received input."""
+    from mcap.writer import CompressionType, Writer
+
+    from swarmd.recorder.format import register_channels
+    from swarmd.recorder.snapshot import SNAPSHOT_MEDIA_TYPE
+
+    log_file = LogFile.open(source)
+    with target.open("wb") as stream:
+        writer = Writer(stream, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="swarmd 2")
+        writer.add_metadata(HEADER, {**log_file.header, "format": "swarmd-mcap/2"})
+        assert log_file.snapshot is not None
+        writer.add_attachment(
+            create_time=0,
+            log_time=0,
+            name=SNAPSHOT,
+            media_type=SNAPSHOT_MEDIA_TYPE,
+            data=log_file.snapshot,
+        )
+        channels = register_channels(writer)
+        for entry in log_file.entries():
+            writer.add_message(
+                channels[entry.topic],
+                log_time=entry.log_time,
+                data=entry.data,
+                publish_time=entry.log_time,
+                sequence=entry.sequence,
+            )
+        writer.finish()
+
+
+def test_received_inputs_are_batched_and_old_layout_reads_the_same(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    # No timed flushes (each writes the batch held so far): one batch per tick at most.
+    record_in_process(
+        tmp_path / "logs", duration=4.0, max_bytes=10 * 1024 * 1024, flush_interval=1e9
+    )
+    source = next(p for p in find_logs([tmp_path / "logs"]) if p.name.startswith("a1_"))
+    with source.open("rb") as f:
+        by_topic: dict[str, int] = {}
+        for _, channel, _ in make_reader(f).iter_messages():
+            by_topic[channel.topic] = by_topic.get(channel.topic, 0) + 1
+    assert "/swarmd/in/received" not in by_topic
+    assert 0 < by_topic["/swarmd/in/received_batch"] <= by_topic["/swarmd/in/tick"] + 1
+    new = list(LogFile.open(source).entries())
+    assert sum(e.topic == "/swarmd/in/received" for e in new) > by_topic["/swarmd/in/tick"]
+    seqs = [e.sequence for e in new if e.is_input]
+    assert seqs == sorted(seqs), "split batches keep the order inputs were fed"
+
+    old = tmp_path / "old" / source.name
+    old.parent.mkdir()
+    write_format_2(source, old)
+    assert LogFile.open(old).header["format"] == "swarmd-mcap/2"
+    assert list(LogFile.open(old).entries()) == new
+    report = replay_logs([old])[0]
+    assert report.ok and report.ticks > 30, report.describe()
+
+    unknown = tmp_path / "future.mcap"
+    rewrite(old, unknown)  # a copy, then its format made one this code does not know
+    text = unknown.read_bytes().replace(b"swarmd-mcap/2", b"swarmd-mcap/9")
+    unknown.write_bytes(text)
+    with pytest.raises(LogError, match="swarmd-mcap/9"):
+        LogFile.open(unknown)
 
 
 def test_snapshot_is_json_data_and_restores_the_core_exactly() -> None:
@@ -250,9 +321,7 @@ def fleet_logs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Fleet
         time.sleep(2.0)
         fleet.daemons[VICTIM].kill()
         observer.wait_for(
-            lambda s: all(
-                a in s and VICTIM not in s[a].peers for a in AGENTS if a != VICTIM
-            ),
+            lambda s: all(a in s and VICTIM not in s[a].peers for a in AGENTS if a != VICTIM),
             60.0,
             "the others to drop the killed daemon",
             fleet,
@@ -303,6 +372,14 @@ def test_daemon_logs_carry_schemas(fleet_logs: tuple[Fleet, Path]) -> None:
             if channel.topic in BINARY_INPUTS:  # bytes from the bus, unchanged
                 assert schema is None and channel.message_encoding == "msgpack"
                 assert decode_input(channel.topic, message.data)[0] >= 0
+                continue
+            if channel.topic in BATCHED_TOPICS:  # a tick's bytes from the bus, in one message
+                assert schema is None and channel.message_encoding == "msgpack"
+                batch = decode_batch(message.data)
+                assert batch and batch[0][1] == message.sequence
+                for _, sequence, data in batch:
+                    topics.add(BATCHED_TOPICS[channel.topic])
+                    assert decode_input(BATCHED_TOPICS[channel.topic], data)[0] == sequence
                 continue
             assert schema is not None and schema.encoding == "jsonschema"
             json.loads(schema.data)
