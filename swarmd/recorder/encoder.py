@@ -7,12 +7,16 @@ import json
 import logging
 import time
 
+import msgpack
+
 from swarmd.core import AgentCore
 from swarmd.effects import Effect
-from swarmd.inputs import CoreInput, Tick
+from swarmd.inputs import CoreInput, Received, Tick
 from swarmd.recorder.format import TOPIC_PHI, TOPIC_REJECTION, TOPIC_TIMING
 from swarmd.recorder.inputs import (
+    TOPIC_RECEIVED,
     encode_input,
+    encode_received,
     encode_result,
     input_topic,
     rejected_only,
@@ -46,6 +50,8 @@ class RecordEncoder:
         self._rejections: dict[str, tuple[int, int, int]] = {}
         self._input_rejections: dict[str, tuple[int, int, int]] = {}
         self._pending: tuple[int, CoreInput] | None = None
+        self._packer = msgpack.Packer(use_bin_type=True)
+        """This recorder's own (a Packer is not shared between threads)."""
 
     # -- what subclasses provide ------------------------------------------------------------
 
@@ -83,8 +89,19 @@ class RecordEncoder:
         start = time.perf_counter()
         feed_s = start - self._feed_started
         seq = self.seq - 1
+        pending, self._pending = self._pending, None
+        if not effects and type(item) is Received and pending is not None and pending[1] is item:
+            # The common case, most of a tick's calls: a peer's message that returned nothing
+            # writes its input only (the same bytes as below, fewer steps).
+            try:
+                if self.wants(TOPIC_RECEIVED):
+                    self.emit(TOPIC_RECEIVED, encode_received(seq, item, self._packer), seq)
+                self.after_result()
+            except Exception as err:
+                self.fail(err)
+            self._record_s += time.perf_counter() - start
+            return
         try:
-            pending, self._pending = self._pending, None
             if pending is not None and pending[1] is item:
                 reason = rejected_only(item, effects)
                 if reason is not None and not self._allow(self._input_rejections, reason):

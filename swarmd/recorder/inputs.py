@@ -135,6 +135,16 @@ def encode_input(seq: int, item: CoreInput) -> bytes:
     return data
 
 
+def encode_received(seq: int, item: Received, packer: msgpack.Packer | None = None) -> bytes:
+    """`encode_input` of a Received, the same bytes, through `packer` when given (a Packer
+    made with ``use_bin_type=True``, reused: cheaper than a new one per message)."""
+    fields = [seq, item.now, item.via, item.key, item.payload]
+    if packer is None:
+        return msgpack.packb(fields, use_bin_type=True)
+    data: bytes = packer.pack(fields)
+    return data
+
+
 def decode_input(topic: str, data: bytes) -> tuple[int, CoreInput]:
     """(seq, input) from a recorded input message.
 

@@ -240,6 +240,22 @@ def test_snapshot_refuses_code_and_foreign_objects() -> None:
         restore(json.dumps(evil).encode())
 
 
+def test_received_fast_path_writes_the_bytes_encode_input_writes() -> None:
+    import msgpack
+
+    from swarmd.inputs import Received
+    from swarmd.recorder.inputs import encode_input, encode_received
+
+    packer = msgpack.Packer(use_bin_type=True)
+    for item in (
+        Received("sim/a2/state", b"\x93\x01\x02\x03", 0.1 + 0.2, "put"),
+        Received("sim/a3/ck", bytes(range(256)) * 3, float("nan"), "reply"),
+    ):
+        for seq in (0, 7, 2**33):
+            assert encode_received(seq, item, packer) == encode_input(seq, item)
+            assert encode_received(seq, item) == encode_input(seq, item)
+
+
 def test_first_difference_is_bitwise() -> None:
     assert first_difference({"a": [1.0, 0.0]}, {"a": [1.0, -0.0]}) == ("a[1]", 0.0, -0.0)
     assert first_difference({"a": float("nan")}, {"a": float("nan")}) is None
