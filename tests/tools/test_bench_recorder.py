@@ -16,6 +16,9 @@ def test_measure_records_every_tick_and_the_peers_states() -> None:
     p50, p99, mean = cost.record_us
     assert 0 < p50 <= p99 and mean > 0 and cost.cpu_us > 0
     assert "per tick p50" in cost.describe()
+    # The peers' states of a tick go in one message: a tick writes its input, its result,
+    # its timing and one batch, not one message per peer.
+    assert 3 <= cost.messages_per_tick <= 5, cost.describe()
 
 
 def test_unknown_compression_is_one_line() -> None:

@@ -47,6 +47,8 @@ class RecorderCost:
     """The core's mean time per tick when the inputs were first fed (microseconds)."""
     bytes_per_tick: float
     compression: str
+    messages_per_tick: float = 0.0
+    """MCAP messages written per tick (the `mcap` writer's cost is per message)."""
 
     def describe(self) -> str:
         p50, p99, mean = self.record_us
@@ -55,7 +57,8 @@ class RecorderCost:
             f"{self.ticks} ticks, {self.compression}): per tick p50 {p50:.0f} us, p99 "
             f"{p99:.0f} us, mean {mean:.0f} us, CPU {self.cpu_us:.0f} us (encoding "
             f"{self.json_us:.0f} us); core "
-            f"{self.core_us:.0f} us per tick; {self.bytes_per_tick:.0f} B per tick on disk"
+            f"{self.core_us:.0f} us per tick; {self.bytes_per_tick:.0f} B and "
+            f"{self.messages_per_tick:.1f} MCAP messages per tick on disk"
         )
 
 
@@ -108,6 +111,17 @@ def capture(agents: int, duration: float) -> tuple[Any, Fed, float]:
     return core, fed, spent[0] / max(1, ticks)
 
 
+def message_count(path: Path) -> int:
+    """The MCAP messages in a finished file, from its summary's statistics."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    if summary is None or summary.statistics is None:
+        return 0
+    return int(summary.statistics.message_count)
+
+
 def measure(
     agents: int = 6, duration: float = 20.0, repeats: int = 3, compression: str = COMPRESSION
 ) -> RecorderCost:
@@ -138,6 +152,7 @@ def measure(
         if recorder.failed is not None:
             raise RuntimeError(f"the recorder failed: {recorder.failed}")
         written = sum(p.stat().st_size for p in Path(folder).glob("*.mcap"))
+        messages = sum(message_count(p) for p in Path(folder).glob("*.mcap"))
     start = time.perf_counter()
     for _ in range(repeats):
         for seq, (item, result) in enumerate(fed):
@@ -160,6 +175,7 @@ def measure(
         core_us=core_s * 1e6,
         bytes_per_tick=written / max(1, ticks),
         compression=compression,
+        messages_per_tick=messages / max(1, ticks),
     )
 
 
