@@ -202,6 +202,28 @@ def test_received_inputs_are_batched_and_old_layout_reads_the_same(tmp_path: Pat
     with pytest.raises(LogError, match="swarmd-mcap/9"):
         LogFile.open(unknown)
 
+    # A batch that is not one is named, not read as inputs that are not there.
+    broken = tmp_path / "broken.mcap"
+    with broken.open("wb") as stream:
+        from mcap.writer import Writer
+
+        from swarmd.recorder.format import register_channels
+
+        writer = Writer(stream)
+        writer.start(profile="", library="test")
+        writer.add_metadata(HEADER, LogFile.open(source).header)
+        channels = register_channels(writer)
+        writer.add_message(
+            channels["/swarmd/in/received_batch"],
+            log_time=1,
+            data=b"\x93\x01\x02\x03",
+            publish_time=1,
+            sequence=5,
+        )
+        writer.finish()
+    with pytest.raises(LogError, match="sequence 5"):
+        list(LogFile.open(broken).entries())
+
 
 def test_snapshot_is_json_data_and_restores_the_core_exactly() -> None:
     scenario = load_scenario("ee-dd").model_copy(update={"duration": 3.0}).with_agents(2)
