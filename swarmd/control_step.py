@@ -16,6 +16,7 @@ import numpy as np
 from agents.basis import CosineBasis, FloatArray, ergodic_metric
 from agents.controller import Controller, ErgodicController, SMCController
 from agents.dynamics import Dynamics
+from agents.held_path import held_path
 from agents.intent import dequantize_path, intended_path, quantize_path
 from agents.stats import TimeAverage, combine
 from agents.swarm_sum import SwarmSum
@@ -32,6 +33,12 @@ from swarmd.vehicle.base import VehicleCommand, VehicleState
 MAX_CREDITED_GAP_S = 1.0
 # Ticks of the peers' shared paths the controller is told about (about its horizon).
 AHEAD_TICKS = 3
+# A fix this many ticks or more after the last one ends a stall of the controller (a
+# starved process): the path its vehicle drove under the held command is credited.
+STALL_TICKS = 1.5
+# How far (units, plus two ticks of the held speed) a fix after a stall may lie from where
+# the held command leads for that path to count as the one driven.
+STALL_TOLERANCE = 0.02
 
 
 @dataclass(frozen=True)
@@ -81,6 +88,12 @@ class ControlStep:
     _plan: tuple[tuple[float, float], FloatArray] | None
     """Where the agent was and its planned positions (H, 2) units, for the intended path."""
     planning: LocalPlanning
+    _held: tuple[tuple[float, float], tuple[float, float]] | None = None
+    """A single integrator's fix (units) and the velocity (units/s) commanded from there: the
+    command its vehicle holds until the next one (`held_path` through a stall)."""
+    _stall: tuple[float, float] = (-math.inf, 0.0)
+    """When this agent's last stall ended (`now`) and how long it lasted beyond a tick (s):
+    the peers' silence during it was ours, not theirs (`swarm_statistics`)."""
 
     def digest(self) -> str:
         raise NotImplementedError
@@ -92,18 +105,52 @@ class ControlStep:
         raise NotImplementedError
 
     def _update_statistics(self, position: tuple[float, float], now: float) -> None:
-        if (
-            not self.stats.started
-            or self._last_fresh is None
-            or now - self._last_fresh > MAX_CREDITED_GAP_S
-        ):
+        last = self._last_fresh
+        if self.stats.started and last is not None and self._credit_stall(position, now - last):
+            pass
+        elif not self.stats.started or last is None or now - last > MAX_CREDITED_GAP_S:
             self.stats.start(position)
         else:
-            self.stats.add(position, now - self._last_fresh)
+            self.stats.add(position, now - last)
         self._last_fresh = now
+
+    def _credit_stall(self, position: tuple[float, float], gap: float) -> bool:
+        """Credit a stall's `gap` seconds along the path the held command drove, when the
+        fix at `position` shows the vehicle drove it (`agents.held_path`); else False."""
+        dt = self.settings.dt
+        held, self._held = self._held, None
+        if held is None or gap < STALL_TICKS * dt:
+            return False
+        start, velocity = held
+        tolerance = STALL_TOLERANCE + 2.0 * dt * math.hypot(*velocity)
+        path = held_path(
+            np.asarray(start),
+            np.asarray(velocity),
+            np.asarray(position),
+            gap,
+            dt,
+            self.basis.lengths,
+            tolerance,
+        )
+        if path is None:
+            return False
+        step = gap / (path.shape[0] - 1)
+        for point in path[1:]:
+            self.stats.add(point, step)
+        return True
+
+    def _slot(self, now: float) -> int:
+        """The tick slot of `now` on the clock (ticks of dt since the first tick)."""
+        if self._tick_origin is None:
+            return 0
+        return round((now - self._tick_origin) / self.settings.dt)
 
     def _take_into_sum(self, message: CkUpdate, now: float) -> None:
         """A taken c_k (and the sender's intended path) replaces the sender's part of the sum."""
+        # The sum stands at the last tick run; after a stall it is moved to the slot before
+        # now first (as the next tick would), so that the new part's predicted samples are
+        # credited from now on, not all at once for slots that passed before it came.
+        self.swarm_sum.advance(max(self._slot(now) - 1, self._tick_index - 1))
         plan = None
         if message.plan:
             path = dequantize_path(message.plan, self.basis.lengths)
@@ -140,7 +187,11 @@ class ControlStep:
         peer that stopped counting is taken out, one that counts again (liveliness back
         before its c_k expired) is put back from its last c_k.
         """
-        counting = self.peers.counting(now)
+        # A peer's silence while this agent itself stalled was ours: it counts for
+        # `peer_timeout` of our running time (until then its queued messages came in).
+        ended, lost = self._stall
+        grace = lost if now - ended < self.settings.peer_timeout else 0.0
+        counting = self.peers.counting(now - grace)
         ids = tuple(p.agent for p in counting)
         total = self.swarm_sum
         if not total.finite:
@@ -175,6 +226,8 @@ class ControlStep:
         phi_changed, self._phi_changed_since_tick = self._phi_changed_since_tick, False
         position = workspace.clamp(workspace.to_units(vehicle.position_en))
         velocity = workspace.to_units(vehicle.velocity_en)
+        if self._last_tick is not None and now - self._last_tick >= STALL_TICKS * settings.dt:
+            self._stall = (now, now - self._last_tick - settings.dt)
         if vehicle.fresh:
             self._update_statistics(position, now)
         self._last_tick = now
@@ -213,9 +266,12 @@ class ControlStep:
                 control, planned = local.control, local.path
             command = self._vehicle_command(state, control, planned)
             self._plan = (position, planned)
+            if settings.dynamics.name == "single_integrator" and len(command.control) == 2:
+                self._held = (position, (command.control[0], command.control[1]))
         else:
             command = VehicleCommand(stop=True)
             self._plan = None
+            self._held = None
 
         ck_message = None
         # Half a tick of slack: tick start times jitter, and a tick a hair early must not

@@ -42,9 +42,13 @@ def sim(
     ] = False,
     vehicle: Annotated[str, typer.Option(help="With --daemons: sim or mavlink.")] = "sim",
     figures: Annotated[bool, typer.Option(help="Write the PNG figures.")] = True,
+    stall: Annotated[
+        list[str] | None,
+        typer.Option(help="Starve controllers: AT:FOR[:AGENT] seconds (repeat; all agents)."),
+    ] = None,
 ) -> None:
     """Run a scenario and write trajectories.csv, summary.json and the figures."""
-    from tools.sim.scenario import ScenarioError, load_scenario
+    from tools.sim.scenario import ScenarioError, load_scenario, with_stalls
 
     try:
         spec = load_scenario(scenario)
@@ -72,6 +76,11 @@ def sim(
             spec = spec.with_agents(agents)
         except ValueError as err:
             raise UserError(str(err)) from None
+    if stall:
+        try:
+            spec = with_stalls(spec, stall)
+        except ValueError as err:
+            raise UserError(f"--stall: {err}") from None
     out_dir = out or Path("runs") / spec.name
     if figures:
         from tools.extras import require_plots
@@ -92,6 +101,9 @@ def sim(
 
         record = InProcessSwarm(spec).run()
         extra = {"mode": "in-process"}
+    stalls = [[s.at, s.for_s, s.agent] for s in spec.timeline if s.do == "stall"]
+    if stalls:
+        extra["stalls"] = stalls
     summary = write_outputs(record, out_dir, figures=figures, extra=extra)
     typer.echo(
         f"{spec.name}: {len(record.roles)} agents, {spec.duration:g} s, "

@@ -158,8 +158,9 @@ def test_a_peer_counts_while_fresh_and_stops_at_once_when_its_token_goes(
     core.feed(tick(0.1))
     assert core.state is not None and core.state.peers == ("a2",)
     assert kinds(core.feed(alive("a2", now=0.2))) == ["Log"]
-    core.feed(tick(3.5))  # c_k older than the 3 s timeout
-    assert core.state is not None and core.state.peers == ()
+    for n in range(2, 36):  # ticking on (a core that stalled blames no peer for it)
+        core.feed(tick(n * 0.1))
+    assert core.state is not None and core.state.peers == ()  # c_k older than 3 s
     core.feed(put_ck(ck("a2", seq=2), now=3.6))
     core.feed(tick(3.7))
     assert core.state is not None and core.state.peers == ("a2",)

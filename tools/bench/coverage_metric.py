@@ -14,12 +14,15 @@ mistake in our basis, target or statistics cannot flatter our controller:
 The oracle is centralized SMC (Mathew & Mezic 2011): each tick every agent sees the pooled
 samples of every agent up to now, and moves at full speed along u = -u_max B / |B| with
 B = sum_k Lambda_k S_k grad F_k(x), S_k = t_total (c_k - phi_k); a step that would leave
-the square is reflected at the wall (the cosines are mirror-symmetric there).
+the square is reflected at the wall (the cosines are mirror-symmetric there). With `stalls`,
+an agent whose controller stalls holds its last velocity (mirrored at the walls) for the
+stall, as a starved robot does: the oracle's cost of the same lost ticks.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -137,10 +140,13 @@ def oracle_smc(
     duration: float,
     dt: float = 0.1,
     speed: float = 1.0,
+    stalls: Sequence[tuple[float, float, int | None]] = (),
 ) -> list[Array]:
     """Centralized SMC from `starts` (N, 2): every agent sees all samples at once.
 
-    Returns each agent's sampled path (T + 1, 2), t = 0, dt, ..., duration.
+    `stalls`: (start s, length s, agent index or None for all): ticks at which the agent
+    holds its last velocity instead of choosing one. Returns each agent's sampled path
+    (T + 1, 2), t = 0, dt, ..., duration.
     """
     phik = metric.phik(target)
     lam_h = metric.lam / metric.h
@@ -153,6 +159,7 @@ def oracle_smc(
     # Trapezoid integral of all agents' F_k so far (agent-seconds), and the last samples.
     integral = np.zeros((metric.k, metric.k))
     last = metric.values(pos).sum(axis=0)
+    held = np.tile([speed, 0.0], (n, 1))
     for tick in range(1, ticks + 1):
         elapsed = (tick - 1) * dt * n
         if elapsed > 0:
@@ -167,13 +174,22 @@ def oracle_smc(
         bx = np.einsum("pi,ij,pj->p", sx, a, cy)
         by = np.einsum("pi,ij,pj->p", cx, a, sy)
         norm = np.hypot(bx, by)
+        t = (tick - 1) * dt
         for i in range(n):
-            if norm[i] > 1e-300:
+            if any(
+                a <= t + 1e-9 < a + length and (who is None or who == i)
+                for a, length, who in stalls
+            ):
+                ux, uy = held[i]
+            elif norm[i] > 1e-300:
                 ux, uy = -speed * bx[i] / norm[i], -speed * by[i] / norm[i]
             else:
                 ux, uy = speed, 0.0
-            pos[i, 0] = reflect(pos[i, 0] + dt * ux)
-            pos[i, 1] = reflect(pos[i, 1] + dt * uy)
+            x, y = pos[i, 0] + dt * ux, pos[i, 1] + dt * uy
+            # A velocity held through a wall comes back mirrored.
+            held[i] = (-ux if not 0.0 <= x <= 1.0 else ux, -uy if not 0.0 <= y <= 1.0 else uy)
+            pos[i, 0] = reflect(x)
+            pos[i, 1] = reflect(y)
         now = metric.values(pos).sum(axis=0)
         integral += 0.5 * dt * (last + now)
         last = now

@@ -11,6 +11,15 @@ three ways, the oracle run from the scenario's starts and seed:
 - `dense`: both paths with 10 samples per tick, linear between the rows;
 - `own`: (`--daemons` only) the daemons' own states (daemons/states.csv, each at its tick's
   time) at 10 samples per tick against the dense oracle: the path the vehicles drove.
+  Through a stall (two states one tick count apart, further apart in time than a tick) the
+  vehicle held its last command: the path is dead-reckoned back from the state after the
+  stall along its velocity, mirrored at the walls (`agents.held_path`), where that meets
+  the state before; a straight line across read a 5-s stall of a moving robot as 5 s
+  parked, and scored 7x the true path.
+- `stalled`: for a run with `stall` steps (`swarmctl sim --stall`), `own` (or `dense`
+  in-process) against the oracle with the same stalls: the oracle's agents hold their
+  velocity through them. The stall's own cost is the oracle's too; this ratio is what the
+  swarm lost beyond it.
 
 A path sampled once per tick scores differently at another phase: both our law and the
 oracle place their tick samples well and the path between them less so (in-process, seed
@@ -22,6 +31,7 @@ like. Geometric means over runs per target with a bootstrap 95% CI, as `bench co
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 import sys
@@ -54,16 +64,43 @@ def _rows(path: Path, dt: float) -> dict[str, dict[int, tuple[float, float]]]:
     return rows
 
 
+def _through_stalls(v: Array, dt: float) -> Array:
+    """(S, 6) states (t, x, y, ticks, heading, speed) by time, with points added inside each
+    stall along the held velocity (`agents.held_path`, backwards from the state after it)."""
+    from agents.held_path import held_path
+
+    rows = [v[:1]]
+    for before, after in itertools.pairwise(v):
+        gap = after[0] - before[0]
+        if gap > 1.5 * dt and after[3] - before[3] == 1:
+            velocity = -after[5] * np.array([math.cos(after[4]), math.sin(after[4])])
+            tolerance = 0.02 + 2.0 * dt * after[5]
+            path = held_path(after[1:3], velocity, before[1:3], gap, dt, (1.0, 1.0), tolerance)
+            if path is not None:
+                inner = path[::-1][1:-1]
+                times = before[0] + np.linspace(0.0, gap, path.shape[0])[1:-1]
+                block = np.zeros((inner.shape[0], v.shape[1]))
+                block[:, 0], block[:, 1:3] = times, inner
+                rows.append(block)
+        rows.append(after[None, :])
+    return np.vstack(rows)
+
+
 def _own_path(states: Path, duration: float, dt: float) -> list[Array]:
-    """Each daemon's states, linear between them, at dt / SAMPLES_PER_TICK over the run."""
-    raw: dict[str, list[tuple[float, float, float]]] = defaultdict(list)
+    """Each daemon's states at dt / SAMPLES_PER_TICK over the run: linear between them, and
+    through its stalls along the held command (`_through_stalls`)."""
+    raw: dict[str, list[tuple[float, ...]]] = defaultdict(list)
     with states.open(encoding="utf-8") as handle:
         for row in csv.DictReader(handle):
-            raw[row["agent"]].append((float(row["t"]), float(row["x"]), float(row["y"])))
+            fields = [row["t"], row["x"], row["y"]]
+            fields += [row.get(k) or "nan" for k in ("ticks", "heading", "speed")]
+            raw[row["agent"]].append(tuple(float(f) for f in fields))
     grid = np.arange(round(duration / dt) * SAMPLES_PER_TICK + 1) * (dt / SAMPLES_PER_TICK)
     out = []
     for _, samples in sorted(raw.items()):
         v = np.array(sorted(samples))
+        if np.all(np.isfinite(v)):
+            v = _through_stalls(v, dt)
         out.append(
             np.stack([np.interp(grid, v[:, 0], v[:, 1]), np.interp(grid, v[:, 0], v[:, 2])], 1)
         )
@@ -105,8 +142,17 @@ def score_run(folder: Path, metric: IndependentMetric) -> dict[str, object]:
         "notes": [note["text"] for note in summary.get("notes", [])],
     }
     states = folder / "daemons" / "states.csv"
+    own = None
     if states.exists():
-        result["own_ratio"] = metric.error(_own_path(states, duration, dt), target) / oracle_dense
+        own = metric.error(_own_path(states, duration, dt), target)
+        result["own_ratio"] = own / oracle_dense
+    stalls = summary.get("stalls") or []
+    if stalls:
+        index = {a.id: i for i, a in enumerate(resolve_agents(scenario))}
+        held = [(float(at), float(length), index.get(who)) for at, length, who in stalls]
+        stalled = oracle_smc(metric, target, starts, duration, dt, speed, held)
+        ours = own if own is not None else metric.error([densify(p) for p in paths], target)
+        result["stalled_ratio"] = ours / metric.error([densify(p) for p in stalled], target)
     return result
 
 
@@ -122,7 +168,7 @@ def main(argv: list[str]) -> int:
         except (OSError, ValueError, KeyError) as error:
             print(f"coverage_runs: {name}: {error}", file=sys.stderr)
             return 2
-        kinds = [k for k in ("ticks", "dense", "own") if f"{k}_ratio" in result]
+        kinds = [k for k in ("ticks", "dense", "own", "stalled") if f"{k}_ratio" in result]
         shown = "  ".join(f"{k} {result[f'{k}_ratio']:.2f}" for k in kinds)
         print(
             f"{result['target']:<8} seed {result['seed']:<3} N={result['agents']:<3} "

@@ -4,7 +4,10 @@ Every agent runs the daemon's own `AgentCore` on a `SimVehicle`; c_k messages go
 wire codec and reach each peer after the network's delay unless lost; an agent that stops
 publishing expires from its peers' view after the timeout, as over Zenoh. Events and
 commands are delivered reliably to agents that are online, and an agent that (re)joins
-learns what its online peers know, as the daemons' queries do. Deterministic for a seed.
+learns what its online peers know, as the daemons' queries do. A stalled agent (a `stall`
+step: its process starved of CPU) neither ticks nor reads its messages until the stall ends,
+then reads them all before its next tick, as a daemon's drain does; its vehicle drives on
+under the last command and is recorded where it really is. Deterministic for a seed.
 """
 
 from __future__ import annotations
@@ -147,6 +150,9 @@ class InProcessSwarm:
             for a in self.agents
         }
         self.online: set[str] = set()
+        # Stalled agents: when each stall ends, and what reached the agent meanwhile.
+        self.stalled: dict[str, float] = {}
+        self.backlog: dict[str, list[_Delivery]] = {}
         self.operator = OperatorLog()
         self.rng = np.random.default_rng(scenario.seed + 1_000_003)
         self._queue: list[_Delivery] = []
@@ -201,6 +207,13 @@ class InProcessSwarm:
             self._join(step.agent, now)
             self.record.note(now, f"{step.agent} joins")
             return
+        if step.do == "stall":
+            assert step.for_s is not None
+            for agent in [step.agent] if step.agent is not None else sorted(self.online):
+                self.stalled[agent] = max(self.stalled.get(agent, now), now + step.for_s)
+                self.backlog.setdefault(agent, [])
+            self.record.note(now, f"{step.agent or 'every agent'} stalls for {step.for_s:g} s")
+            return
         message = self.operator.message_for(step, now)
         assert message is not None
         self.record.apply(now, message)
@@ -222,7 +235,9 @@ class InProcessSwarm:
                 self._apply(pending.pop(0), now)
             while self._queue and self._queue[0].due <= now + 1e-9:
                 delivery = heapq.heappop(self._queue)
-                if delivery.receiver in self.online:
+                if delivery.receiver in self.stalled:
+                    self.backlog[delivery.receiver].append(delivery)
+                elif delivery.receiver in self.online:
                     self.cores[delivery.receiver].feed(
                         Received(delivery.key, delivery.payload, now, delivery.via)
                     )
@@ -238,6 +253,14 @@ class InProcessSwarm:
                 vehicle = self.vehicles[agent]
                 state = vehicle.read(now)
                 core = self.cores[agent]
+                if agent in self.stalled:
+                    if now < self.stalled[agent] - 1e-9:
+                        self._sample_stalled(agent, now)
+                        continue
+                    del self.stalled[agent]
+                    for delivery in self.backlog.pop(agent, []):
+                        if agent in self.online:
+                            core.feed(Received(delivery.key, delivery.payload, now, delivery.via))
                 effects = core.feed(Tick(now, now, state, loop))
                 tick_state = core.state
                 assert tick_state is not None
@@ -262,3 +285,14 @@ class InProcessSwarm:
                             if self.rng.random() >= scenario.network.loss:
                                 self._send_bytes(peer, effect.key, payload, now, "put")
         return self.record
+
+    def _sample_stalled(self, agent: str, now: float) -> None:
+        """Record a stalled agent where its vehicle is, with its last state's view."""
+        vehicle = self.vehicles[agent]
+        last = self.cores[agent].state
+        x, y = vehicle.dynamics.position(vehicle.state)[0]
+        position = self.workspace.clamp((float(x), float(y)))
+        peers = last.peers if last is not None else ()
+        metric = last.metric if last is not None else float("nan")
+        revision = last.phi_revision if last is not None else 0
+        self.record.sample(now, agent, position, peers, metric, revision)

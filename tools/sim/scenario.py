@@ -9,8 +9,11 @@ workspace units; times in seconds from the start. Timeline actions:
 - `command`: an operator sends regions (`operator`, `id`, `regions` of `points` / `polygon`)
 - `clear_command`: an operator clears its regions (`operator`)
 - `drop` / `join`: an agent goes silent (network or power) / comes back (`agent`)
+- `stall`: an agent's controller (`agent`; without one, every agent's) is starved of CPU for
+  `for_s` seconds: it neither ticks nor reads its messages, while its vehicle drives on under
+  the last command (with `--daemons` the process is stopped, SIGSTOP, and continued)
 
-Task-changing actions (all but drop and join) start a new phase for the figures and summary,
+Task-changing actions (all but drop, join and stall) start a new phase for the figures and summary,
 unless the entry says `phase = false`; `phase = "name"` names it.
 """
 
@@ -107,7 +110,7 @@ class RegionEntry(Strict):
 
 class Step(Strict):
     at: float = Field(ge=0)
-    do: Literal["event", "convert", "clear", "command", "clear_command", "drop", "join"]
+    do: Literal["event", "convert", "clear", "command", "clear_command", "drop", "join", "stall"]
     id: str | None = None
     kind: Literal["ee", "dd"] | None = None
     to: Literal["ee", "dd"] | None = None
@@ -117,6 +120,7 @@ class Step(Strict):
     operator: str = "operator"
     regions: tuple[RegionEntry, ...] = ()
     agent: str | None = None
+    for_s: float | None = Field(None, gt=0)
     phase: bool | str = True
 
     @model_validator(mode="after")
@@ -128,6 +132,7 @@ class Step(Strict):
             "command": ("id",),
             "drop": ("agent",),
             "join": ("agent",),
+            "stall": ("for_s",),
         }.get(self.do, ())
         missing = [name for name in need if getattr(self, name) is None]
         if missing:
@@ -190,6 +195,36 @@ class Scenario(Strict):
         return self.model_copy(
             update={"swarm": self.swarm.model_copy(update={"count": count}), "agents": ()}
         )
+
+
+def with_stalls(scenario: Scenario, specs: list[str]) -> Scenario:
+    """`scenario` with `stall` steps from "AT:FOR[:AGENT]" (seconds; no agent: every agent).
+
+    Raises ValueError naming the spec that is not of that form or names an unknown agent.
+    """
+    steps = []
+    for spec in specs:
+        parts = spec.split(":")
+        if len(parts) not in (2, 3):
+            raise ValueError(f"{spec!r} is not AT:FOR or AT:FOR:AGENT")
+        try:
+            at, length = float(parts[0]), float(parts[1])
+            steps.append(
+                Step(
+                    at=at,
+                    do="stall",
+                    for_s=length,
+                    agent=parts[2] if len(parts) == 3 else None,
+                )
+            )
+        except (ValueError, ValidationError) as err:
+            raise ValueError(f"{spec!r}: {str(err).splitlines()[0]}") from None
+    try:
+        return Scenario.model_validate(
+            {**scenario.model_dump(), "timeline": (*scenario.timeline, *steps)}
+        )
+    except ValidationError as err:
+        raise ValueError(err.errors()[0]["msg"]) from None
 
 
 def builtin_names() -> list[str]:

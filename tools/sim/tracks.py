@@ -87,19 +87,21 @@ class Tracks:
 
     def write_states(self, path: Path) -> None:
         """Every state as the daemon made it: t (s since t = 0, the tick's own time), agent,
-        x, y, and the daemon's tick count. The daemons' own samples, for scoring the path
+        x, y, the daemon's tick count, its heading (rad) and speed (units/s), the peers it
+        counted and its own view of the metric. The daemons' own samples, for scoring the path
         they drove rather than its resampling on the run's ticks (a sampled path scores
         differently at other phases). Between two states whose ticks differ by 1 the daemon
         stalled; by more, states were lost on the way."""
         with path.open("w", encoding="utf-8") as out:
-            out.write("t,agent,x,y,ticks\n")
+            out.write("t,agent,x,y,ticks,heading,speed,peers,metric\n")
             for agent, by_time in sorted(self.states.items()):
                 for key in sorted(by_time):
                     state = by_time[key]
                     x, y = state.position
                     out.write(
                         f"{state.time - self.t0_wall:.4f},{agent},{x:.6f},{y:.6f},"
-                        f"{state.loop.ticks}\n"
+                        f"{state.loop.ticks},{state.heading:.5f},{state.speed:.5f},"
+                        f"{len(state.peers)},{state.metric:.6g}\n"
                     )
 
     def fill(self, record: RunRecord, dt: float, duration: float) -> None:
