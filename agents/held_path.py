@@ -35,6 +35,10 @@ def nearest_image(point: FloatArray, near: FloatArray, lengths: FloatArray) -> F
     return np.where(np.abs(direct - near) <= np.abs(mirrored - near), direct, mirrored)
 
 
+# Candidate moments (per stall) at which the new command may have reached the vehicle.
+SWITCH_CANDIDATES = 64
+
+
 def held_path(
     start: FloatArray,
     velocity: FloatArray,
@@ -43,12 +47,21 @@ def held_path(
     dt: float,
     lengths: tuple[float, float],
     tolerance: float,
+    before: FloatArray | None = None,
+    switch_by: float = 0.0,
 ) -> FloatArray | None:
     """Points (S + 1, 2), S = ceil(duration / dt), at spacing duration / S, from `start` (2,)
     to `end` (2,): the line `velocity` (2,) units/s drives from `start`, mirrored into
     [0, L1] x [0, L2], its end bent straight onto `end` (the residual spread linearly along
-    the line: the command reached the vehicle a little after the fix). None when `end` is
-    further than `tolerance` (units) from where the held velocity leads.
+    the line). None when `end` is further than `tolerance` (units) from where the held
+    velocity leads.
+
+    `before` (2,): the velocity the vehicle held until the new one reached it, at most
+    `switch_by` seconds after the fix. A process starved in the middle of its tick sends
+    its command late, so the vehicle drove the old one for a while first; the switch is
+    put where it best explains `end`. Bound it by what is known (the tick's own duration):
+    over seconds, some switch moment explains any end (the mirror images of a point lie
+    on a lattice of period 2 L).
 
     Raises ValueError for a non-positive duration or dt, or a negative tolerance.
     """
@@ -59,13 +72,25 @@ def held_path(
     size = np.asarray(lengths, dtype=np.float64)
     origin = np.asarray(start, dtype=np.float64).reshape(2)
     speed = np.asarray(velocity, dtype=np.float64).reshape(2)
+    old = speed if before is None else np.asarray(before, dtype=np.float64).reshape(2)
+    target = np.asarray(end, dtype=np.float64).reshape(2)
+    # Unfolded end points for each switch moment w: start + w old + (duration - w) speed.
+    latest = min(max(switch_by, 0.0), duration) if before is not None else 0.0
+    switches = np.linspace(0.0, latest, SWITCH_CANDIDATES + 1)
+    ends = origin + duration * speed + switches[:, None] * (old - speed)
+    period = 2.0 * size
+    direct = target + period * np.round((ends - target) / period)
+    mirrored = -target + period * np.round((ends + target) / period)
+    images = np.where(np.abs(direct - ends) <= np.abs(mirrored - ends), direct, mirrored)
+    misses = np.hypot(*(images - ends).T)
+    best = int(np.argmin(misses))
+    if not float(misses[best]) <= tolerance:
+        return None
+    switch, residual = switches[best], images[best] - ends[best]
     steps = max(math.ceil(duration / dt - 1e-9), 1)
     times = np.linspace(0.0, duration, steps + 1)
-    line = origin + times[:, None] * speed
-    residual = nearest_image(np.asarray(end, dtype=np.float64).reshape(2), line[-1], size)
-    residual = residual - line[-1]
-    if not float(np.hypot(*residual)) <= tolerance:
-        return None
+    early = np.minimum(times, switch)[:, None]
+    line = origin + early * old + (times[:, None] - early) * speed
     bent = line + (times / duration)[:, None] * residual
     folded, _ = fold(bent, size)
     return np.asarray(folded)

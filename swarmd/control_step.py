@@ -88,9 +88,10 @@ class ControlStep:
     _plan: tuple[tuple[float, float], FloatArray] | None
     """Where the agent was and its planned positions (H, 2) units, for the intended path."""
     planning: LocalPlanning
-    _held: tuple[tuple[float, float], tuple[float, float]] | None = None
-    """A single integrator's fix (units) and the velocity (units/s) commanded from there: the
-    command its vehicle holds until the next one (`held_path` through a stall)."""
+    _held: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] | None = None
+    """A single integrator's fix (units), the velocity (units/s) commanded from there (held
+    until the next command) and the one commanded before (held until this one reached the
+    vehicle): `held_path` through a stall."""
     _stall: tuple[float, float] = (-math.inf, 0.0)
     """When this agent's last stall ended (`now`) and how long it lasted beyond a tick (s):
     the peers' silence during it was ours, not theirs (`swarm_statistics`)."""
@@ -104,9 +105,17 @@ class ControlStep:
     def no_go_zones(self) -> tuple[FloatArray, ...]:
         raise NotImplementedError
 
-    def _update_statistics(self, position: tuple[float, float], now: float) -> None:
+    def _update_statistics(
+        self, position: tuple[float, float], now: float, last_tick_s: float = 0.0
+    ) -> None:
+        """Extend the own statistics to `position` at `now`; `last_tick_s`: how long the
+        last tick took (its command reached the vehicle within that)."""
         last = self._last_fresh
-        if self.stats.started and last is not None and self._credit_stall(position, now - last):
+        if (
+            self.stats.started
+            and last is not None
+            and self._credit_stall(position, now - last, last_tick_s)
+        ):
             pass
         elif not self.stats.started or last is None or now - last > MAX_CREDITED_GAP_S:
             self.stats.start(position)
@@ -114,14 +123,14 @@ class ControlStep:
             self.stats.add(position, now - last)
         self._last_fresh = now
 
-    def _credit_stall(self, position: tuple[float, float], gap: float) -> bool:
+    def _credit_stall(self, position: tuple[float, float], gap: float, switch_by: float) -> bool:
         """Credit a stall's `gap` seconds along the path the held command drove, when the
         fix at `position` shows the vehicle drove it (`agents.held_path`); else False."""
         dt = self.settings.dt
-        held, self._held = self._held, None
+        held = self._held
         if held is None or gap < STALL_TICKS * dt:
             return False
-        start, velocity = held
+        start, velocity, before = held
         tolerance = STALL_TOLERANCE + 2.0 * dt * math.hypot(*velocity)
         path = held_path(
             np.asarray(start),
@@ -131,6 +140,8 @@ class ControlStep:
             dt,
             self.basis.lengths,
             tolerance,
+            np.asarray(before),
+            switch_by,
         )
         if path is None:
             return False
@@ -229,7 +240,7 @@ class ControlStep:
         if self._last_tick is not None and now - self._last_tick >= STALL_TICKS * settings.dt:
             self._stall = (now, now - self._last_tick - settings.dt)
         if vehicle.fresh:
-            self._update_statistics(position, now)
+            self._update_statistics(position, now, loop.last_tick_ms / 1000.0)
         self._last_tick = now
         # The peers' predicted samples are credited per slot of dt on the clock, not per
         # call: a late tick (a starved shell skipped slots) credits every slot it missed, as
@@ -267,7 +278,9 @@ class ControlStep:
             command = self._vehicle_command(state, control, planned)
             self._plan = (position, planned)
             if settings.dynamics.name == "single_integrator" and len(command.control) == 2:
-                self._held = (position, (command.control[0], command.control[1]))
+                velocity = (command.control[0], command.control[1])
+                before = self._held[1] if self._held is not None else velocity
+                self._held = (position, velocity, before)
         else:
             command = VehicleCommand(stop=True)
             self._plan = None

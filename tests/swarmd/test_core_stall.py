@@ -101,3 +101,15 @@ def test_held_path_mirrors_at_the_walls_and_refuses_an_end_off_the_line() -> Non
     assert image == pytest.approx([2.9, 1.1])
     with pytest.raises(ValueError, match="duration"):
         held_path(start, velocity, true_end, 0.0, DT, (1.0, 1.0), 0.1)
+
+
+def test_held_path_finds_when_a_late_command_reached_the_vehicle() -> None:
+    # Starved inside its tick: the old velocity held 0.5 s past the fix, then the new one.
+    start, old, new = np.array([0.5, 0.5]), np.array([0.0, 0.3]), np.array([0.3, 0.0])
+    end = start + 0.5 * old + 1.5 * new
+    assert held_path(start, new, end, 2.0, DT, (1.0, 1.0), 0.02) is None
+    path = held_path(start, new, end, 2.0, DT, (1.0, 1.0), 0.02, before=old, switch_by=1.0)
+    assert held_path(start, new, end, 2.0, DT, (1.0, 1.0), 0.02, before=old, switch_by=0.2) is None
+    assert path is not None
+    assert path[5] == pytest.approx([0.5, 0.65], abs=0.01)
+    assert path[-1] == pytest.approx(end)

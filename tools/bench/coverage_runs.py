@@ -12,9 +12,10 @@ three ways, the oracle run from the scenario's starts and seed:
 - `own`: (`--daemons` only) the daemons' own states (daemons/states.csv, each at its tick's
   time) at 10 samples per tick against the dense oracle: the path the vehicles drove.
   Through a stall (two states one tick count apart, further apart in time than a tick) the
-  vehicle held its last command: the path is dead-reckoned back from the state after the
-  stall along its velocity, mirrored at the walls (`agents.held_path`), where that meets
-  the state before; a straight line across read a 5-s stall of a moving robot as 5 s
+  vehicle held its last command: the path is dead-reckoned from the state before the stall
+  along the velocity the state after shows (after the state before's, until the stalled
+  tick's command reached the vehicle), mirrored at the walls (`agents.held_path`), where
+  that meets the state after; a straight line across read a 5-s stall of a moving robot as 5 s
   parked, and scored 7x the true path.
 - `stalled`: for a run with `stall` steps (`swarmctl sim --stall`), `own` (or `dense`
   in-process) against the oracle with the same stalls: the oracle's agents hold their
@@ -65,19 +66,43 @@ def _rows(path: Path, dt: float) -> dict[str, dict[int, tuple[float, float]]]:
 
 
 def _through_stalls(v: Array, dt: float) -> Array:
-    """(S, 6) states (t, x, y, ticks, heading, speed) by time, with points added inside each
-    stall along the held velocity (`agents.held_path`, backwards from the state after it)."""
+    """(S, 7) states (t, x, y, ticks, heading, speed, last tick ms) by time, with points added
+    inside each stall along the held velocity (`agents.held_path`)."""
     from agents.held_path import held_path
 
     rows = [v[:1]]
     for before, after in itertools.pairwise(v):
         gap = after[0] - before[0]
         if gap > 1.5 * dt and after[3] - before[3] == 1:
-            velocity = -after[5] * np.array([math.cos(after[4]), math.sin(after[4])])
+            # From the state before: its velocity until the stalled tick's command reached
+            # the vehicle (within that tick's duration, which the state after reports),
+            # then that command, held to the end. The state after shows it mirrored by
+            # the walls met since: each axis's sign is tried, the best-fitting path kept.
+            early = before[5] * np.array([math.cos(before[4]), math.sin(before[4])])
+            late = after[5] * np.array([math.cos(after[4]), math.sin(after[4])])
             tolerance = 0.02 + 2.0 * dt * after[5]
-            path = held_path(after[1:3], velocity, before[1:3], gap, dt, (1.0, 1.0), tolerance)
+            path = None
+            best = math.inf
+            for signs in ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0)):
+                found = held_path(
+                    before[1:3],
+                    late * np.array(signs),
+                    after[1:3],
+                    gap,
+                    dt,
+                    (1.0, 1.0),
+                    tolerance,
+                    before=early,
+                    switch_by=1e-3 * after[6],
+                )
+                if found is not None:
+                    miss = float(np.hypot(*(found[-1] - after[1:3])))
+                    # The bend spread along the path: the straightest fit wins.
+                    bend = float(np.abs(np.diff(found, 2, axis=0)).sum())
+                    if bend + miss < best:
+                        path, best = found, bend + miss
             if path is not None:
-                inner = path[::-1][1:-1]
+                inner = path[1:-1]
                 times = before[0] + np.linspace(0.0, gap, path.shape[0])[1:-1]
                 block = np.zeros((inner.shape[0], v.shape[1]))
                 block[:, 0], block[:, 1:3] = times, inner
@@ -94,6 +119,8 @@ def _own_path(states: Path, duration: float, dt: float) -> list[Array]:
         for row in csv.DictReader(handle):
             fields = [row["t"], row["x"], row["y"]]
             fields += [row.get(k) or "nan" for k in ("ticks", "heading", "speed")]
+            # How long the tick before took (older runs: unknown, taken as one tick).
+            fields.append(row.get("last_tick_ms") or str(1e3 * dt))
             raw[row["agent"]].append(tuple(float(f) for f in fields))
     grid = np.arange(round(duration / dt) * SAMPLES_PER_TICK + 1) * (dt / SAMPLES_PER_TICK)
     out = []

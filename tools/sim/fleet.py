@@ -130,11 +130,25 @@ class DaemonProcess:
             self.exits.append(self.process.wait())
         self.process = None
 
+    def pause(self) -> None:
+        """SIGSTOP: the process gets no CPU at all (a starved robot's computer) until
+        `resume`; its sockets stay open and its peers' leases run out."""
+        if self.running:
+            assert self.process is not None
+            self.process.send_signal(signal.SIGSTOP)
+
+    def resume(self) -> None:
+        """SIGCONT after `pause` (harmless on a running process)."""
+        if self.running:
+            assert self.process is not None
+            self.process.send_signal(signal.SIGCONT)
+
     def terminate(self, timeout: float = 5.0) -> int | None:
         """SIGTERM and wait; SIGKILL after `timeout`. Returns the exit code."""
         if self.process is None:
             return None
         if self.process.poll() is None:
+            self.process.send_signal(signal.SIGCONT)  # a paused process cannot take SIGTERM
             self.process.send_signal(signal.SIGTERM)
             try:
                 self.process.wait(timeout)

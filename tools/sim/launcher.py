@@ -316,6 +316,7 @@ def _play(
     operator = OperatorLog()
     pending = sorted(scenario.timeline, key=lambda s: s.at)
     joins = sorted((a.join_at, a.id) for a in agents if a.join_at > 0)
+    resumes: list[tuple[float, str]] = []  # (run time, agent) of each stalled daemon's SIGCONT
     t0_wall = time.time()
     if start_wall is not None and t0_wall < start_wall:
         while time.time() < start_wall:
@@ -342,9 +343,22 @@ def _play(
             tracks.add_break(agent_id, now)
             record.note(now, f"{agent_id} joins")
             progress.say(f"t {now:5.1f} s: {agent_id} joins")
+        resumes.sort()
+        while resumes and resumes[0][0] <= now:
+            _, agent_id = resumes.pop(0)
+            if not any(a == agent_id for _, a in resumes):
+                daemons[agent_id].resume()
         while pending and pending[0].at <= now:
             step = pending.pop(0)
-            if step.do == "drop":
+            if step.do == "stall":
+                assert step.for_s is not None
+                stalled = [step.agent] if step.agent is not None else list(daemons)
+                for agent_id in stalled:
+                    daemons[agent_id].pause()
+                    resumes.append((now + step.for_s, agent_id))
+                record.note(now, f"{step.agent or 'every agent'} stalls for {step.for_s:g} s")
+                progress.say(f"t {now:5.1f} s: {', '.join(stalled)} stopped (SIGSTOP)")
+            elif step.do == "drop":
                 assert step.agent is not None
                 daemons[step.agent].kill()
                 tracks.add_break(step.agent, now)

@@ -88,12 +88,12 @@ class Tracks:
     def write_states(self, path: Path) -> None:
         """Every state as the daemon made it: t (s since t = 0, the tick's own time), agent,
         x, y, the daemon's tick count, its heading (rad) and speed (units/s), the peers it
-        counted and its own view of the metric. The daemons' own samples, for scoring the path
-        they drove rather than its resampling on the run's ticks (a sampled path scores
-        differently at other phases). Between two states whose ticks differ by 1 the daemon
-        stalled; by more, states were lost on the way."""
+        counted, its own view of the metric and how long its previous tick took (ms). The
+        daemons' own samples, for scoring the path they drove rather than its resampling on
+        the run's ticks (a sampled path scores differently at other phases). Between two
+        states whose ticks differ by 1 the daemon stalled; by more, states were lost."""
         with path.open("w", encoding="utf-8") as out:
-            out.write("t,agent,x,y,ticks,heading,speed,peers,metric\n")
+            out.write("t,agent,x,y,ticks,heading,speed,peers,metric,last_tick_ms\n")
             for agent, by_time in sorted(self.states.items()):
                 for key in sorted(by_time):
                     state = by_time[key]
@@ -101,7 +101,7 @@ class Tracks:
                     out.write(
                         f"{state.time - self.t0_wall:.4f},{agent},{x:.6f},{y:.6f},"
                         f"{state.loop.ticks},{state.heading:.5f},{state.speed:.5f},"
-                        f"{len(state.peers)},{state.metric:.6g}\n"
+                        f"{len(state.peers)},{state.metric:.6g},{state.loop.last_tick_ms:.1f}\n"
                     )
 
     def fill(self, record: RunRecord, dt: float, duration: float) -> None:
