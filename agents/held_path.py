@@ -59,7 +59,7 @@ def held_path(
     `before` (2,): the velocity the vehicle held until the new one reached it, at most
     `switch_by` seconds after the fix. A process starved in the middle of its tick sends
     its command late, so the vehicle drove the old one for a while first; the switch is
-    put where it best explains `end`. Bound it by what is known (the tick's own duration):
+    put at the earliest moment that explains `end`. Bound it by what is known (the tick's own duration):
     over seconds, some switch moment explains any end (the mirror images of a point lie
     on a lattice of period 2 L).
 
@@ -83,9 +83,12 @@ def held_path(
     mirrored = -target + period * np.round((ends + target) / period)
     images = np.where(np.abs(direct - ends) <= np.abs(mirrored - ends), direct, mirrored)
     misses = np.hypot(*(images - ends).T)
-    best = int(np.argmin(misses))
-    if not float(misses[best]) <= tolerance:
+    fits = np.flatnonzero(misses <= tolerance)
+    if fits.size == 0:
         return None
+    # The earliest switch that fits: a command is sent a few ms after its fix, and a late
+    # one is the rarer case (a later candidate may fit by meeting another mirror image).
+    best = int(fits[0])
     switch, residual = switches[best], images[best] - ends[best]
     steps = max(math.ceil(duration / dt - 1e-9), 1)
     times = np.linspace(0.0, duration, steps + 1)

@@ -108,8 +108,8 @@ class ControlStep:
     def _update_statistics(
         self, position: tuple[float, float], now: float, last_tick_s: float = 0.0
     ) -> None:
-        """Extend the own statistics to `position` at `now`; `last_tick_s`: how long the
-        last tick took (its command reached the vehicle within that)."""
+        """Extend the own statistics to `position` at `now`; `last_tick_s`: by when after
+        the last fix its command reached the vehicle, at the latest."""
         last = self._last_fresh
         if (
             self.stats.started
@@ -240,7 +240,10 @@ class ControlStep:
         if self._last_tick is not None and now - self._last_tick >= STALL_TICKS * settings.dt:
             self._stall = (now, now - self._last_tick - settings.dt)
         if vehicle.fresh:
-            self._update_statistics(position, now, loop.last_tick_ms / 1000.0)
+            # The last tick's command reached the vehicle within that tick, and within one
+            # period: a later switch is too ambiguous to credit (see `held_path`).
+            switch_by = min(loop.last_tick_ms / 1000.0, settings.dt)
+            self._update_statistics(position, now, switch_by)
         self._last_tick = now
         # The peers' predicted samples are credited per slot of dt on the clock, not per
         # call: a late tick (a starved shell skipped slots) credits every slot it missed, as

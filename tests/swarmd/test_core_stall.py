@@ -108,7 +108,7 @@ def test_held_path_finds_when_a_late_command_reached_the_vehicle() -> None:
     start, old, new = np.array([0.5, 0.5]), np.array([0.0, 0.3]), np.array([0.3, 0.0])
     end = start + 0.5 * old + 1.5 * new
     assert held_path(start, new, end, 2.0, DT, (1.0, 1.0), 0.02) is None
-    path = held_path(start, new, end, 2.0, DT, (1.0, 1.0), 0.02, before=old, switch_by=1.0)
+    path = held_path(start, new, end, 2.0, DT, (1.0, 1.0), 0.005, before=old, switch_by=1.0)
     assert held_path(start, new, end, 2.0, DT, (1.0, 1.0), 0.02, before=old, switch_by=0.2) is None
     assert path is not None
     assert path[5] == pytest.approx([0.5, 0.65], abs=0.01)

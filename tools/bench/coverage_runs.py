@@ -75,8 +75,8 @@ def _through_stalls(v: Array, dt: float) -> Array:
         gap = after[0] - before[0]
         if gap > 1.5 * dt and after[3] - before[3] == 1:
             # From the state before: its velocity until the stalled tick's command reached
-            # the vehicle (within that tick's duration, which the state after reports),
-            # then that command, held to the end. The state after shows it mirrored by
+            # the vehicle (within that tick's duration, which the state after reports, and
+            # within a period, as the core assumes), then that command, held to the end. The state after shows it mirrored by
             # the walls met since: each axis's sign is tried, the best-fitting path kept.
             early = before[5] * np.array([math.cos(before[4]), math.sin(before[4])])
             late = after[5] * np.array([math.cos(after[4]), math.sin(after[4])])
@@ -93,7 +93,7 @@ def _through_stalls(v: Array, dt: float) -> Array:
                     (1.0, 1.0),
                     tolerance,
                     before=early,
-                    switch_by=1e-3 * after[6],
+                    switch_by=min(1e-3 * after[6], dt),
                 )
                 if found is not None:
                     miss = float(np.hypot(*(found[-1] - after[1:3])))
