@@ -59,9 +59,9 @@ def held_path(
     `before` (2,): the velocity the vehicle held until the new one reached it, at most
     `switch_by` seconds after the fix. A process starved in the middle of its tick sends
     its command late, so the vehicle drove the old one for a while first; the switch is
-    put at the earliest moment that explains `end`. Bound it by what is known (the tick's own duration):
-    over seconds, some switch moment explains any end (the mirror images of a point lie
-    on a lattice of period 2 L).
+    put at the earliest moment that explains `end`. Bound it by what is known (the tick's
+    own duration): over seconds, some switch moment explains any end (the mirror images of
+    a point lie on a lattice of period 2 L).
 
     Raises ValueError for a non-positive duration or dt, or a negative tolerance.
     """

@@ -76,8 +76,9 @@ def _through_stalls(v: Array, dt: float) -> Array:
         if gap > 1.5 * dt and after[3] - before[3] == 1:
             # From the state before: its velocity until the stalled tick's command reached
             # the vehicle (within that tick's duration, which the state after reports, and
-            # within a period, as the core assumes), then that command, held to the end. The state after shows it mirrored by
-            # the walls met since: each axis's sign is tried, the best-fitting path kept.
+            # within a period, as the core assumes), then that command, held to the end.
+            # The state after shows it mirrored by the walls met since: each axis's sign
+            # is tried, the best-fitting path kept.
             early = before[5] * np.array([math.cos(before[4]), math.sin(before[4])])
             late = after[5] * np.array([math.cos(after[4]), math.sin(after[4])])
             tolerance = 0.02 + 2.0 * dt * after[5]
