@@ -11,7 +11,8 @@ three ways, the oracle run from the scenario's starts and seed:
 - `dense`: both paths with 10 samples per tick, linear between the rows;
 - `own`: (`--daemons` only) the daemons' own states (daemons/states.csv, each at its tick's
   time) at 10 samples per tick against the dense oracle: the path the vehicles drove.
-  Through a stall (two states one tick count apart, further apart in time than a tick) the
+  Through a stall (two states one tick count apart, or two when the state of the tick the
+  process stopped in was lost, further apart in time than a tick) the
   vehicle held its last command: the path is dead-reckoned from the state before the stall
   along the velocity the state after shows (after the state before's, until the stalled
   tick's command reached the vehicle), mirrored at the walls (`agents.held_path`), where
@@ -73,7 +74,8 @@ def _through_stalls(v: Array, dt: float) -> Array:
     rows = [v[:1]]
     for before, after in itertools.pairwise(v):
         gap = after[0] - before[0]
-        if gap > 1.5 * dt and after[3] - before[3] == 1:
+        ran = after[3] - before[3]  # ticks: 1, or 2 when the stalled tick's state was lost
+        if gap > 1.5 * dt and ran in (1, 2):
             # From the state before: its velocity until the stalled tick's command reached
             # the vehicle (within that tick's duration, which the state after reports, and
             # within a period, as the core assumes), then that command, held to the end.
@@ -94,7 +96,7 @@ def _through_stalls(v: Array, dt: float) -> Array:
                     (1.0, 1.0),
                     tolerance,
                     before=early,
-                    switch_by=min(1e-3 * after[6], dt),
+                    switch_by=min(1e-3 * after[6], dt) + (ran - 1) * dt,
                 )
                 if found is not None:
                     miss = float(np.hypot(*(found[-1] - after[1:3])))
