@@ -131,3 +131,22 @@ def test_sim_cli_mistakes(capsys: pytest.CaptureFixture[str]) -> None:
         assert exit_.value.code == 2
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_stalled_agent_drives_on_under_its_last_command_and_catches_up() -> None:
+    from tools.sim.scenario import with_stalls
+
+    scenario = with_stalls(load_scenario("uniform").with_agents(3), ["2:1.5:a1"])
+    scenario = scenario.model_copy(update={"duration": 6.0})
+    record = InProcessSwarm(scenario).run()
+    path = np.array([(t, x, y) for t, a, x, y in record.rows if a == "a1"])
+    assert len(path) == 61  # one row per tick, through the stall too
+    during = path[(path[:, 0] >= 2.0) & (path[:, 0] <= 3.5)]
+    steps = np.diff(during[:, 1:], axis=0)
+    # Held: the same step every tick (but at a wall, where it is mirrored), never parked.
+    same = np.all(np.isclose(np.abs(steps), np.abs(steps[0]), atol=1e-3), axis=1)
+    assert np.sum(~same) <= 2
+    assert np.all(np.hypot(*steps.T) > 0.05)
+    assert any("a1 stalls for 1.5 s" in text for _, text in record.notes)
+    with pytest.raises(ValueError, match="AT:FOR"):
+        with_stalls(scenario, ["2"])
