@@ -256,6 +256,8 @@ class PlannerConfig(Section):
     margin_m: float = Field(0.1, ge=0.0, le=10.0)
     yield_margin_m: float = Field(0.3, ge=0.0, le=10.0)
     horizon_s: float = Field(2.0, gt=0.0, le=10.0)
+    dd_keep_out_sigmas: float = Field(1.5, ge=0.0, le=5.0)
+    """Keep out of this many standard deviations around an active DD (0: off)."""
 
 
 class DaemonConfig(Section):

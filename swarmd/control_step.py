@@ -91,6 +91,9 @@ class ControlStep:
     def no_go_zones(self) -> tuple[FloatArray, ...]:
         raise NotImplementedError
 
+    def planner_zones(self) -> tuple[FloatArray, ...]:
+        raise NotImplementedError
+
     def _update_statistics(self, position: tuple[float, float], now: float) -> None:
         if (
             not self.stats.started
@@ -206,7 +209,7 @@ class ControlStep:
             control = output.control
             planned = settings.dynamics.position(output.plan) if len(output.plan) else output.plan
             local = self.planning.plan(
-                state, velocity, control, planned.reshape(-1, 2), self.no_go_zones(), now
+                state, velocity, control, planned.reshape(-1, 2), self.planner_zones(), now
             )
             if local is not None:
                 # The planner's choice, and its rollout as the path the peers are told.

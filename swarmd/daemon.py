@@ -195,6 +195,7 @@ class Daemon:
             planner_margin_m=config.planner.margin_m,
             yield_margin_m=config.planner.yield_margin_m,
             planner_horizon_s=config.planner.horizon_s,
+            dd_keep_out_sigmas=config.planner.dd_keep_out_sigmas,
             decel_mps2=config.vehicle.model.decel_max,
         )
         self.core = AgentCore(self.settings)

@@ -64,9 +64,19 @@ class CoreSettings:
     skid_steer: bool = False
     """Plan for skid-steer mixing (a turn takes forward speed away)."""
     planner_horizon_s: float = 2.0
+    dd_keep_out_sigmas: float = 1.5
+    """The local planner keeps out of this many standard deviations around every active DD
+    (`swarmd.zones.dd_keep_outs`, bounded to a quarter of the field); 0: only the target
+    repels."""
 
     def __post_init__(self) -> None:
-        for name in ("min_separation_m", "robot_radius_m", "planner_margin_m", "yield_margin_m"):
+        for name in (
+            "min_separation_m",
+            "robot_radius_m",
+            "planner_margin_m",
+            "yield_margin_m",
+            "dd_keep_out_sigmas",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")

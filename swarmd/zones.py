@@ -7,6 +7,7 @@ once cleared (its clear must keep beating an older activation that arrives late)
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -14,13 +15,17 @@ import numpy as np
 from agents.basis import CosineBasis, FloatArray
 from agents.nogo import free_density, free_phik
 from agents.targets import DEFAULT_RESOLUTION, Target
-from protocol.models import Zone
+from protocol.models import Event, Zone
 from swarmd.books import Outcome
 
 __all__ = [
+    "KEEP_OUT_MAX_FRACTION",
+    "KEEP_OUT_VERTICES",
     "MAX_ACTIVE_ZONES",
     "MAX_ACTIVE_ZONE_VERTICES",
     "ZoneBook",
+    "dd_keep_outs",
+    "keep_out_radius",
     "over_budget",
     "target_density",
     "target_phik",
@@ -128,3 +133,52 @@ def target_density(
     inside the zones, for figures and consoles that show what the robots fly."""
     density = target.density(basis, resolution)
     return free_density(density, basis, zones) if zones else density
+
+
+KEEP_OUT_VERTICES = 16
+"""Sides of the regular polygon that stands for a DD's keep-out circle (circumscribed: the
+circle lies inside it; 2 % wider at the corners)."""
+KEEP_OUT_MAX_FRACTION = 0.25
+"""A keep-out's radius is at most this share of the field's shorter side: a broad DD (a
+large sigma) repels through the target, but never fences off most of the field."""
+
+
+def keep_out_radius(event: Event, sigmas: float, lengths: tuple[float, float]) -> float:
+    """The radius (workspace units) the local planner keeps clear of around a DD: `sigmas`
+    standard deviations of its wider axis (`Event.sigma` holds variances), at most
+    `KEEP_OUT_MAX_FRACTION` of the shorter side of the field; 0 for an EE, a cleared event
+    or `sigmas` <= 0.
+
+    Raises ValueError for a `sigmas` that is not finite.
+    """
+    if not math.isfinite(sigmas):
+        raise ValueError(f"keep-out sigmas must be finite, got {sigmas!r}")
+    if event.kind != "dd" or event.status != "active" or sigmas <= 0.0:
+        return 0.0
+    spread = math.sqrt(max(event.sigma))
+    return min(sigmas * spread, KEEP_OUT_MAX_FRACTION * min(lengths))
+
+
+def dd_keep_outs(
+    events: Iterable[Event], sigmas: float, lengths: tuple[float, float]
+) -> tuple[FloatArray, ...]:
+    """The active DDs' keep-outs, by id, for the local planner: each a regular polygon
+    (`KEEP_OUT_VERTICES`, 2) in workspace units around the DD's position, circumscribing
+    the circle of `keep_out_radius`. A robot inside one drives out (the planner lets no
+    rollout go deeper), none plans in. Not part of the target (the DD's density already
+    repels) nor of the autopilot's fence (a DD is the operators' guess, not a wall).
+
+    Raises ValueError for a `sigmas` that is not finite.
+    """
+    angles = 2.0 * math.pi * (np.arange(KEEP_OUT_VERTICES) + 0.5) / KEEP_OUT_VERTICES
+    unit = np.stack([np.cos(angles), np.sin(angles)], axis=1) / math.cos(
+        math.pi / KEEP_OUT_VERTICES
+    )
+    out = []
+    for event in sorted(events, key=lambda e: e.id):
+        radius = keep_out_radius(event, sigmas, lengths)
+        if radius > 0.0:
+            polygon = np.asarray(event.position, dtype=np.float64)[None, :] + radius * unit
+            polygon.flags.writeable = False
+            out.append(polygon)
+    return tuple(out)

@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import datetime as dt
+import math
 from collections.abc import Sequence
 
 import numpy as np
+import pytest
 from core_inputs import ME, SWARM, event, put_event, settings, tick
 
 from agents.nogo import zone_mass
+from agents.planner_geometry import polygon_signed_distance
 from protocol import codec, keys
-from protocol.models import Zone
+from protocol.models import Event, Zone
 from swarmd.admission import relay_payload
 from swarmd.books import books_digest
 from swarmd.core import AgentCore
@@ -18,6 +21,7 @@ from swarmd.effects import Persist, Rejected, Relay, Reply
 from swarmd.inputs import Received
 from swarmd.security import generate_ca
 from swarmd.signing import Signer, issue_signing_certificate
+from swarmd.zones import dd_keep_outs, keep_out_radius
 
 SQUARE = ((0.3, 0.3), (0.6, 0.3), (0.6, 0.6), (0.3, 0.6))
 
@@ -231,3 +235,40 @@ def test_the_zone_polygons_are_rebuilt_only_when_the_active_zones_change(
     ]
     core.feed(put_zone(zone(revision=1, status="cleared"), now=0.2))
     assert [p.tolist() for p in core.no_go_zones()] == [[list(v) for v in other]]
+
+
+def test_an_active_dd_is_a_keep_out_for_the_planner_only(core: AgentCore) -> None:
+    core.feed(tick(0.0))
+    dd = event("dd1", kind="dd", position=(0.3, 0.6))  # sigma 0.01: 0.1 units each way
+    core.feed(put_event(dd, now=0.05))
+    core.feed(put_event(event("ee1", kind="ee", position=(0.7, 0.2)), now=0.06))
+    assert core.no_go_zones() == ()  # neither the target's zones nor the fence
+    (keep_out,) = core.planner_zones()  # the EE keeps nobody out
+    signed = polygon_signed_distance(np.array([[0.3, 0.6], [0.3 + 0.149, 0.6]]), keep_out)
+    assert np.all(signed < 0.0)  # 1.5 standard deviations (0.15 units) are inside
+    assert polygon_signed_distance(np.array([[0.3 + 0.16, 0.6]]), keep_out)[0] > 0.0
+    core.feed(put_event(event("dd1", revision=1, kind="dd", status="cleared"), now=0.1))
+    assert core.planner_zones() == ()
+
+
+def test_a_keep_out_is_bounded_and_can_be_turned_off() -> None:
+    wide = Event(
+        id="dd1",
+        kind="dd",
+        status="active",
+        position=(0.5, 0.5),
+        sigma=(0.5, 0.01),
+        origin="op1",
+        time=100.0,
+        revision=0,
+    )
+    # sqrt(0.5) * 1.5 = 1.06 units, held to a quarter of the shorter side.
+    assert keep_out_radius(wide, 1.5, (1.0, 0.5)) == pytest.approx(0.125)
+    assert keep_out_radius(wide, 0.0, (1.0, 1.0)) == 0.0
+    assert dd_keep_outs([wide], 0.0, (1.0, 1.0)) == ()
+    with pytest.raises(ValueError, match="sigmas"):
+        keep_out_radius(wide, math.nan, (1.0, 1.0))
+    off = AgentCore(settings(dd_keep_out_sigmas=0.0))
+    off.feed(tick(0.0))
+    off.feed(put_event(event("dd1", kind="dd"), now=0.05))
+    assert off.planner_zones() == ()

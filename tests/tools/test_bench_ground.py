@@ -7,7 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from tools.bench.ground import GroundResult, _stationary_episodes, ground_run, halving_time
+from tools.bench.ground import (
+    DD_FIELD_M,
+    GroundResult,
+    _stationary_episodes,
+    ground_run,
+    halving_time,
+)
+from tools.sim.inprocess import InProcessSwarm
+from tools.sim.scenario import AgentSpec, DynamicsSpec, Scenario, Step, SwarmSpec, WorkspaceSpec
 
 
 @pytest.fixture(scope="module")
@@ -40,3 +48,39 @@ def test_halving_time_reads_the_first_full_window() -> None:
     sliding = np.concatenate([np.full(150, 0.1), np.full(200, 0.04)])
     assert halving_time(sliding, 0.1, 0.1) == pytest.approx(15.1)
     assert halving_time(np.full(300, 0.1), 0.1, 0.1) == math.inf
+
+
+def _dd_tracks(keep_out: float, seconds: float) -> np.ndarray:
+    """3 rovers at 1 m/s in the 25 m field, their planners on; a DD lands on the first of
+    them at 1 s. -> (N, T, 2) workspace units."""
+    scale = 1.0 / DD_FIELD_M
+    scenario = Scenario(
+        name="dd-keep-out",
+        duration=seconds,
+        seed=3,
+        workspace=WorkspaceSpec(width=DD_FIELD_M, height=DD_FIELD_M),
+        swarm=SwarmSpec(
+            count=0, dynamics=DynamicsSpec(model="unicycle", speed=scale, turn_rate=0.8)
+        ),
+        agents=(
+            AgentSpec(id="r1", start=(0.5, 0.5), heading=0.0),
+            AgentSpec(id="r2", start=(0.75, 0.5), heading=math.pi),
+            AgentSpec(id="r3", start=(0.5, 0.2), heading=0.5 * math.pi),
+        ),
+        timeline=(
+            Step(at=1.0, do="event", id="dd1", kind="dd", position=(0.5, 0.5), sigma=(0.01, 0.01)),
+        ),
+    )
+    overrides = {"local_planner": True, "dd_keep_out_sigmas": keep_out}
+    record = InProcessSwarm(scenario, overrides=overrides).run()
+    return np.stack([t[:, 1:3] for t in record.trajectories().values()])
+
+
+def test_a_dd_keep_out_empties_its_circle_and_nobody_comes_back() -> None:
+    # The keep-out: 1.5 standard deviations (0.15 units, 3.75 m). The rover under the DD
+    # drives out (3.75 m at 1 m/s, and a turn), then no rover's centre comes in again.
+    tracks = _dd_tracks(1.5, 40.0)
+    from_dd = np.linalg.norm(tracks - 0.5, axis=-1)  # (N, T)
+    out_by = round(9.0 / 0.1)
+    assert np.min(from_dd[:, out_by:]) >= 0.15
+    assert from_dd[0, 10] < 0.1  # the first rover was well inside when the DD landed

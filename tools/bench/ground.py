@@ -15,7 +15,9 @@ before the run (what the books compose once the zones are part of the target).
 
 Part 2: a DD's avoidance at 1 m/s in a 25 m field (3 rovers, as on the real rovers): the
 swarm's share of time within 3.75 m of the DD in a sliding 10 s window, from the DD's
-arrival, against the share over the 60 s before it; how long until it halves.
+arrival, against the share over the 60 s before it; how long until it halves. The rovers
+run their local planners, as the robots do, with the DD's keep-out (`--dd-keep-out`
+standard deviations, `CoreSettings.dd_keep_out_sigmas`; 0: only the target repels).
 """
 
 from __future__ import annotations
@@ -195,13 +197,16 @@ def ground_run(job: tuple[int, bool, int, float, float]) -> GroundResult:
 # -- DD avoidance timing ------------------------------------------------------------------
 
 
-def dd_run(job: tuple[int, int, float, float, float, float, float]) -> tuple[FloatArray, float]:
+def dd_run(
+    job: tuple[int, int, float, float, float, float, float, float],
+) -> tuple[FloatArray, float]:
     """One seeded DD run: the share of samples within DD_RADIUS_M of the DD in each sliding
     window after its arrival (one value per tick), and the share over the `before` s before.
 
-    job: (seed, agents, before (s), after (s), speed (m/s), sigma (units), weight).
+    job: (seed, agents, before (s), after (s), speed (m/s), sigma (units), weight, keep-out
+    (standard deviations)).
     """
-    seed, count, before, after, speed, sigma, weight = job
+    seed, count, before, after, speed, sigma, weight, keep_out = job
     field_m = DD_FIELD_M
     scale = 1.0 / field_m
     dd = (0.5, 0.5)
@@ -226,7 +231,13 @@ def dd_run(job: tuple[int, int, float, float, float, float, float]) -> tuple[Flo
             ),
         ),
     )
-    record = InProcessSwarm(scenario).run()
+    overrides: dict[str, Any] = {
+        "local_planner": True,
+        "min_separation_m": MIN_SEPARATION_M,
+        "robot_radius_m": ROBOT_RADIUS_M,
+        "dd_keep_out_sigmas": keep_out,
+    }
+    record = InProcessSwarm(scenario, overrides=overrides).run()
     tracks = np.stack([t[:, 1:3] for t in record.trajectories().values()])  # (N, T, 2)
     near = np.linalg.norm(tracks - np.array(dd), axis=-1) < DD_RADIUS_M * scale  # (N, T)
     per_tick = near.mean(axis=0)
@@ -286,6 +297,9 @@ def ground(
     dd_agents: Annotated[int, typer.Option(min=1, help="Rovers in the DD timing.")] = 3,
     dd_sigma: Annotated[float, typer.Option(min=1e-4, help="DD sigma (units).")] = 0.01,
     dd_weight: Annotated[float, typer.Option(min=1e-3, help="DD weight.")] = 1.0,
+    dd_keep_out: Annotated[
+        float, typer.Option(min=0.0, help="The planners' DD keep-out, standard deviations.")
+    ] = 1.5,
     processes: Annotated[int, typer.Option(min=1, help="Worker processes.")] = 2,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON only.")] = False,
     progress: Annotated[
@@ -332,7 +346,10 @@ def ground(
     }
     if dd_seeds:
         before, after = 60.0, 60.0
-        dd_jobs = [(s, dd_agents, before, after, 1.0, dd_sigma, dd_weight) for s in range(dd_seeds)]
+        dd_jobs = [
+            (s, dd_agents, before, after, 1.0, dd_sigma, dd_weight, dd_keep_out)
+            for s in range(dd_seeds)
+        ]
         runs = _pool_map(dd_run, dd_jobs, processes)
         dt = 0.1
         per_seed = [halving_time(sliding, base, dt) for sliding, base in runs]
@@ -342,7 +359,8 @@ def ground(
             "setup": (
                 f"{dd_agents} rovers, {DD_FIELD_M:g} m field, 1 m/s, DD at the centre after "
                 f"{before:g} s, sigma {dd_sigma}, weight {dd_weight}, radius {DD_RADIUS_M} m, "
-                f"{DD_WINDOW_S:g} s window, {dd_seeds} seeds"
+                f"{DD_WINDOW_S:g} s window, {dd_seeds} seeds, planners on, keep-out "
+                f"{dd_keep_out:g} sigma"
             ),
             "share_before": round(mean_base, 4),
             "share_after_10_20_30_60s": [
