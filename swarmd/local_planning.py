@@ -21,9 +21,11 @@ from swarmd.settings import CoreSettings
 PLANNED_MODELS = ("unicycle", "single_integrator")
 """Dynamics the planner searches controls for; others drive the controller's control."""
 
-STALL_RADIUS_M = 0.1
+STALL_RADIUS_M = 0.5
 """A robot that stays within this distance (m) of where it was is stalled (turning in
-place counts): the planner is told how long, and pushes it on."""
+place counts): the planner is told how long, and pushes it on. Half a separation, not a
+hair: a robot that inches 0.1 m and turns back (three robots along a wall, each plan into
+it) is still stuck, and a push that ends after the first 0.1 m never gets it out."""
 
 
 # Plain tuples, not objects: the recorder's snapshot writes and restores them as they are.
