@@ -35,8 +35,9 @@ counter-clockwise from the x axis.
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -179,17 +180,8 @@ def predict_peer(
     way out that needs nobody's plan.
     """
     t = np.asarray(times, dtype=np.float64)
-    here = np.asarray(peer.position, dtype=np.float64)
     if not use_path:
-        velocity = np.asarray(peer.velocity, dtype=np.float64)
-        now = here + peer.age * velocity
-        speed = float(np.hypot(velocity[0], velocity[1]))
-        if decel is None or speed <= 0.0:
-            return np.broadcast_to(now, (t.size, 2)).copy()
-        stop = speed / decel
-        ts = np.minimum(t, stop)
-        travelled = speed * ts - 0.5 * decel * ts * ts
-        return np.asarray(now[None, :] + travelled[:, None] * (velocity / speed)[None, :])
+        return _braking(peer, t, decel)
     path = peer.path
     if path is not None and len(path) >= 2:
         along = (t + peer.path_age) / peer.path_dt
@@ -199,19 +191,100 @@ def predict_peer(
             low = np.minimum(np.floor(index).astype(np.int64), span - 1)
             frac = (index - low)[:, None]
             return np.asarray(path[low] * (1.0 - frac) + path[low + 1] * frac)
+    return _held(peer, t)
+
+
+def _held(peer: PeerMotion, t: FloatArray) -> FloatArray:
+    """The peer's velocity held from its last state: (S, 2) at `t` (S,) s from now."""
+    here = np.asarray(peer.position, dtype=np.float64)
     velocity = np.asarray(peer.velocity, dtype=np.float64)
     return np.asarray(here + (t[:, None] + peer.age) * velocity)
+
+
+def _braking(peer: PeerMotion, t: FloatArray, decel: float | None) -> FloatArray:
+    """From where the peer is now, braking at `decel` along its velocity (held there with
+    no `decel`): (S, 2) at `t` (S,) s from now."""
+    here = np.asarray(peer.position, dtype=np.float64)
+    velocity = np.asarray(peer.velocity, dtype=np.float64)
+    now = here + peer.age * velocity
+    speed = float(np.hypot(velocity[0], velocity[1]))
+    if decel is None or speed <= 0.0:
+        return np.broadcast_to(now, (t.size, 2)).copy()
+    stop = speed / decel
+    ts = np.minimum(t, stop)
+    travelled = speed * ts - 0.5 * decel * ts * ts
+    return np.asarray(now[None, :] + travelled[:, None] * (velocity / speed)[None, :])
+
+
+def _held_all(peers: list[PeerMotion], t: FloatArray) -> FloatArray:
+    """`_held` of every peer: (P, S, 2)."""
+    here = np.array([p.position for p in peers], dtype=np.float64)
+    velocity = np.array([p.velocity for p in peers], dtype=np.float64)
+    ages = np.array([p.age for p in peers], dtype=np.float64)
+    return np.asarray(
+        here[:, None, :] + (t[None, :, None] + ages[:, None, None]) * velocity[:, None, :]
+    )
+
+
+def _along_paths(peers: list[PeerMotion], t: FloatArray, held: FloatArray) -> list[FloatArray]:
+    """`predict_peer` (along the path) of every peer, `held` (P, S, 2) their velocities held:
+    one (S, 2) each, the same numbers element by element; the paths of one length and step
+    at once."""
+    out: list[FloatArray] = list(held)
+    groups: dict[tuple[int, float], list[int]] = {}
+    for index, peer in enumerate(peers):
+        if peer.path is not None and len(peer.path) >= 2:
+            groups.setdefault((len(peer.path), peer.path_dt), []).append(index)
+    for (points, path_dt), members in groups.items():
+        paths = np.stack([np.asarray(peers[i].path, dtype=np.float64) for i in members])
+        ages = np.array([peers[i].path_age for i in members], dtype=np.float64)
+        along = (t[None, :] + ages[:, None]) / path_dt
+        span = points - 1
+        index = np.clip(along, 0.0, span)
+        low = np.minimum(np.floor(index).astype(np.int64), span - 1)
+        frac = (index - low)[:, :, None]
+        rows = np.arange(len(members))[:, None]
+        between = paths[rows, low] * (1.0 - frac) + paths[rows, low + 1] * frac
+        for row, member in enumerate(members):
+            if along[row, 0] <= span:
+                out[member] = between[row]
+    return out
+
+
+def _braking_all(peers: list[PeerMotion], t: FloatArray, decel: float) -> FloatArray:
+    """`_braking` of every peer: (P, S, 2), the same numbers element by element."""
+    here = np.array([p.position for p in peers], dtype=np.float64)
+    velocity = np.array([p.velocity for p in peers], dtype=np.float64)
+    ages = np.array([p.age for p in peers], dtype=np.float64)
+    now = here + ages[:, None] * velocity
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    moving = speed > 0.0
+    safe = np.where(moving, speed, 1.0)
+    stop = speed / decel
+    ts = np.minimum(t[None, :], stop[:, None])
+    travelled = speed[:, None] * ts - 0.5 * decel * ts * ts
+    ahead = now[:, None, :] + travelled[:, :, None] * (velocity / safe[:, None])[:, None, :]
+    return np.asarray(np.where(moving[:, None, None], ahead, now[:, None, :]))
+
+
+@functools.lru_cache(maxsize=16)
+def _unicycle_grid(speed: float, turn_rate: float, min_speed: float) -> FloatArray:
+    """(1 + G, 2): a free first row (the controller's own control), then the grid."""
+    speeds = [f * speed for f in _SPEED_FRACTIONS]
+    if min_speed < 0.0:
+        speeds.append(max(min_speed, -0.5 * speed))
+    grid = [(v, f * turn_rate) for v in speeds for f in _TURN_FRACTIONS]
+    out = np.array([(0.0, 0.0), *grid], dtype=np.float64)
+    out.flags.writeable = False
+    return out
 
 
 def _unicycle_candidates(
     desired: FloatArray, limits: PlannerLimits, min_speed: float
 ) -> FloatArray:
     """(C, 2) held controls (v, omega): a grid, the controller's own, and standing still."""
-    speeds = [f * limits.speed for f in _SPEED_FRACTIONS]
-    if min_speed < 0.0:
-        speeds.append(max(min_speed, -0.5 * limits.speed))
-    grid = [(v, f * limits.turn_rate) for v in speeds for f in _TURN_FRACTIONS]
-    controls = np.array([tuple(desired[:2]), *grid], dtype=np.float64)
+    controls = _unicycle_grid(limits.speed, limits.turn_rate, min_speed).copy()
+    controls[0] = desired[:2]
     controls[:, 0] = np.clip(controls[:, 0], min_speed, limits.speed)
     controls[:, 1] = np.clip(controls[:, 1], -limits.turn_rate, limits.turn_rate)
     if limits.skid_steer:
@@ -281,7 +354,7 @@ def _holonomic_rollouts(
 def _push(extra: float, reach: float) -> float:
     """How hard a hazard `extra` beyond the clearance it needs pushes: 1 at the limit, 0 at
     `reach` beyond it, up to 2 when already broken."""
-    return float(np.clip(1.0 - extra / reach, 0.0, 2.0))
+    return min(max(1.0 - extra / reach, 0.0), 2.0)
 
 
 def _escape_direction(
@@ -304,12 +377,12 @@ def _escape_direction(
         ]
     )
     for centre, gradient in zones:
-        norm = float(np.linalg.norm(gradient))
+        norm = math.sqrt(float(gradient.dot(gradient)))
         if norm > 0.0:
             out += _push(centre - body, reach) * gradient / norm
     for position, needed in peers:
         away = here - position
-        gap = float(np.linalg.norm(away))
+        gap = math.sqrt(float(away.dot(away)))
         if gap > 1e-12:
             out += _push(gap - needed, reach) * away / gap
     return out
@@ -355,7 +428,7 @@ def plan_motion(
         raise ValueError(f"plan must have shape (H, 2), got {planned.shape}")
     v_now = np.asarray(velocity, dtype=np.float64)
     unicycle = s.shape == (3,)
-    urgency = float(np.clip((stalled - _STALL_GRACE_S) / _STALL_RAMP_S, 0.0, 1.0))
+    urgency = min(max((stalled - _STALL_GRACE_S) / _STALL_RAMP_S, 0.0), 1.0)
     if unicycle:
         controls = _unicycle_candidates(u, limits, min_speed)
         forward = float(v_now @ np.array([math.cos(s[2]), math.sin(s[2])]))
@@ -417,6 +490,8 @@ def plan_motion(
     escape_reach = _ESCAPE_RANGE * max(limits.separation, body, 1e-9)
     approach_range = _APPROACH_RANGE * max(limits.separation, 1e-9)
     x0, y0 = float(s[0]), float(s[1])
+    # First the cheap filters (plain floats), then every guess of the peers that pass, at once.
+    close: list[tuple[PeerMotion, float, float, bool]] = []  # peer, gap now, need, yields
     for peer in world.peers:
         # Where the peer is now: its last state moved on by its velocity for the state's age.
         px = peer.position[0] + peer.age * peer.velocity[0]
@@ -430,50 +505,61 @@ def plan_motion(
         if give_way:
             required += limits.yield_margin * (1.0 - urgency)
             yielded.append(peer.agent)
-        # How far any guess of this peer can be from where it is now: its velocity held,
-        # or any point of its path (the farthest vertex bounds every interpolated point).
-        peer_reach = peer_speed * (limits.horizon + peer.age)
-        if peer.path is not None and len(peer.path) >= 2:
-            off = peer.path - np.array([px, py])
-            peer_reach = max(peer_reach, math.sqrt(float(np.max(np.einsum("ij,ij->i", off, off)))))
-        if (
-            gap_now - peer_reach >= spread + required + soft_room
-            and gap_now - required >= escape_reach
-            and gap_now >= approach_range
-        ):
-            # Out of reach of every rollout, of the way out and of the keep-right rule.
-            continue
+        if gap_now - required >= escape_reach and gap_now >= approach_range:
+            # How far any guess of this peer can be from where it is now: its velocity
+            # held, or any point of its path (the farthest vertex bounds every point).
+            peer_reach = peer_speed * (limits.horizon + peer.age)
+            far = gap_now - peer_reach >= spread + required + soft_room
+            if far and peer.path is not None and len(peer.path) >= 2:
+                off = peer.path - np.array([px, py])
+                peer_reach = max(
+                    peer_reach, math.sqrt(float(np.einsum("ij,ij->i", off, off).max()))
+                )
+                far = gap_now - peer_reach >= spread + required + soft_room
+            if far:
+                # Out of reach of every rollout, of the way out and of the keep-right rule.
+                continue
+        close.append((peer, gap_now, required, give_way))
+        where = np.array([px, py])
+        pushers.append((where, required))
+        if gap_now < approach_range:
+            # Coming at us, within range: prefer turning right (negative omega).
+            closing = float((where - s[0:2]) @ (np.asarray(peer.velocity) - v_now))
+            if closing < 0.0:
+                approach = 1.0
+    if close:
         # The yielder keeps clear of where the peer says it goes, where its velocity takes it
         # (a path can be half a second old) and where it is. The one with the right of way
         # keeps clear of where the peer is and, until it has stood for `_STALL_GRACE_S`,
         # of where the peer says it goes: the yielder makes the room (its extra margin), and
         # a robot with the right of way held up by a yielder's plan never waits on it.
-        guesses = [predict_peer(peer, times, use_path=False, decel=limits.decel)]
-        if give_way:
-            guesses.append(predict_peer(peer, times))
-            guesses.append(predict_peer(replace(peer, path=None), times))
-        elif stalled < _STALL_GRACE_S:
-            guesses.append(predict_peer(peer, times))
-        pushers.append((np.array([px, py]), required))
-        for guess in guesses:
-            # A guess that stays farther than every checked point can reach plus its hard
-            # and soft clearance adds nothing to any rollout's penetration or closeness.
-            offset = guess - s[None, 0:2]
-            if (
-                float(np.min(np.einsum("ij,ij->i", offset, offset)))
-                >= (spread + required + soft_room) ** 2
-                and gap_now >= spread + required + soft_room
-            ):
+        braking = _braking_all([c[0] for c in close], times, limits.decel)
+        held = _held_all([c[0] for c in close], times)
+        wanted = [
+            i for i, c in enumerate(close) if c[3] or stalled < _STALL_GRACE_S
+        ]  # whose intended path counts
+        along_path = _along_paths([close[i][0] for i in wanted], times, held[wanted])
+        planned_by = dict(zip(wanted, along_path, strict=True))
+        guesses: list[tuple[FloatArray, float, float, bool]] = []  # guess, gap, need, firm
+        for index, (_, gap_now, required, give_way) in enumerate(close):
+            guesses.append((braking[index], gap_now, required, True))
+            if give_way:
+                guesses.append((planned_by[index], gap_now, required, False))
+                guesses.append((held[index], gap_now, required, False))
+            elif stalled < _STALL_GRACE_S:
+                guesses.append((planned_by[index], gap_now, required, False))
+        # A guess that stays farther than every checked point can reach plus its hard and
+        # soft clearance adds nothing to any rollout's penetration or closeness.
+        offsets = np.stack([g[0] for g in guesses]) - s[None, None, 0:2]
+        nearest = np.einsum("gij,gij->gi", offsets, offsets).min(axis=1)
+        for index, (guess, gap_now, required, is_firm) in enumerate(guesses):
+            bound = spread + required + soft_room
+            if gap_now >= bound and float(nearest[index]) >= bound**2:
                 continue
             futures.append(guess)
             gaps.append(gap_now)
             needs.append(required)
-            firm.append(guess is guesses[0])
-        # Coming at us, within range: prefer turning right (negative omega).
-        relative = np.array([px, py]) - s[0:2]
-        closing = float(relative @ (np.asarray(peer.velocity) - v_now))
-        if gap_now < approach_range and closing < 0.0:
-            approach = 1.0
+            firm.append(is_firm)
     statics = len(hazards)  # edges and zones first; the peers' hazard (if any) after them
     if futures:
         # Every rollout point against the peer then, and where the rollout would come to rest
@@ -485,7 +571,8 @@ def plan_motion(
             chosen = [i for i, f in enumerate(firm) if f is tier]
             if not chosen:
                 continue
-            ahead_of = np.stack([np.vstack([futures[i], futures[i][-1:]]) for i in chosen])
+            tier_futures = np.stack([futures[i] for i in chosen])  # (P, S, 2)
+            ahead_of = np.concatenate([tier_futures, tier_futures[:, -1:]], axis=1)
             delta = checked[:, None, :, :] - ahead_of[None, :, :, :]  # (C, P, S + 1, 2)
             apart = np.sqrt(np.einsum("cpsj,cpsj->cps", delta, delta))
             hazards.append(
