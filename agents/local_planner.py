@@ -240,9 +240,9 @@ def _along_paths(peers: list[PeerMotion], t: FloatArray, held: FloatArray) -> li
         ages = np.array([peers[i].path_age for i in members], dtype=np.float64)
         along = (t[None, :] + ages[:, None]) / path_dt
         span = points - 1
-        index = np.clip(along, 0.0, span)
-        low = np.minimum(np.floor(index).astype(np.int64), span - 1)
-        frac = (index - low)[:, :, None]
+        clipped = np.clip(along, 0.0, span)
+        low = np.minimum(np.floor(clipped).astype(np.int64), span - 1)
+        frac = (clipped - low)[:, :, None]
         rows = np.arange(len(members))[:, None]
         between = paths[rows, low] * (1.0 - frac) + paths[rows, low + 1] * frac
         for row, member in enumerate(members):
