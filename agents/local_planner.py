@@ -580,6 +580,24 @@ def plan_motion(
             )
     promised = statics + (1 if any(firm) else 0)  # index of the plans' hazard, if any
 
+    # Fast path: the controller's own control clear of every hazard with room to spare (no
+    # soft term, so no hard one either) is driven as is; the other candidates' sums would
+    # not change that (the choice below), so they are not made.
+    current = 0.0
+    clear = True
+    for clearance, clearance_now, needed in hazards:
+        current = max(current, float(np.maximum(0.0, needed - clearance_now).max()))
+        clear = clear and bool(np.all(1.0 - (clearance[0] - needed[:, None]) / soft_room <= 0.0))
+    if clear:
+        chosen = controls[0].copy()
+        return LocalPlan(
+            control=chosen,
+            path=positions[0].copy(),
+            intervened=not np.allclose(chosen, u),
+            penetration=current,
+            yielded=tuple(sorted(yielded)),
+        )
+
     penetration = np.zeros(count)
     fixed = np.zeros(count)  # penetration of the static hazards alone
     current = 0.0
