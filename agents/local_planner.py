@@ -7,7 +7,8 @@ up is taken as instant, the side that never travels less far than the vehicle), 
 rollout is checked against the field's edges, the no-go zones and the peers, and of the
 rollouts that break no constraint the one that follows the ergodic plan best is taken. A
 fixed candidate set, no random numbers: the same inputs give the same command, and the cost
-is bounded (about 50 rollouts of 20 steps, about a millisecond).
+is bounded (about 50 rollouts of 20 steps; 0.8 ms a call with 2 peers, 1.6 ms with 11 on
+the shared 2-core machine, `notes/h-ground-round3.md`).
 
 Hard constraints, each for every rollout point and the point where the vehicle would stop if
 it braked at the rollout's end (its braking distance along its heading):
