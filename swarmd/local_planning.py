@@ -21,11 +21,11 @@ from swarmd.settings import CoreSettings
 PLANNED_MODELS = ("unicycle", "single_integrator")
 """Dynamics the planner searches controls for; others drive the controller's control."""
 
-STALL_RADIUS_M = 0.5
+STALL_RADIUS_M = 0.1
 """A robot that stays within this distance (m) of where it was is stalled (turning in
-place counts): the planner is told how long, and pushes it on. Half a separation, not a
-hair: a robot that inches 0.1 m and turns back (three robots along a wall, each plan into
-it) is still stuck, and a push that ends after the first 0.1 m never gets it out."""
+place counts): the planner is told how long, and pushes it on. (0.5 m broke up the wall
+jam of seed 0 at 117 s but let seed 4 bring two robots to 0.645 m: reverted, see
+notes/h-ground-round3.md.)"""
 
 
 # Plain tuples, not objects: the recorder's snapshot writes and restores them as they are.

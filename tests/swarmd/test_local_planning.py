@@ -3,26 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from core_inputs import settings
 
-from agents.dynamics import make_dynamics
-from swarmd.local_planning import STALL_RADIUS_M, LocalPlanning, PeerMotionBook
-
-
-def test_a_robot_that_inches_back_and_forth_stays_stalled() -> None:
-    # The bench's wall jam (seed 0, 117 s): a robot boxed in along a wall inched 0.1 m,
-    # turned, inched back; each inch restarted its stall count, so the push that gets it
-    # out (after 1 s, full after 2.5 s) never built up. Inching within half a separation
-    # is still stalled.
-    planning = LocalPlanning(settings(dynamics=make_dynamics("unicycle", speed=0.075)))
-    scale = planning.settings.workspace.scale  # units per metre
-    wobble = [0.0, 0.15, 0.3, 0.15, 0.0, -0.15, 0.0, 0.15, 0.3, 0.15, 0.0]
-    counts = [
-        planning.stalled_for((0.5 + dx * scale, 0.5), 0.5 * tick) for tick, dx in enumerate(wobble)
-    ]
-    assert counts[-1] == 5.0  # 5 s of inching, not a fresh start at every inch
-    # Driving off does count as moving.
-    assert planning.stalled_for((0.5 + 2.0 * STALL_RADIUS_M * scale, 0.5), 5.5) == 0.0
+from swarmd.local_planning import PeerMotionBook
 
 
 def test_the_book_drops_old_peers_and_reports_their_age() -> None:
