@@ -7,7 +7,8 @@ up is taken as instant, the side that never travels less far than the vehicle), 
 rollout is checked against the field's edges, the no-go zones and the peers, and of the
 rollouts that break no constraint the one that follows the ergodic plan best is taken. A
 fixed candidate set, no random numbers: the same inputs give the same command, and the cost
-is bounded (about 50 rollouts of 20 steps, about a millisecond).
+is bounded (about 50 rollouts of 20 steps; 0.8 ms a call with 2 peers, 1.6 ms with 11 on
+the shared 2-core machine, `notes/h-ground-round3.md`).
 
 Hard constraints, each for every rollout point and the point where the vehicle would stop if
 it braked at the rollout's end (its braking distance along its heading):
@@ -35,12 +36,20 @@ counter-clockwise from the x axis.
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.peer_motion import (
+    PeerMotion,
+    along_paths,
+    braking_all,
+    held_all,
+    predict_peer,
+)
 from agents.planner_geometry import (
     box_gap,
     clearance_to,
@@ -125,21 +134,6 @@ class PlannerLimits:
 
 
 @dataclass(frozen=True)
-class PeerMotion:
-    """What one peer shared: position (2,), velocity (2,) (unit/s), `age` (s) of that state,
-    and optionally its intended path (P, 2), one point every `path_dt` s, its first point
-    `path_age` s old."""
-
-    agent: str
-    position: tuple[float, float]
-    velocity: tuple[float, float] = (0.0, 0.0)
-    age: float = 0.0
-    path: FloatArray | None = None
-    path_dt: float = 0.1
-    path_age: float = 0.0
-
-
-@dataclass(frozen=True)
 class World:
     """The field [0, L1] x [0, L2], the no-go polygons ((M, 2) each) and the peers."""
 
@@ -166,52 +160,24 @@ def yields_to(agent: str, other: str) -> bool:
     return other < agent
 
 
-def predict_peer(
-    peer: PeerMotion, times: FloatArray, use_path: bool = True, decel: float | None = None
-) -> FloatArray:
-    """Where the peer will be at `times` (S,) seconds from now: (S, 2).
-
-    Along its intended path while that covers the time (interpolated), else its velocity
-    held from its last state; `use_path=False`: from where it is now (its last state moved
-    on by its velocity for the state's `age`), braking along its velocity at `decel`
-    (unit/s^2) to a stop, or held there with no `decel`. Braking is what every robot can
-    fall back on: a robot that keeps clear of where its peers would come to rest keeps a
-    way out that needs nobody's plan.
-    """
-    t = np.asarray(times, dtype=np.float64)
-    here = np.asarray(peer.position, dtype=np.float64)
-    if not use_path:
-        velocity = np.asarray(peer.velocity, dtype=np.float64)
-        now = here + peer.age * velocity
-        speed = float(np.hypot(velocity[0], velocity[1]))
-        if decel is None or speed <= 0.0:
-            return np.broadcast_to(now, (t.size, 2)).copy()
-        stop = speed / decel
-        ts = np.minimum(t, stop)
-        travelled = speed * ts - 0.5 * decel * ts * ts
-        return np.asarray(now[None, :] + travelled[:, None] * (velocity / speed)[None, :])
-    path = peer.path
-    if path is not None and len(path) >= 2:
-        along = (t + peer.path_age) / peer.path_dt
-        span = len(path) - 1
-        if along[0] <= span:
-            index = np.clip(along, 0.0, span)
-            low = np.minimum(np.floor(index).astype(np.int64), span - 1)
-            frac = (index - low)[:, None]
-            return np.asarray(path[low] * (1.0 - frac) + path[low + 1] * frac)
-    velocity = np.asarray(peer.velocity, dtype=np.float64)
-    return np.asarray(here + (t[:, None] + peer.age) * velocity)
+@functools.lru_cache(maxsize=16)
+def _unicycle_grid(speed: float, turn_rate: float, min_speed: float) -> FloatArray:
+    """(1 + G, 2): a free first row (the controller's own control), then the grid."""
+    speeds = [f * speed for f in _SPEED_FRACTIONS]
+    if min_speed < 0.0:
+        speeds.append(max(min_speed, -0.5 * speed))
+    grid = [(v, f * turn_rate) for v in speeds for f in _TURN_FRACTIONS]
+    out = np.array([(0.0, 0.0), *grid], dtype=np.float64)
+    out.flags.writeable = False
+    return out
 
 
 def _unicycle_candidates(
     desired: FloatArray, limits: PlannerLimits, min_speed: float
 ) -> FloatArray:
     """(C, 2) held controls (v, omega): a grid, the controller's own, and standing still."""
-    speeds = [f * limits.speed for f in _SPEED_FRACTIONS]
-    if min_speed < 0.0:
-        speeds.append(max(min_speed, -0.5 * limits.speed))
-    grid = [(v, f * limits.turn_rate) for v in speeds for f in _TURN_FRACTIONS]
-    controls = np.array([tuple(desired[:2]), *grid], dtype=np.float64)
+    controls = _unicycle_grid(limits.speed, limits.turn_rate, min_speed).copy()
+    controls[0] = desired[:2]
     controls[:, 0] = np.clip(controls[:, 0], min_speed, limits.speed)
     controls[:, 1] = np.clip(controls[:, 1], -limits.turn_rate, limits.turn_rate)
     if limits.skid_steer:
@@ -281,7 +247,7 @@ def _holonomic_rollouts(
 def _push(extra: float, reach: float) -> float:
     """How hard a hazard `extra` beyond the clearance it needs pushes: 1 at the limit, 0 at
     `reach` beyond it, up to 2 when already broken."""
-    return float(np.clip(1.0 - extra / reach, 0.0, 2.0))
+    return min(max(1.0 - extra / reach, 0.0), 2.0)
 
 
 def _escape_direction(
@@ -304,12 +270,12 @@ def _escape_direction(
         ]
     )
     for centre, gradient in zones:
-        norm = float(np.linalg.norm(gradient))
+        norm = math.sqrt(float(gradient.dot(gradient)))
         if norm > 0.0:
             out += _push(centre - body, reach) * gradient / norm
     for position, needed in peers:
         away = here - position
-        gap = float(np.linalg.norm(away))
+        gap = math.sqrt(float(away.dot(away)))
         if gap > 1e-12:
             out += _push(gap - needed, reach) * away / gap
     return out
@@ -355,7 +321,7 @@ def plan_motion(
         raise ValueError(f"plan must have shape (H, 2), got {planned.shape}")
     v_now = np.asarray(velocity, dtype=np.float64)
     unicycle = s.shape == (3,)
-    urgency = float(np.clip((stalled - _STALL_GRACE_S) / _STALL_RAMP_S, 0.0, 1.0))
+    urgency = min(max((stalled - _STALL_GRACE_S) / _STALL_RAMP_S, 0.0), 1.0)
     if unicycle:
         controls = _unicycle_candidates(u, limits, min_speed)
         forward = float(v_now @ np.array([math.cos(s[2]), math.sin(s[2])]))
@@ -417,6 +383,8 @@ def plan_motion(
     escape_reach = _ESCAPE_RANGE * max(limits.separation, body, 1e-9)
     approach_range = _APPROACH_RANGE * max(limits.separation, 1e-9)
     x0, y0 = float(s[0]), float(s[1])
+    # First the cheap filters (plain floats), then every guess of the peers that pass, at once.
+    close: list[tuple[PeerMotion, float, float, bool]] = []  # peer, gap now, need, yields
     for peer in world.peers:
         # Where the peer is now: its last state moved on by its velocity for the state's age.
         px = peer.position[0] + peer.age * peer.velocity[0]
@@ -430,50 +398,61 @@ def plan_motion(
         if give_way:
             required += limits.yield_margin * (1.0 - urgency)
             yielded.append(peer.agent)
-        # How far any guess of this peer can be from where it is now: its velocity held,
-        # or any point of its path (the farthest vertex bounds every interpolated point).
-        peer_reach = peer_speed * (limits.horizon + peer.age)
-        if peer.path is not None and len(peer.path) >= 2:
-            off = peer.path - np.array([px, py])
-            peer_reach = max(peer_reach, math.sqrt(float(np.max(np.einsum("ij,ij->i", off, off)))))
-        if (
-            gap_now - peer_reach >= spread + required + soft_room
-            and gap_now - required >= escape_reach
-            and gap_now >= approach_range
-        ):
-            # Out of reach of every rollout, of the way out and of the keep-right rule.
-            continue
+        if gap_now - required >= escape_reach and gap_now >= approach_range:
+            # How far any guess of this peer can be from where it is now: its velocity
+            # held, or any point of its path (the farthest vertex bounds every point).
+            peer_reach = peer_speed * (limits.horizon + peer.age)
+            far = gap_now - peer_reach >= spread + required + soft_room
+            if far and peer.path is not None and len(peer.path) >= 2:
+                off = peer.path - np.array([px, py])
+                peer_reach = max(
+                    peer_reach, math.sqrt(float(np.einsum("ij,ij->i", off, off).max()))
+                )
+                far = gap_now - peer_reach >= spread + required + soft_room
+            if far:
+                # Out of reach of every rollout, of the way out and of the keep-right rule.
+                continue
+        close.append((peer, gap_now, required, give_way))
+        where = np.array([px, py])
+        pushers.append((where, required))
+        if gap_now < approach_range:
+            # Coming at us, within range: prefer turning right (negative omega).
+            closing = float((where - s[0:2]) @ (np.asarray(peer.velocity) - v_now))
+            if closing < 0.0:
+                approach = 1.0
+    if close:
         # The yielder keeps clear of where the peer says it goes, where its velocity takes it
         # (a path can be half a second old) and where it is. The one with the right of way
         # keeps clear of where the peer is and, until it has stood for `_STALL_GRACE_S`,
         # of where the peer says it goes: the yielder makes the room (its extra margin), and
         # a robot with the right of way held up by a yielder's plan never waits on it.
-        guesses = [predict_peer(peer, times, use_path=False, decel=limits.decel)]
-        if give_way:
-            guesses.append(predict_peer(peer, times))
-            guesses.append(predict_peer(replace(peer, path=None), times))
-        elif stalled < _STALL_GRACE_S:
-            guesses.append(predict_peer(peer, times))
-        pushers.append((np.array([px, py]), required))
-        for guess in guesses:
-            # A guess that stays farther than every checked point can reach plus its hard
-            # and soft clearance adds nothing to any rollout's penetration or closeness.
-            offset = guess - s[None, 0:2]
-            if (
-                float(np.min(np.einsum("ij,ij->i", offset, offset)))
-                >= (spread + required + soft_room) ** 2
-                and gap_now >= spread + required + soft_room
-            ):
+        braking = braking_all([c[0] for c in close], times, limits.decel)
+        held = held_all([c[0] for c in close], times)
+        wanted = [
+            i for i, c in enumerate(close) if c[3] or stalled < _STALL_GRACE_S
+        ]  # whose intended path counts
+        along_path = along_paths([close[i][0] for i in wanted], times, held[wanted])
+        planned_by = dict(zip(wanted, along_path, strict=True))
+        guesses: list[tuple[FloatArray, float, float, bool]] = []  # guess, gap, need, firm
+        for index, (_, gap_now, required, give_way) in enumerate(close):
+            guesses.append((braking[index], gap_now, required, True))
+            if give_way:
+                guesses.append((planned_by[index], gap_now, required, False))
+                guesses.append((held[index], gap_now, required, False))
+            elif stalled < _STALL_GRACE_S:
+                guesses.append((planned_by[index], gap_now, required, False))
+        # A guess that stays farther than every checked point can reach plus its hard and
+        # soft clearance adds nothing to any rollout's penetration or closeness.
+        offsets = np.stack([g[0] for g in guesses]) - s[None, None, 0:2]
+        nearest = np.einsum("gij,gij->gi", offsets, offsets).min(axis=1)
+        for index, (guess, gap_now, required, is_firm) in enumerate(guesses):
+            bound = spread + required + soft_room
+            if gap_now >= bound and float(nearest[index]) >= bound**2:
                 continue
             futures.append(guess)
             gaps.append(gap_now)
             needs.append(required)
-            firm.append(guess is guesses[0])
-        # Coming at us, within range: prefer turning right (negative omega).
-        relative = np.array([px, py]) - s[0:2]
-        closing = float(relative @ (np.asarray(peer.velocity) - v_now))
-        if gap_now < approach_range and closing < 0.0:
-            approach = 1.0
+            firm.append(is_firm)
     statics = len(hazards)  # edges and zones first; the peers' hazard (if any) after them
     if futures:
         # Every rollout point against the peer then, and where the rollout would come to rest
@@ -485,13 +464,32 @@ def plan_motion(
             chosen = [i for i, f in enumerate(firm) if f is tier]
             if not chosen:
                 continue
-            ahead_of = np.stack([np.vstack([futures[i], futures[i][-1:]]) for i in chosen])
+            tier_futures = np.stack([futures[i] for i in chosen])  # (P, S, 2)
+            ahead_of = np.concatenate([tier_futures, tier_futures[:, -1:]], axis=1)
             delta = checked[:, None, :, :] - ahead_of[None, :, :, :]  # (C, P, S + 1, 2)
             apart = np.sqrt(np.einsum("cpsj,cpsj->cps", delta, delta))
             hazards.append(
                 (apart, np.array([gaps[i] for i in chosen]), np.array([needs[i] for i in chosen]))
             )
     promised = statics + (1 if any(firm) else 0)  # index of the plans' hazard, if any
+
+    # Fast path: the controller's own control clear of every hazard with room to spare (no
+    # soft term, so no hard one either) is driven as is; the other candidates' sums would
+    # not change that (the choice below), so they are not made.
+    current = 0.0
+    clear = True
+    for clearance, clearance_now, needed in hazards:
+        current = max(current, float(np.maximum(0.0, needed - clearance_now).max()))
+        clear = clear and bool(np.all(1.0 - (clearance[0] - needed[:, None]) / soft_room <= 0.0))
+    if clear:
+        chosen = controls[0].copy()
+        return LocalPlan(
+            control=chosen,
+            path=positions[0].copy(),
+            intervened=not np.allclose(chosen, u),
+            penetration=current,
+            yielded=tuple(sorted(yielded)),
+        )
 
     penetration = np.zeros(count)
     fixed = np.zeros(count)  # penetration of the static hazards alone

@@ -23,7 +23,9 @@ PLANNED_MODELS = ("unicycle", "single_integrator")
 
 STALL_RADIUS_M = 0.1
 """A robot that stays within this distance (m) of where it was is stalled (turning in
-place counts): the planner is told how long, and pushes it on."""
+place counts): the planner is told how long, and pushes it on. (0.5 m broke up the wall
+jam of seed 0 at 117 s but let seed 4 bring two robots to 0.645 m: reverted, see
+notes/h-ground-round3.md.)"""
 
 
 # Plain tuples, not objects: the recorder's snapshot writes and restores them as they are.

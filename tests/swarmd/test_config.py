@@ -139,6 +139,7 @@ def _every_value_changed() -> dict[str, object]:
             "margin_m": 0.2,
             "yield_margin_m": 0.5,
             "horizon_s": 3.0,
+            "dd_keep_out_sigmas": 2.0,
         },
         "vehicle": {"model": {"decel_max": 2.2}},
         "zones": [{"id": "z1", "polygon": [[0.1, 0.1], [0.4, 0.1], [0.4, 0.4]]}],
