@@ -33,6 +33,10 @@ _STEER_GAIN = 2.0  # rad/s per rad of heading error
 _TURN_PROGRESS = 0.3  # rad of heading error gone: progress when turning in place
 _LOOKAHEAD_M = 1.0  # pure pursuit aims at the first path point at least this far
 _PIVOT_RAD = math.pi / 3  # a path point further off the heading: turn in place towards it
+# Turning towards a new direction is progress, but only for so long without moving: a rover
+# whose targets keep swinging round (turns that never end in a drive) recovers after this
+# many watchdog periods in one place.
+_TURN_GRACE = 3.0
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,8 @@ class Tracker:
         self._goal_until = 0.0
         self._goal_from = (0.0, 0.0)
         self._anchor_err = math.inf
+        self._anchor_bearing: float | None = None
+        self._still_since = 0.0
 
     def reset(self) -> None:
         self._anchor = None
@@ -244,27 +250,42 @@ class Tracker:
         # Progress is moving, or (for a velocity target) turning towards it in place; a turn
         # rate alone says nothing about where it wants to go, so there only moving counts.
         err = math.inf
+        bearing: float | None = None  # where it is asked to go (rad, absolute)
         if command.yaw_rate is None:
             # The direction the vehicle is sent in: after the edge cut, not the raw command.
             ve, vn = self.brake_cut(command.velocity_en, pos)
             if math.hypot(ve, vn) > _MOVING:
-                err = abs(wrap_pi(math.atan2(vn, ve) - heading))
+                bearing = math.atan2(vn, ve)
+                err = abs(wrap_pi(bearing - heading))
         elif command.path_en:
             # Pivoting towards the planned path (`_pursue`) is progress too: a skid-steer
             # rover turning round at 0.8 rad/s needs 4 s, twice the watchdog.
             aimed = self._aim(command.path_en, pos, heading)
             if aimed is not None:
+                bearing = heading + aimed[1]
                 err = abs(aimed[1])
-        if (
-            self._anchor is None
-            or math.dist(pos, self._anchor) > self.model.progress_m
-            or err < self._anchor_err - _TURN_PROGRESS
-        ):
+        if self._anchor is None or math.dist(pos, self._anchor) > self.model.progress_m:
             self._anchor, self._anchor_at, self._anchor_err = pos, now, err
+            self._anchor_bearing, self._still_since = bearing, now
+            return False
+        if (
+            bearing is not None
+            and self._anchor_bearing is not None
+            and abs(wrap_pi(bearing - self._anchor_bearing)) > _TURN_PROGRESS
+            and err > self._anchor_err
+        ):
+            # A new direction (a new command, not the rover turning away): its turn is
+            # measured from here, or a rover held at an edge that is then sent along it
+            # would be "backed off" during the pivot the new command needs.
+            self._anchor_err, self._anchor_bearing = err, bearing
+        if err < self._anchor_err - _TURN_PROGRESS:
+            self._anchor_at, self._anchor_err, self._anchor_bearing = now, err, bearing
             return False
         waited = now - self._anchor_at
-        return waited >= self.model.watchdog_s or (
-            waited >= self.model.edge_watchdog_s and self._pinned(command, pos)
+        return (
+            waited >= self.model.watchdog_s
+            or (waited >= self.model.edge_watchdog_s and self._pinned(command, pos))
+            or now - self._still_since >= _TURN_GRACE * self.model.watchdog_s
         )
 
     def _pinned(self, command: VehicleCommand, pos: tuple[float, float]) -> bool:

@@ -561,6 +561,9 @@ def test_velocity_is_cut_at_the_workspace_edge() -> None:
         # Speed towards the edge is cut to what stops edge_margin_m short at the braking
         # limit: it eases in without crossing (the watchdog may then back it off a little).
         assert ws.width - 4.0 < edge[0] <= ws.width
+        # Held at the edge with nowhere to go, the watchdog may have backed it off already;
+        # what follows must not need it.
+        recoveries = drv.link.targets.tracker.recoveries
         # Along the edge is still allowed: the component into it is cut, the rover turns in
         # place to North (~2 s at ~0.8 rad/s; turning towards the target counts as progress,
         # so the watchdog leaves it alone) and slides north, inside the field.
@@ -572,7 +575,7 @@ def test_velocity_is_cut_at_the_workspace_edge() -> None:
         )
         slid = truth_en(sim)
         assert slid[1] - edge[1] > 1.0 and slid[0] <= ws.width
-        assert drv.link.targets.tracker.recoveries == 0
+        assert drv.link.targets.tracker.recoveries == recoveries
 
 
 def test_stop_hold_and_zero_velocity_and_driving_again() -> None:

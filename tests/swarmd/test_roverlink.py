@@ -5,6 +5,7 @@ No sockets, no threads, no sleeps: time is whatever `now` the test passes.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import pytest
@@ -230,15 +231,18 @@ def test_stop_asks_for_hold_and_is_stopped_only_once_acknowledged() -> None:
 def test_stop_without_an_ack_retries_within_the_bound_then_zero_velocity() -> None:
     rover = Rover()
     rover.active()
+    config = rover.link.config
     sent = len(commands(rover.link.stop(rover.now)))
-    for _ in range(12):
+    # HOLD is asked again every stop_retry_s (rounded up to this hand clock's 0.11 s steps)
+    # for stop_ack_timeout_s / stop_retry_s tries.
+    for _ in range(2 * math.ceil(config.stop_ack_timeout_s / 0.1)):
         step = rover.tick(0.1)
         fed = rover.telemetry()
         sent += len([c for c, _ in commands(step) + commands(fed) if c == ar.CMD_DO_SET_MODE])
         if rover.link.phase is Phase.STOPPED:
             break
     assert rover.link.phase is Phase.STOPPED
-    assert sent == rover.link.config.command_attempts
+    assert sent == max(1, math.floor(config.stop_ack_timeout_s / config.stop_retry_s))
     last = (step.messages + fed.messages)[-1]
     assert last.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
     assert last.type_mask == ar.MASK_VELOCITY_YAW

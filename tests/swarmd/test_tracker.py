@@ -111,6 +111,41 @@ def test_turning_in_place_towards_the_target_is_progress() -> None:
         heading = min(math.pi / 2, heading + 0.04)
 
 
+def test_a_new_direction_after_standing_still_gets_its_own_turn() -> None:
+    # Easing into the east edge facing it (the cut speed still above nothing, the rover
+    # hardly moving) for 1.5 s, then sent north along it: the pivot is progress towards the
+    # new command, not more of the old stall (it was backed off mid-pivot; CI, load 3).
+    tracker = Tracker(MODEL, WS)
+    pos, heading, t = (19.0, 10.0), 0.0, 0.0
+    while t < 1.5:
+        assert not tracker.track(VehicleCommand(velocity_en=(1.5, 0.0)), pos, heading, t).recovering
+        t += 0.1
+    while heading < math.pi / 2:
+        out = tracker.track(VehicleCommand(velocity_en=(1.5, 1.0)), pos, heading, t)
+        assert not out.recovering, t
+        heading += 0.08
+        t += 0.1
+    assert tracker.recoveries == 0
+
+
+def test_targets_that_keep_swinging_round_still_end_in_a_recovery() -> None:
+    # Sent east, then west, then east... every 1.5 s while it turns in place and never
+    # drives: each new direction gets its turn, but not for ever.
+    tracker = Tracker(MODEL, WS)
+    heading, t, fired = 0.0, 0.0, None
+    while t < 10.0:
+        east = int(t / 1.5) % 2 == 0
+        command = VehicleCommand(velocity_en=(1.0 if east else -1.0, 0.0))
+        if tracker.track(command, (10.0, 10.0), heading, t).recovering:
+            fired = t
+            break
+        goal = 0.0 if east else math.pi
+        heading += max(-0.08, min(0.08, goal - heading))
+        t += 0.1
+    assert fired is not None
+    assert MODEL.watchdog_s <= fired <= 3.0 * MODEL.watchdog_s + 0.2
+
+
 def test_pivoting_towards_the_planned_path_is_progress() -> None:
     # A unicycle command whose planned path lies behind: the rover pivots at 0.8 rad/s for
     # about 4 s (twice the watchdog); turning towards the path is progress, no recovery.
