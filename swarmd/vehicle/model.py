@@ -31,11 +31,11 @@ class VehicleModel(BaseModel):
     watchdog_s: float = Field(default=2.0, gt=0.0)
     # The same at an edge (within edge_margin_m + progress_m of it) when the command asks
     # only for a turn in place: the edge deadlock of issue 16 (turns flipping before done).
-    edge_watchdog_s: float = Field(default=1.0, gt=0.0)
+    edge_watchdog_s: float = Field(default=1.0, gt=0.0, le=30.0)
     # Braking is planned from where the rover will be when the next target can land: the
     # position's age plus this (a loaded machine's tick and link delays; GUIDED keeps the
     # last velocity target meanwhile).
-    command_lead_s: float = Field(default=0.3, ge=0.0)
+    command_lead_s: float = Field(default=0.3, ge=0.0, le=2.0)
     progress_m: float = Field(default=0.3, gt=0.0)
     recovery_m: float = Field(default=2.0, gt=0.0)
     recovery_timeout_s: float = Field(default=6.0, gt=0.0)

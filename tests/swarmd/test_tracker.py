@@ -268,3 +268,12 @@ def test_a_u_turn_along_an_edge_turns_through_the_field() -> None:
             VehicleCommand(velocity_en=(-2.0, 0.3)), pos, heading, 0.0, (1.9, 0.0)
         )
         assert free.velocity_en == pytest.approx((-2.0, 0.3))
+
+
+@pytest.mark.parametrize("field", ["edge_watchdog_s", "command_lead_s"])
+@pytest.mark.parametrize("value", [1e308, float(2**63), -1e-300, float("nan")])
+def test_the_edge_watchdog_and_command_lead_are_bounded(field: str, value: float) -> None:
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match=field):
+        VehicleModel(**{field: value})
