@@ -48,6 +48,14 @@ def test_zones_become_exclusion_fences_and_clear_again(
     sim, fleet, _ = rover
     config_fence = [INCLUSION] * 4 + [EXCLUSION] * 3
     wait(lambda: fence_commands(sim) == config_fence, 30.0, "the config zone's fence", fleet)
+    # The fence is enabled with its action after the upload is read back: wait for that too
+    # (CI at load: the points were in, the enable not yet).
+    wait(
+        lambda: sim.fence.enabled and sim.fence.params.get("FENCE_ACTION") == 2.0,
+        30.0,
+        "the fence enabled with action Hold",
+        fleet,
+    )
     assert sim.fence.enabled and sim.fence.params["FENCE_ACTION"] == 2.0
     connect = connect_args(fleet)
     code, out = run(
