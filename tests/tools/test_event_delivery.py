@@ -137,7 +137,10 @@ def test_no_daemon_at_all_is_a_one_line_usage_error(capsys: pytest.CaptureFixtur
         assert f"no swarm '{SWARM}' reachable" in one_line(err)
 
 
-def test_wait_s_must_be_positive(capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize("wait_s", ["0", "1e9", "nan"])
+def test_wait_s_must_be_positive_and_bounded(
+    wait_s: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     code, _, err = run_swarmctl(
         [
             "event",
@@ -145,7 +148,7 @@ def test_wait_s_must_be_positive(capsys: pytest.CaptureFixture[str]) -> None:
             "--at",
             "0.5,0.5",
             "--wait-s",
-            "0",
+            wait_s,
             "--swarm",
             SWARM,
             "--connect",

@@ -150,3 +150,6 @@ def test_a_stalled_agent_drives_on_under_its_last_command_and_catches_up() -> No
     assert any("a1 stalls for 1.5 s" in text for _, text in record.notes)
     with pytest.raises(ValueError, match="AT:FOR"):
         with_stalls(scenario, ["2"])
+    for spec in ("2:1e9", "2:nan", "1e300:1", "2:-1"):
+        with pytest.raises(ValueError, match=spec.replace("+", r"\+")):
+            with_stalls(scenario, [spec])

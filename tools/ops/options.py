@@ -41,8 +41,11 @@ WaitSOpt = Annotated[
     typer.Option(
         "--wait-s",
         min=0.1,
+        # An operator who waits longer than ten minutes for a confirmation wants --no-wait
+        # and `swarmctl events`; a typo of 1e9 would otherwise hang the CLI for decades.
+        max=600.0,
         help="Seconds to wait until a daemon confirms it holds what was sent (sent again "
-        "every second); exit code 3 if none does.",
+        "every second, at most 600); exit code 3 if none does.",
     ),
 ]
 NoWaitOpt = Annotated[

@@ -108,8 +108,13 @@ class RegionEntry(Strict):
         return self
 
 
+# A scenario is at most a day long and a stall at most an hour: bounds a typo cannot pass.
+MAX_STEP_AT_S = 86_400.0
+MAX_STALL_S = 3_600.0
+
+
 class Step(Strict):
-    at: float = Field(ge=0)
+    at: float = Field(ge=0, le=MAX_STEP_AT_S)
     do: Literal["event", "convert", "clear", "command", "clear_command", "drop", "join", "stall"]
     id: str | None = None
     kind: Literal["ee", "dd"] | None = None
@@ -120,7 +125,7 @@ class Step(Strict):
     operator: str = "operator"
     regions: tuple[RegionEntry, ...] = ()
     agent: str | None = None
-    for_s: float | None = Field(None, gt=0)
+    for_s: float | None = Field(None, gt=0, le=MAX_STALL_S)
     phase: bool | str = True
 
     @model_validator(mode="after")
