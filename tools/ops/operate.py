@@ -37,6 +37,7 @@ from tools.ops.options import (
     SigmaOpt,
     SwarmOpt,
     WaitSOpt,
+    WeightOpt,
 )
 from tools.zenoh_session import open_zenoh
 
@@ -166,68 +167,46 @@ def _deliver_event(
     )
 
 
-@event_app.command("ee")
-def event_ee(
-    at: AtOpt = None,
-    lat: LatOpt = None,
-    lon: LonOpt = None,
-    sigma: SigmaOpt = 0.01,
-    weight: Annotated[float, typer.Option(help="Relative weight among EEs.")] = 1.0,
-    event_id: EventIdOpt = None,
-    config: ConfigOpt = None,
-    swarm: SwarmOpt = None,
-    connect: ConnectOpt = None,
-    operator: OperatorOpt = None,
-    wait_s: WaitSOpt = DEFAULT_WAIT_S,
-    no_wait: NoWaitOpt = False,
-) -> None:
-    """Report an easter egg: the swarm is drawn to it."""
-    _report(
-        "ee",
-        at,
-        lat,
-        lon,
-        sigma,
-        weight,
-        event_id,
-        config,
-        swarm,
-        connect,
-        operator,
-        wait_for(wait_s, no_wait),
-    )
+def _event_command(kind: Literal["ee", "dd"], summary: str) -> None:
+    """Register `swarmctl event <kind>`: `event ee` and `event dd` take the same options and
+    differ only in the kind they report."""
+
+    def report(
+        at: AtOpt = None,
+        lat: LatOpt = None,
+        lon: LonOpt = None,
+        sigma: SigmaOpt = 0.01,
+        weight: WeightOpt = 1.0,
+        event_id: EventIdOpt = None,
+        config: ConfigOpt = None,
+        swarm: SwarmOpt = None,
+        connect: ConnectOpt = None,
+        operator: OperatorOpt = None,
+        wait_s: WaitSOpt = DEFAULT_WAIT_S,
+        no_wait: NoWaitOpt = False,
+    ) -> None:
+        _report(
+            kind,
+            at,
+            lat,
+            lon,
+            sigma,
+            weight,
+            event_id,
+            config,
+            swarm,
+            connect,
+            operator,
+            wait_for(wait_s, no_wait),
+        )
+
+    report.__name__ = f"event_{kind}"
+    report.__doc__ = summary
+    event_app.command(kind)(report)
 
 
-@event_app.command("dd")
-def event_dd(
-    at: AtOpt = None,
-    lat: LatOpt = None,
-    lon: LonOpt = None,
-    sigma: SigmaOpt = 0.01,
-    weight: Annotated[float, typer.Option(help="Relative weight among DDs.")] = 1.0,
-    event_id: EventIdOpt = None,
-    config: ConfigOpt = None,
-    swarm: SwarmOpt = None,
-    connect: ConnectOpt = None,
-    operator: OperatorOpt = None,
-    wait_s: WaitSOpt = DEFAULT_WAIT_S,
-    no_wait: NoWaitOpt = False,
-) -> None:
-    """Report a disabling device: explorers avoid it, dd_blockers go to it."""
-    _report(
-        "dd",
-        at,
-        lat,
-        lon,
-        sigma,
-        weight,
-        event_id,
-        config,
-        swarm,
-        connect,
-        operator,
-        wait_for(wait_s, no_wait),
-    )
+_event_command("ee", "Report an easter egg: the swarm is drawn to it.")
+_event_command("dd", "Report a disabling device: explorers avoid it, dd_blockers go to it.")
 
 
 def _revise(

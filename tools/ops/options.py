@@ -25,6 +25,9 @@ LatOpt = Annotated[float | None, typer.Option(help="Latitude, degrees.")]
 LonOpt = Annotated[float | None, typer.Option(help="Longitude, degrees.")]
 SigmaOpt = Annotated[float, typer.Option(help="Variance of the Gaussian, units^2.")]
 EventIdOpt = Annotated[str | None, typer.Option("--id", help="The event id.")]
+WeightOpt = Annotated[
+    float, typer.Option(help="Relative weight among events of its kind (EEs, or DDs).")
+]
 
 # -- the vertices of a zone (`zone add`) -------------------------------------------------------
 ZonePolygonOpt = Annotated[
