@@ -22,7 +22,24 @@ import numpy as np
 
 from agents.basis import CosineBasis, FloatArray
 
-_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(16)
+# np.polynomial.legendre.leggauss(16), to the bit (tests/agents/test_gaussians.py checks):
+# importing numpy.polynomial for them cost every daemon 0.7 MB of RSS.
+GL_NODES = np.array(
+    [
+        -0.9894009349916499, -0.9445750230732326, -0.8656312023878318, -0.755404408355003,
+        -0.6178762444026438, -0.45801677765722737, -0.2816035507792589, -0.09501250983763744,
+        0.09501250983763744, 0.2816035507792589, 0.45801677765722737, 0.6178762444026438,
+        0.755404408355003, 0.8656312023878318, 0.9445750230732326, 0.9894009349916499,
+    ]
+)  # fmt: skip
+GL_WEIGHTS = np.array(
+    [
+        0.027152459411754176, 0.062253523938647456, 0.0951585116824926, 0.12462897125553407,
+        0.1495959888165767, 0.16915651939500265, 0.18260341504492364, 0.18945061045506864,
+        0.18945061045506864, 0.18260341504492364, 0.16915651939500265, 0.1495959888165767,
+        0.12462897125553407, 0.0951585116824926, 0.062253523938647456, 0.027152459411754176,
+    ]
+)  # fmt: skip
 _HALF_WIDTH_SD = 40.0  # exp(-40^2 / 2) underflows to exactly 0 in float64
 _PANEL_SD = 2.0
 
@@ -47,8 +64,8 @@ def gaussian_axis_integrals(
     edges = np.linspace(lo, hi, panels + 1)
     half = 0.5 * np.diff(edges)
     mid = edges[:-1] + half
-    nodes = (mid[:, None] + half[:, None] * _GL_NODES).ravel()
-    weights = (half[:, None] * _GL_WEIGHTS).ravel()
+    nodes = (mid[:, None] + half[:, None] * GL_NODES).ravel()
+    weights = (half[:, None] * GL_WEIGHTS).ravel()
     values = np.exp(-0.5 * (nodes - center) ** 2 / variance) * weights
     return np.cos(np.outer(wave, nodes)) @ values
 

@@ -1,37 +1,50 @@
-"""`swarmd`: the daemon's command line (`swarmd run --config FILE`)."""
+"""`swarmd`: the daemon's command line (`swarmd run --config FILE`).
+
+The daemon's only command line is parsed with `argparse`, not typer: typer (with its click,
+shellingham, uuid and subprocess) is 5 MB of RSS in every robot's process for two options
+(`swarmctl bench bus` measures RSS; notes/h-mem-round4.md). Operators' tools keep typer.
+"""
 
 from __future__ import annotations
 
+import argparse
 import logging
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated
-
-import typer
 
 EXIT_CONFIG = 78
-
-app = typer.Typer(
-    name="swarmd",
-    help="The swarm daemon: one per robot.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-)
+EXIT_USAGE = 2
+LOG_LEVELS = ("debug", "info", "warning", "error")
 
 
-@app.callback()
-def _root() -> None:
-    """The swarm daemon: one per robot."""
+def parser() -> argparse.ArgumentParser:
+    root = argparse.ArgumentParser(
+        prog="swarmd", description="The swarm daemon: one per robot.", allow_abbrev=False
+    )
+    commands = root.add_subparsers(dest="command", metavar="COMMAND")
+    run_cmd = commands.add_parser(
+        "run",
+        help="Run the daemon until SIGTERM or SIGINT.",
+        description="Run the daemon until SIGTERM or SIGINT.",
+        allow_abbrev=False,
+    )
+    run_cmd.add_argument(
+        "--config", "-c", type=Path, required=True, help="The robot's TOML config."
+    )
+    run_cmd.add_argument(
+        "--log-level",
+        default="info",
+        type=str.lower,
+        choices=LOG_LEVELS,
+        help="debug, info, warning or error (default: info).",
+    )
+    return root
 
 
-@app.command()
-def run(
-    config: Annotated[Path, typer.Option("--config", "-c", help="The robot's TOML config.")],
-    log_level: Annotated[str, typer.Option(help="debug, info, warning or error.")] = "info",
-) -> None:
-    """Run the daemon until SIGTERM or SIGINT."""
+def run(config: Path, log_level: str = "info") -> None:
+    """Run the daemon until SIGTERM or SIGINT; exits the process with the daemon's code."""
     from swarmd.config import load_config
     from swarmd.errors import SwarmdError
 
@@ -71,8 +84,14 @@ def run(
     os._exit(code)
 
 
-def main() -> None:
-    app()
+def main(argv: Sequence[str] | None = None) -> None:
+    """`swarmd COMMAND ...`; without a command, the help (exit 2, as a usage error)."""
+    cli = parser()
+    args = cli.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if args.command is None:
+        cli.print_help(sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+    run(args.config, args.log_level)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from types import FrameType
 from typing import Any, assert_never
 
-import numpy as np
 import zenoh
 
 from protocol import keys
@@ -43,6 +42,7 @@ from swarmd.ingress import SOCKET_NAME, Ingress
 from swarmd.inputs import CoreInput, LinkChange, Received, Tick, Via
 from swarmd.loop_schedule import next_slot
 from swarmd.notify import Notifier
+from swarmd.percentile import percentile
 from swarmd.recorder import NullRecorder, Recorder
 from swarmd.signing import UNSIGNED_WARNING
 from swarmd.store import LoadReport, Store
@@ -80,7 +80,7 @@ class LoopTimer:
             # A percentile of the window costs more than the rest of the loop's bookkeeping:
             # once a second is enough for a p99 over a minute.
             lateness = self.lateness
-            self._jitter_ms = float(np.percentile(lateness, 99)) * 1e3 if lateness else 0.0
+            self._jitter_ms = percentile(lateness, 99.0) * 1e3 if lateness else 0.0
         jitter = self._jitter_ms
         return LoopStats(
             rate_hz=1.0 / self.period,
@@ -111,11 +111,9 @@ def build_vehicle(config: DaemonConfig, workspace: Workspace, frame: object) -> 
     start = config.vehicle.sim.start_m
     if start is None:
         # A deterministic start per agent id, so a fleet of sim daemons spreads out.
-        rng = np.random.default_rng(sum(config.agent.encode()))
-        start = (
-            float(rng.uniform(0.1, 0.9) * workspace.width),
-            float(rng.uniform(0.1, 0.9) * workspace.height),
-        )
+        from swarmd.sim_start import default_start
+
+        start = default_start(config.agent, workspace.width, workspace.height)
     hold = config.vehicle.sim.hold_until_wall
     return SimVehicle(
         config.dynamics.build(workspace),

@@ -33,7 +33,7 @@ def test_the_daemon_imports_no_matplotlib() -> None:
     imports = "; ".join(f"import {m}" for m in DAEMON_MODULES)
     result = python(
         f"{imports}\nimport sys\n"
-        "from swarmd.cli import app\n"
+        "from swarmd.cli import main\n"
         "print(sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib'))"
     )
     assert result.returncode == 0, result.stderr

@@ -1,17 +1,18 @@
 """A user's mistake ends in one line on stderr and an exit code, never a traceback.
 
-In-process: `swarmd run` through typer's CliRunner, `swarmctl` through its `main`.
+In-process: `swarmd run` and `swarmctl` through their `main`.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
 from swarmd.cli import EXIT_CONFIG
-from swarmd.cli import app as swarmd_app
+from swarmd.cli import main as swarmd_main
 from tools.cli import main as swarmctl
 
 PLAIN = 'swarm = "s"\nagent = "a1"\ndata_dir = "{data}"\n'
@@ -28,9 +29,13 @@ def one_line(text: str) -> str:
 
 
 def swarmd_run(config: Path, env: dict[str, str] | None = None) -> tuple[int, str]:
-    result = CliRunner().invoke(swarmd_app, ["run", "--config", str(config)], env=env)
-    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
-    return result.exit_code, result.stderr
+    err = io.StringIO()
+    with pytest.MonkeyPatch.context() as patch, contextlib.redirect_stderr(err):
+        for name, value in (env or {}).items():
+            patch.setenv(name, value)
+        with pytest.raises(SystemExit) as exit_:
+            swarmd_main(["run", "--config", str(config)])
+    return int(exit_.value.code or 0), err.getvalue()
 
 
 def run_swarmctl(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
