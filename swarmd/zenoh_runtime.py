@@ -22,10 +22,19 @@ at once, and a larger swarm sets ``[zenoh] rx_threads``.
 Zenoh reads its runtime configuration from the environment variable ``ZENOH_RUNTIME`` once,
 when the first session opens, so `prepare` must run before that; an operator's own
 ``ZENOH_RUNTIME`` wins.
+
+`prepare` also caps glibc's malloc arenas at `MALLOC_ARENAS`. glibc gives a thread that
+finds the arenas busy an arena of its own (up to 8 per core), and Zenoh's ~20 runtime
+threads plus the subscribers' Python threads each touched one: 15 arena mappings, 3.4 MB of
+RSS per daemon at 16 daemons, growing with the peers (`swarmctl bench bus --sweep`,
+notes/h-mem-round4.md). The daemon's allocations are small and its threads mostly sleep, so
+two arenas cost no measurable CPU. An operator's own ``MALLOC_ARENA_MAX`` (read by glibc at
+start; the systemd unit sets it too) wins.
 """
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 
@@ -35,6 +44,10 @@ ENV = "ZENOH_RUNTIME"
 DEFAULT_RX_THREADS = 16
 """Receive workers per session: a swarm of 16 can lose 15 peers at once without a stall."""
 MAX_RX_THREADS = 256
+ARENA_ENV = "MALLOC_ARENA_MAX"
+MALLOC_ARENAS = 2
+"""glibc malloc arenas per process: the main one and one that every other thread shares."""
+_M_ARENA_MAX = -8  # glibc's mallopt parameter (malloc.h)
 
 
 def runtime_spec(rx_threads: int) -> str:
@@ -48,12 +61,38 @@ def runtime_spec(rx_threads: int) -> str:
     return f"(rx: (worker_threads: {rx_threads}))"
 
 
+def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> int | None:
+    """Cap this process's glibc malloc arenas at `arenas` unless ``MALLOC_ARENA_MAX`` is set
+    (glibc read it at start); return the cap that holds, None where malloc is not glibc's.
+
+    Arenas that threads already hold stay; call before the threads start.
+
+    Raises:
+        ValueError: ``arenas`` < 1.
+    """
+    if arenas < 1:
+        raise ValueError(f"arenas must be >= 1, got {arenas}")
+    current = os.environ.get(ARENA_ENV)
+    if current is not None:
+        return int(current) if current.isdigit() else None
+    try:
+        # The process's own symbols, libc's among them (no ldconfig, no subprocess).
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return None  # musl and others: no mallopt, no arenas to cap
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    return arenas if mallopt(_M_ARENA_MAX, arenas) == 1 else None
+
+
 def prepare(rx_threads: int = DEFAULT_RX_THREADS) -> str:
-    """Set ``ZENOH_RUNTIME`` for this process unless it is set already; return what holds.
+    """Set ``ZENOH_RUNTIME`` for this process unless it is set already, cap the malloc
+    arenas (`limit_malloc_arenas`); return the runtime setting that holds.
 
     Call before the process opens its first Zenoh session: a later call changes nothing
     Zenoh sees (its runtime exists by then).
     """
+    limit_malloc_arenas()
     current = os.environ.get(ENV)
     if current is not None:
         return current

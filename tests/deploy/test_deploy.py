@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from swarmd import zenoh_runtime
 from swarmd.security import access_control_config, generate_ca, issue_certificate
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -120,6 +121,7 @@ def test_unit_settings() -> None:
     assert "Environment" not in s  # all of it lives in [Service]
     env = dict(v.split("=", 1) for v in s["Service.Environment"])
     assert env["SWARMD_DATA_DIR"] == "%S/swarmd/%i"
+    assert env["MALLOC_ARENA_MAX"] == str(zenoh_runtime.MALLOC_ARENAS)
     assert "char-ttyACM rw" in s["Service.DeviceAllow"]
 
 

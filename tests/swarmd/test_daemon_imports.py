@@ -1,0 +1,115 @@
+"""A daemon that joins its swarm without what it does not need at start (typer,
+numpy.random, numpy.ma, numpy.polynomial), with its receive workers and malloc arenas as
+`swarmd.zenoh_runtime` sets them."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from fleet_support import Fleet, Observer
+
+from swarmd import zenoh_runtime
+
+ROOT = Path(__file__).resolve().parents[2]
+NOT_AT_START = ("typer", "click", "numpy.random", "numpy.ma", "numpy.polynomial")
+RX_THREADS = 5  # not the default, so the count shows the config reached Zenoh
+ARENA_SIZE = 64 << 20  # glibc's HEAP_MAX_SIZE on 64-bit: a thread arena's reservation
+
+# `swarmd run` as the robot runs it, telling on its way out which modules it had loaded.
+WRAPPER = """
+import os, sys
+real_exit = os._exit
+def exit_and_tell(code):
+    with open(sys.argv[2], "w") as out:
+        out.write("\\n".join(sorted(sys.modules)))
+    real_exit(code)
+os._exit = exit_and_tell
+from swarmd.cli import main
+main(["run", "--config", sys.argv[1]])
+"""
+
+
+def thread_arenas(pid: int) -> int:
+    """glibc thread arenas in `pid`: anonymous reservations of 64 MiB, aligned to 64 MiB,
+    whose used (rw) part is followed by the unused (---p) rest."""
+    maps = []
+    with open(f"/proc/{pid}/maps") as f:
+        for line in f:
+            parts = line.split()
+            start, end = (int(x, 16) for x in parts[0].split("-"))
+            maps.append((start, end, parts[1], len(parts) > 5))
+    count = 0
+    for (start, end, perm, named), after in zip(maps, [*maps[1:], None], strict=True):
+        if named or not perm.startswith("rw") or start % ARENA_SIZE:
+            continue
+        whole = end - start
+        if after is not None and after[0] == end and after[2] == "---p" and not after[3]:
+            whole = after[1] - start
+        count += whole == ARENA_SIZE
+    return count
+
+
+def thread_names(pid: int) -> list[str]:
+    names = []
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/comm") as f:
+                names.append(f.read().strip())
+        except FileNotFoundError:
+            continue  # a thread that ended meanwhile
+    return names
+
+
+@pytest.mark.slow
+def test_the_daemon_joins_without_the_modules_it_does_not_need(tmp_path: Path) -> None:
+    fleet = Fleet(
+        tmp_path,
+        "t-imports",
+        ["a1", "a2"],
+        overrides={"a2": {"zenoh": {"rx_threads": RX_THREADS}}},
+    )
+    modules_file = tmp_path / "a2-modules.txt"
+    env = {k: v for k, v in os.environ.items() if k not in ("ZENOH_RUNTIME", "MALLOC_ARENA_MAX")}
+    fleet.start("a1")
+    with (tmp_path / "a2.log").open("ab") as log:
+        wrapped = subprocess.Popen(
+            [sys.executable, "-c", WRAPPER, str(tmp_path / "a2.toml"), str(modules_file)],
+            cwd=ROOT,
+            env=env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
+    observer = Observer("t-imports", fleet.endpoints)
+    try:
+        observer.wait_for(
+            lambda s: {"a1", "a2"} <= set(s) and "a1" in s["a2"].peers and "a2" in s["a1"].peers,
+            90.0,
+            "a1 and a2 to count each other",
+        )
+        names = thread_names(wrapped.pid)
+        arenas = thread_arenas(wrapped.pid)
+        wrapped.send_signal(signal.SIGTERM)
+        code = wrapped.wait(60)
+    finally:
+        observer.close()
+        if wrapped.poll() is None:
+            wrapped.kill()
+            wrapped.wait()
+        fleet.stop_all()
+    assert code == 0, (tmp_path / "a2.log").read_text()[-3000:]
+    modules = set(modules_file.read_text().split())
+    assert {"zenoh", "numpy", "swarmd.daemon", "swarmd.bus"} <= modules
+    loaded = sorted(m for m in modules if m.split(".")[0] in NOT_AT_START or m in NOT_AT_START)
+    assert loaded == [], loaded
+    # RX_THREADS workers, and on demand a thread or two of the runtime's blocking pool
+    # (named alike); never the default's sixteen.
+    rx = sum(n.startswith("rx-") for n in names)
+    assert RX_THREADS <= rx < zenoh_runtime.DEFAULT_RX_THREADS, names
+    # The main arena is the brk heap; one more for every other thread at most.
+    assert len(names) > 2 * zenoh_runtime.MALLOC_ARENAS
+    assert arenas <= zenoh_runtime.MALLOC_ARENAS - 1, arenas
