@@ -1,11 +1,15 @@
-"""`swarmctl bench bus --sweep`: the parts that need no fleet (parsing, slopes, rendering)."""
+"""`swarmctl bench bus --sweep`: the parts that need no running fleet (parsing, slopes,
+rendering, the fleet's configs)."""
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
 from typing import Any
 
 import pytest
 
+from tools.bench.bus_fleet import BenchFleet
 from tools.bench.bus_sweep import parse_counts, render_sweep, slopes
 
 HOST = {"loadavg_1m_end": 1.0, "host_cpu_pct": 50.0, "other_cpu_pct": 5.0}
@@ -54,3 +58,13 @@ def test_render_shows_a_missing_column_as_a_dash() -> None:
     text = render_sweep({"seconds": 5.0, "rows": rows, "slope_per_daemon": slopes(rows)})
     assert "unique MB" in text
     assert "40.00" in text.splitlines()[3] and "-" in text.splitlines()[2]
+
+
+@pytest.mark.parametrize(("count", "rx_threads"), [(16, None), (17, 17), (32, 32)])
+def test_a_fleet_beyond_sixteen_gets_a_receive_worker_per_daemon(
+    tmp_path: Path, count: int, rx_threads: int | None
+) -> None:
+    fleet = BenchFleet(tmp_path, count, rate_hz=10.0, state_publish_hz=10.0)
+    for daemon in fleet.daemons.values():
+        zenoh = tomllib.loads(daemon.config.read_text())["zenoh"]
+        assert zenoh.get("rx_threads") == rx_threads

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmd import defaults
+from swarmd.zenoh_runtime import DEFAULT_RX_THREADS
 from tools.bench.fleet import LoopbackFleet
 from tools.errors import UserError
 from tools.ops.observe import Received, SwarmObserver
@@ -33,7 +34,11 @@ TARGET_CK_BYTES_PER_S = 1000.0
 
 class BenchFleet(LoopbackFleet):
     """`count` daemons of swarm `bench` on loopback, each pair linked once (`one_sided`: a
-    fleet of 16 started at once, all dialling all with gossip, left 1 or 2 without links)."""
+    fleet of 16 started at once, all dialling all with gossip, left 1 or 2 without links).
+
+    A fleet larger than `zenoh_runtime.DEFAULT_RX_THREADS` gets one Zenoh receive worker per
+    daemon, as `[zenoh] rx_threads` tells a swarm that size to deploy (a split must not
+    stall its links), so N = 32 measures what 32 robots would run."""
 
     def __init__(
         self,
@@ -48,7 +53,10 @@ class BenchFleet(LoopbackFleet):
             "ck_publish_hz": ck_publish_hz,
             "state_publish_hz": state_publish_hz,
         }
-        super().__init__(root, count, SWARM, {"loop": loop}, one_sided=True)
+        extra = {}
+        if count > DEFAULT_RX_THREADS:
+            extra = {"zenoh": {"rx_threads": count}}
+        super().__init__(root, count, SWARM, {"loop": loop}, extra=extra, one_sided=True)
 
 
 def wait_ready(
