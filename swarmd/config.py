@@ -175,13 +175,13 @@ class ZenohConfig(Section):
     # partition probe`); "lowlatency" is kept for what it measured on top: a split seen in
     # 1.0 s where "universal" took 11-12 s.
     transport: Literal["universal", "lowlatency"] = "lowlatency"
-    keep_alive: int = Field(2, ge=1, le=16)
-    """Keep-alives per lease: a lost peer is noticed within one lease whatever this is.
+    keep_alive: int = Field(4, ge=1, le=16)
+    """Keep-alives per lease (Zenoh's default): a lost peer is noticed within one lease.
     The "lowlatency" transport sends them on every link at this rate each way, data or not
-    (zenoh-transport's `keepalive_task`): at Zenoh's default 4 and 16 daemons that was 60
-    sent and 60 received per second per daemon, more than the data, and about half of
-    Zenoh's own threads' CPU. 2 halves them and still leaves a sender half a lease of
-    delay before its peers drop the link (notes/h-mem-round4.md)."""
+    (zenoh-transport's `keepalive_task`), about half of Zenoh's own threads' CPU at 16
+    daemons. 2 would save 0.27 % of a core per daemon there (notes/h-mem-round4.md), but it
+    leaves a busy sender only half a lease before its peers drop a link that is up, and the
+    split-heal test failed once at load 60 with it: kept at 4 until that is shown safe."""
     rx_threads: int = Field(DEFAULT_RX_THREADS, ge=2, le=MAX_RX_THREADS)
     """Zenoh receive workers: more than the peers this robot can lose at once, or a split
     stalls the links that stay up for 10 s (`swarmd.zenoh_runtime`)."""
