@@ -56,6 +56,8 @@ TAGS: Final[dict[type[Message], str]] = {
 }
 _BY_TAG: Final[dict[str, type[Message]]] = {tag: cls for cls, tag in TAGS.items()}
 _ENVELOPE_KEYS: Final = frozenset(("v", "t", "b"))
+_is_str: Final = str.__instancecheck__
+"""``isinstance(x, str)`` as one C call per key (a body has about 20)."""
 
 _UNPACK_LIMITS: Final[dict[str, int]] = {
     # Strings and bins need their bytes present, so the message size bounds them;
@@ -177,12 +179,13 @@ def decode(
     """
     if expected is not None and expected not in TAGS:
         raise TypeError(f"expected must be a message type, got {expected!r}")
-    if bounds is not None:
+    if bounds is not None and not _known_bounds(bounds, margin):
         _check_bounds_arg(bounds, margin)
+        _remember_bounds(bounds, margin)
     if not isinstance(data, bytes | bytearray | memoryview):
         raise TypeError(f"data must be bytes, got {type(data).__name__}")
 
-    size = memoryview(data).nbytes
+    size = len(data) if type(data) is bytes else memoryview(data).nbytes
     if size > MAX_MESSAGE_BYTES:
         raise DecodeError(
             "message", f"{size} bytes over limit of {MAX_MESSAGE_BYTES} bytes", "size"
@@ -197,6 +200,30 @@ def decode(
     if bounds is not None:
         _check_positions(msg, bounds, margin)
     return msg
+
+
+_CHECKED_BOUNDS: set[tuple[tuple[float, float], float]] = set()
+"""(bounds, margin) pairs `_check_bounds_arg` accepted: a daemon decodes every message
+against the same workspace, so it is checked once (two floats and a float only)."""
+
+
+def _plain_bounds(bounds: object, margin: object) -> bool:
+    return (
+        type(bounds) is tuple
+        and len(bounds) == 2
+        and type(bounds[0]) is float
+        and type(bounds[1]) is float
+        and type(margin) is float
+    )
+
+
+def _known_bounds(bounds: tuple[float, float], margin: float) -> bool:
+    return _plain_bounds(bounds, margin) and (bounds, margin) in _CHECKED_BOUNDS
+
+
+def _remember_bounds(bounds: tuple[float, float], margin: float) -> None:
+    if _plain_bounds(bounds, margin) and len(_CHECKED_BOUNDS) < 64:
+        _CHECKED_BOUNDS.add((bounds, margin))
 
 
 def _check_bounds_arg(bounds: tuple[float, float], margin: float) -> None:
@@ -259,7 +286,7 @@ def _unpack_envelope(obj: object) -> tuple[type[Message], dict[str, Any]]:
     body = obj["b"]
     if not isinstance(body, dict):
         raise DecodeError("b", f"expected a map body, got {_kind(body)}", "envelope")
-    if not all(isinstance(k, str) for k in body):
+    if not all(map(_is_str, body)):
         raise DecodeError("b", "body keys must be strings", "envelope")
     return cls, body
 

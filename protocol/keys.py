@@ -50,6 +50,7 @@ else's key by choosing its own name.
 
 from __future__ import annotations
 
+import functools
 import re
 from typing import Literal, NamedTuple, get_args
 
@@ -91,6 +92,8 @@ KEY_KINDS: frozenset[str] = frozenset(get_args(KeyKind))
 
 _QUERY_NAMES = ("events", "commands", "zones")
 _ROOT = "swarm"
+PARSED_KEYS_CACHED = 4096
+"""Keys `parse_key` remembers (least recently used go first): several per peer."""
 
 
 class ParsedKey(NamedTuple):
@@ -247,6 +250,20 @@ def parse_key(key: str, swarm: str | None = None) -> ParsedKey:
     """
     if not isinstance(key, str):
         raise ValueError(f"key must be a string, got {type(key).__name__}")
+    if type(key) is not str:  # a str subclass: not cached (its hash or == could be anything)
+        return _parse_key(key, swarm)
+    return _parse_key_cached(key, swarm)
+
+
+@functools.lru_cache(maxsize=PARSED_KEYS_CACHED)
+def _parse_key_cached(key: str, swarm: str | None) -> ParsedKey:
+    """`_parse_key`, remembered: a daemon parses the same few keys (each peer's c_k, state,
+    ...) many times a second. Only keys that parse are kept (a ValueError is not cached), so
+    hostile keys cost what they did and the cache holds at most `PARSED_KEYS_CACHED`."""
+    return _parse_key(key, swarm)
+
+
+def _parse_key(key: str, swarm: str | None) -> ParsedKey:
     parts = key.split("/")
     if len(parts) < 4 or parts[0] != _ROOT:
         raise ValueError(f"key {key!r} is not under '{_ROOT}/<swarm>/'")

@@ -599,6 +599,31 @@ def test_bad_bounds_arguments(kwargs: dict[str, Any]) -> None:
     assert not isinstance(info.value, DecodeError)
 
 
+def test_bad_bounds_are_refused_after_good_ones_were_remembered() -> None:
+    # Good bounds are checked once (`_CHECKED_BOUNDS`); that must never let bad ones through.
+    assert decode(encode(STATE), bounds=(1.0, 1.0)) == STATE
+    assert decode(encode(STATE), bounds=(1.0, 1.0)) == STATE
+    for kwargs in (
+        {"bounds": (1.0, math.nan)},
+        {"bounds": (1.0, 1.0), "margin": math.nan},
+        {"bounds": (1.0, 1.0), "margin": -0.1},
+        {"bounds": [1.0, -1.0]},
+    ):
+        for _ in range(2):
+            with pytest.raises(ValueError) as info:
+                decode(encode(STATE), **kwargs)  # type: ignore[arg-type]
+            assert not isinstance(info.value, DecodeError)
+    # Equal bounds given as a list or as ints are still checked, and still accepted.
+    assert decode(encode(STATE), bounds=[1.0, 1.0]) == STATE  # type: ignore[arg-type]
+    assert decode(encode(STATE), bounds=(1, 1), margin=0) == STATE
+
+
+def test_body_keys_must_be_strings() -> None:
+    env = envelope(STATE)
+    env["b"][b"agent"] = env["b"].pop("agent")
+    rejects(pack(env), "b", "envelope")
+
+
 def test_bad_arguments_are_programming_errors() -> None:
     with pytest.raises(TypeError):
         decode("not bytes")  # type: ignore[call-overload]

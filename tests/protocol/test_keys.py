@@ -152,3 +152,27 @@ def test_parse_never_raises_anything_but_value_error(key: str) -> None:
     except ValueError:
         return
     assert key.startswith(f"swarm/{parsed.swarm}/")
+
+
+def test_parse_key_is_remembered_only_for_keys_that_parse() -> None:
+    good = keys.ck_key("s1", "r1")
+    assert parse_key(good, "s1") is parse_key(good, "s1")
+    assert parse_key(good, "s1") == ParsedKey("s1", "ck", "r1")
+    assert parse_key(good) == ParsedKey("s1", "ck", "r1")
+    for _ in range(2):  # a refusal is never remembered as an answer
+        with pytest.raises(ValueError, match="not 's2'"):
+            parse_key(good, "s2")
+        with pytest.raises(ValueError, match="bad cell index"):
+            parse_key("swarm/s1/agent/r1/near/1/x", "s1")
+
+    class Sly(str):
+        def __hash__(self) -> int:
+            return hash(good)
+
+        def __eq__(self, other: object) -> bool:
+            return True
+
+    # A str subclass that claims to equal anything is parsed for what it is, never looked
+    # up among remembered keys.
+    with pytest.raises(ValueError):
+        parse_key(Sly("swarm/s1/nothing"), "s1")
