@@ -23,7 +23,7 @@ def check_points(points: object, lengths: tuple[float, float] | None = None) -> 
         array = array[None, :]
     if array.ndim != 2 or array.shape[1] != 2:
         raise ValueError(f"points must have shape (P, 2), got {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         raise ValueError("points must be finite, got NaN or inf")
     return array
 
@@ -82,7 +82,11 @@ class CosineBasis:
     def values(self, points: object) -> FloatArray:
         """F_k at each point: (P, 2) -> (P, K, K)."""
         pts = check_points(points)
-        cx, cy, _, _ = self.axis_terms(pts)
+        # The cosines of `axis_terms` only, the same operations (so the same bits), without
+        # the derivatives: a peer's c_k message evaluates its plan here (`SwarmSum`).
+        wx, wy = self.wave
+        cx = np.cos(pts[:, 0:1] * wx)
+        cy = np.cos(pts[:, 1:2] * wy)
         return (cx[:, :, None] * cy[:, None, :]) / self.norms
 
     def gradients(self, points: object) -> FloatArray:

@@ -158,3 +158,12 @@ def test_bad_coefficients_and_grids_raise() -> None:
         basis.grid_axes(1)
     with pytest.raises(ValueError, match=r"density must have shape \(G1, G2\)"):
         basis.project(np.zeros(10))
+
+
+def test_values_are_the_bits_of_the_axis_terms_outer_product() -> None:
+    # `values` computes only the cosines; they must be the very bits `axis_terms` gives.
+    basis = CosineBasis(10, (1.0, 0.6667))
+    points = np.random.default_rng(3).uniform(-0.1, 1.1, (57, 2))
+    cx, cy, _, _ = basis.axis_terms(points)
+    assert np.array_equal(basis.values(points), (cx[:, :, None] * cy[:, None, :]) / basis.norms)
+    assert np.array_equal(basis.values(points[0]), basis.values(points[:1]))
