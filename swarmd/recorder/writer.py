@@ -24,6 +24,7 @@ from swarmd.recorder.format import (
     settings_to_dict,
 )
 from swarmd.recorder.inputs import BATCHED_TOPICS, encode_batch
+from swarmd.recorder.messages import ChunkAppender
 from swarmd.recorder.repair import recover_unfinished
 from swarmd.recorder.snapshot import SNAPSHOT, SNAPSHOT_MEDIA_TYPE, snapshot
 
@@ -100,6 +101,8 @@ class McapRecorder(RecordEncoder):
         self.files_written: list[Path] = []
         self._stream: IO[bytes] | None = None
         self._writer: Writer | None = None
+        self._append: ChunkAppender | None = None
+        """Adds messages to the writer's open chunk (`swarmd.recorder.messages`)."""
         self._channels: dict[str, int] = {}
         self._batch: list[tuple[int, int, bytes]] = []
         """Received records not yet written: (log time, sequence, record)."""
@@ -168,25 +171,20 @@ class McapRecorder(RecordEncoder):
             return
         if self._batch:
             self._write_batch()
-        self._writer.add_message(
-            self._channels[topic],
-            log_time=now,
-            data=data,
-            publish_time=now,
-            sequence=seq & 0xFFFFFFFF,
-        )
+        assert self._append is not None
+        self._append.add(self._channels[topic], now, data, now, seq & 0xFFFFFFFF)
 
     def _write_batch(self) -> None:
         """Writes the held records as one message (log time and sequence of the first)."""
         batch, self._batch = self._batch, []
-        if not batch or self._writer is None:
+        if not batch or self._append is None:
             return
-        self._writer.add_message(
+        self._append.add(
             self._channels[self._batch_topic],
-            log_time=batch[0][0],
-            data=encode_batch(batch),
-            publish_time=batch[-1][0],
-            sequence=batch[0][1],
+            batch[0][0],
+            encode_batch(batch),
+            batch[-1][0],
+            batch[0][1],
         )
 
     def after_result(self) -> None:
@@ -271,6 +269,7 @@ class McapRecorder(RecordEncoder):
         self._channels = register_channels(writer)
         stream.flush()
         self._stream, self._writer, self.path = stream, writer, path
+        self._append = ChunkAppender(writer)
         self.files_written.append(path)
         self._last_flush = self._segment_started = time.monotonic()
         self._prune()
@@ -279,6 +278,7 @@ class McapRecorder(RecordEncoder):
         self._write_batch()
         writer, stream = self._writer, self._stream
         self._writer = self._stream = None
+        self._append = None
         if writer is not None:
             writer.finish()
         if stream is not None:
@@ -305,6 +305,7 @@ class McapRecorder(RecordEncoder):
         self._batch = []
         stream = self._stream
         self._writer = self._stream = None
+        self._append = None
         if stream is not None:
             with contextlib.suppress(Exception):
                 stream.close()
