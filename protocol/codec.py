@@ -32,6 +32,7 @@ from pydantic import ValidationError
 
 from .keys import MAX_MESSAGE_BYTES, MAX_PEERS, MAX_REGIONS, SCHEMA_VERSION
 from .models import (
+    FROM_FLOAT32,
     AgentState,
     CkUpdate,
     ControlRequest,
@@ -194,7 +195,13 @@ def decode(
     if expected is not None and cls is not expected:
         raise DecodeError("t", f"expected {TAGS[expected]!r}, got {TAGS[cls]!r}", "type")
     try:
-        msg = cls.model_validate(_body_to_fields(cls, body))
+        if cls is CkUpdate:
+            fields = _ck_fields(body)
+            # Coefficients from float32 bytes need no second rounding (`FROM_FLOAT32`).
+            context = FROM_FLOAT32 if "c" in body else None
+            msg = cls.model_validate(fields, context=context)
+        else:
+            msg = cls.model_validate(_body_to_fields(cls, body))
     except ValidationError as exc:
         raise _from_validation_error(exc) from None
     if bounds is not None:

@@ -144,6 +144,12 @@ class _Model(BaseModel):
     )
 
 
+FROM_FLOAT32: dict[str, bool] = {"coefficients_are_float32": True}
+"""The validation context `protocol.codec` gives a `CkUpdate` whose coefficients it unpacked
+from little-endian float32 bytes (the wire's form), so the model does not round them to
+float32 again: they are float32 values already, and rounding would give the same bits."""
+
+
 def _to_float32(values: Sequence[float]) -> tuple[float, ...]:
     n = len(values)
     return struct.unpack(f"<{n}f", struct.pack(f"<{n}f", *values))
@@ -201,6 +207,8 @@ class CkUpdate(_Model):
                 "expected {expected} values for k={k}, got {got}",
                 {"expected": k * k, "k": k, "got": len(value)},
             )
+        if info.context is FROM_FLOAT32:
+            return value  # `codec` unpacked them from float32 bytes: already float32
         return _to_float32(value)
 
     @classmethod

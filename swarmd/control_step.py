@@ -159,8 +159,11 @@ class ControlStep:
             return 0
         return round((now - self._tick_origin) / self.settings.dt)
 
-    def _take_into_sum(self, message: CkUpdate, now: float) -> None:
-        """A taken c_k (and the sender's intended path) replaces the sender's part of the sum."""
+    def _take_into_sum(
+        self, message: CkUpdate, now: float, coefficients: FloatArray | None = None
+    ) -> None:
+        """A taken c_k (and the sender's intended path) replaces the sender's part of the sum;
+        `coefficients`: `message.as_array()` when the caller already has it."""
         # The sum stands at the last tick run; after a stall it is moved to the slot before
         # now first (as the next tick would), so that the new part's predicted samples are
         # credited from now on, not all at once for slots that passed before it came.
@@ -173,7 +176,9 @@ class ControlStep:
             self.planning.motion.note_path(
                 message.agent, path, message.plan_dt, now, self._sent_age(message.time, now)
             )
-        self._into_sum(message.agent, message.as_array(), message.weight, plan)
+        if coefficients is None:
+            coefficients = message.as_array()
+        self._into_sum(message.agent, coefficients, message.weight, plan)
 
     def _into_sum(
         self, agent: str, coefficients: FloatArray, weight: float, plan: FloatArray | None

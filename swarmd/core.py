@@ -367,11 +367,12 @@ class AgentCore(Gossip, ControlStep):
     def _take_ck(self, message: CkUpdate, now: float) -> list[Effect]:
         if message.k != self.settings.k:
             return [Rejected("ck:k_mismatch", f"{message.agent}: k={message.k}")]
+        coefficients = message.as_array()  # the table keeps a copy; the sum keeps none
         reason = self.peers.accept_ck(
-            message.agent, message.seq, message.time, message.weight, message.as_array(), now
+            message.agent, message.seq, message.time, message.weight, coefficients, now
         )
         if reason is None:
-            self._take_into_sum(message, now)
+            self._take_into_sum(message, now, coefficients)
         if reason is not None:
             return [Rejected(f"ck:{reason}", f"c_k from {message.agent} seq {message.seq}")]
         return []

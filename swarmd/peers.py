@@ -142,8 +142,8 @@ class PeerTable:
             return "own_agent_id"
         if coefficients.shape != (self.k, self.k):
             return "k_mismatch"
-        if not np.all(np.isfinite(coefficients)) or (
-            float(np.max(np.abs(coefficients))) > self.coefficient_bound
+        if not np.isfinite(coefficients).all() or (
+            float(np.abs(coefficients).max()) > self.coefficient_bound
         ):
             return "coefficients_out_of_bounds"
         if weight > self.max_weight:

@@ -660,3 +660,21 @@ def test_reason_codes_are_few() -> None:
             decode(data, bounds=(1.0, 0.6))
         codes.append(reason_code(info.value))
     assert codes == ["size", "msgpack", "envelope", "version", "type", "field:weight", "bounds"]
+
+
+def test_coefficients_from_the_wire_are_the_float32_values_a_model_rounds_to() -> None:
+    # Decoding skips the model's second rounding (`FROM_FLOAT32`): the values must still be
+    # exactly what building the model from them rounds to, and to_float32(x) is x for them.
+    rng = np.random.default_rng(11)
+    values = tuple(float(v) for v in rng.normal(0.0, 1e3, 100))
+    sent = CkUpdate(agent="r1", seq=1, time=5.0, weight=2.0, k=10, coefficients=values)
+    got = decode(encode(sent), CkUpdate)
+    assert got == sent
+    assert [struct.pack("<d", v) for v in got.coefficients] == [
+        struct.pack("<d", v) for v in sent.coefficients
+    ]
+    assert got.coefficients != values  # the model did round the float64 values it was given
+    rebuilt = CkUpdate.model_validate(
+        {**sent.model_dump(), "coefficients": got.coefficients}, strict=True
+    )
+    assert rebuilt.coefficients == got.coefficients
