@@ -194,6 +194,7 @@ def decode(
     cls, body = _unpack_envelope(_unpack(data))
     if expected is not None and cls is not expected:
         raise DecodeError("t", f"expected {TAGS[expected]!r}, got {TAGS[cls]!r}", "type")
+    msg: Message
     try:
         if cls is CkUpdate:
             fields = _ck_fields(body)
