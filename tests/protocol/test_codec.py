@@ -599,6 +599,31 @@ def test_bad_bounds_arguments(kwargs: dict[str, Any]) -> None:
     assert not isinstance(info.value, DecodeError)
 
 
+def test_bad_bounds_are_refused_after_good_ones_were_remembered() -> None:
+    # Good bounds are checked once (`_CHECKED_BOUNDS`); that must never let bad ones through.
+    assert decode(encode(STATE), bounds=(1.0, 1.0)) == STATE
+    assert decode(encode(STATE), bounds=(1.0, 1.0)) == STATE
+    for kwargs in (
+        {"bounds": (1.0, math.nan)},
+        {"bounds": (1.0, 1.0), "margin": math.nan},
+        {"bounds": (1.0, 1.0), "margin": -0.1},
+        {"bounds": [1.0, -1.0]},
+    ):
+        for _ in range(2):
+            with pytest.raises(ValueError) as info:
+                decode(encode(STATE), **kwargs)  # type: ignore[arg-type]
+            assert not isinstance(info.value, DecodeError)
+    # Equal bounds given as a list or as ints are still checked, and still accepted.
+    assert decode(encode(STATE), bounds=[1.0, 1.0]) == STATE  # type: ignore[arg-type]
+    assert decode(encode(STATE), bounds=(1, 1), margin=0) == STATE
+
+
+def test_body_keys_must_be_strings() -> None:
+    env = envelope(STATE)
+    env["b"][b"agent"] = env["b"].pop("agent")
+    rejects(pack(env), "b", "envelope")
+
+
 def test_bad_arguments_are_programming_errors() -> None:
     with pytest.raises(TypeError):
         decode("not bytes")  # type: ignore[call-overload]
@@ -635,3 +660,21 @@ def test_reason_codes_are_few() -> None:
             decode(data, bounds=(1.0, 0.6))
         codes.append(reason_code(info.value))
     assert codes == ["size", "msgpack", "envelope", "version", "type", "field:weight", "bounds"]
+
+
+def test_coefficients_from_the_wire_are_the_float32_values_a_model_rounds_to() -> None:
+    # Decoding skips the model's second rounding (`FROM_FLOAT32`): the values must still be
+    # exactly what building the model from them rounds to, and to_float32(x) is x for them.
+    rng = np.random.default_rng(11)
+    values = tuple(float(v) for v in rng.normal(0.0, 1e3, 100))
+    sent = CkUpdate(agent="r1", seq=1, time=5.0, weight=2.0, k=10, coefficients=values)
+    got = decode(encode(sent), CkUpdate)
+    assert got == sent
+    assert [struct.pack("<d", v) for v in got.coefficients] == [
+        struct.pack("<d", v) for v in sent.coefficients
+    ]
+    assert got.coefficients != values  # the model did round the float64 values it was given
+    rebuilt = CkUpdate.model_validate(
+        {**sent.model_dump(), "coefficients": got.coefficients}, strict=True
+    )
+    assert rebuilt.coefficients == got.coefficients
