@@ -430,16 +430,21 @@ class Daemon:
         if self.bus is None and now >= self._next_connect:
             self.connect()
         bus = self.bus
-        # The tick's puts (relays, c_k, state) leave together when it ends.
-        with bus.batch() if bus is not None else contextlib.nullcontext():
+        # What the drain published (an event's state with its new phi, relays) leaves once
+        # the drain's records are written, while the disk syncs (`flush`'s `written`), not
+        # after the control step; the tick's own puts (c_k, state) leave together when it
+        # ends. A drain that queued nothing wakes no one.
+        with contextlib.ExitStack() as drained:
             if bus is not None:
+                drained.enter_context(bus.batch())
                 self.drain(bus, now)
             else:
                 self.take_local(now)
             if self.store.pending:
-                # One fsync per tick for what was admitted since the last; writes that failed
-                # (a full or read-only disk) are retried until they land.
-                self.store.flush(now)
+                # One fsync per tick for what was admitted since the last; writes that
+                # failed (a full or read-only disk) are retried until they land.
+                self.store.flush(now, written=drained.close)
+        with bus.batch() if bus is not None else contextlib.nullcontext():
             self.check_evictions(now)
             vehicle_state = self.vehicle.read(now)
             loop_stats = self.timer.stats(self.rejected_total)
@@ -547,15 +552,20 @@ class Daemon:
         next tick, so a flood of them never makes the tick late."""
         now = time.monotonic()
         budget_end = min(now + DRAIN_BUDGET * self.timer.period, deadline - URGENT_SLACK_S)
-        for inbox in (bus.event_inbox, bus.cmd_inbox):
-            for inbound in bus.drain(inbox, DRAIN_BATCH):
-                self.take(inbound, now)
-                if time.monotonic() >= budget_end:
-                    break
-        if bus.event_inbox.queue or bus.cmd_inbox.queue:
-            bus.wake.set()  # more arrived than one batch: come back after a look at the clock
-        if self.store.pending:
-            self.store.flush(time.monotonic())  # one fsync for the whole batch
+        # The batch's puts (its state with the new phi) leave once its records are written,
+        # while the disk syncs: the outbox's thread then takes the GIL from a loop that is
+        # waiting on the disk, not from one still admitting or writing.
+        with contextlib.ExitStack() as batch:
+            batch.enter_context(bus.batch())
+            for inbox in (bus.event_inbox, bus.cmd_inbox):
+                for inbound in bus.drain(inbox, DRAIN_BATCH):
+                    self.take(inbound, now)
+                    if time.monotonic() >= budget_end:
+                        break
+            if bus.event_inbox.queue or bus.cmd_inbox.queue:
+                bus.wake.set()  # more than one batch: come back after a look at the clock
+            if self.store.pending:
+                self.store.flush(time.monotonic(), written=batch.close)  # one fsync
 
     def install_signal_handlers(self) -> None:
         def handler(signum: int, frame: FrameType | None) -> None:

@@ -31,7 +31,7 @@ import logging
 import os
 import struct
 import zlib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final, Literal
@@ -103,6 +103,11 @@ def frame(record: Record) -> bytes:
     kind = _KIND_CODES[record.kind]
     crc = _crc(kind, key, record.wire)
     return _HEADER.pack(MAGIC, kind, len(key), len(record.wire), crc) + key + record.wire
+
+
+def frame_size(record: Record) -> int:
+    """The length of `frame(record)`, without building it (no checksum to compute)."""
+    return _HEADER.size + len(record.key.encode("utf-8")) + len(record.wire)
 
 
 def _crc(kind: int, key: bytes, payload: bytes) -> int:
@@ -195,6 +200,7 @@ class Store:
         self._segment = 1
         self._segment_size = 0  # bytes of whole records in the current segment
         self._journal_bytes = 0
+        self._live_bytes = 0  # sum of frame_size over `_live`, kept as records change
         self._retry_at: float | None = None
         self._legacy: list[Path] = []
 
@@ -238,7 +244,7 @@ class Store:
                 if message is None:
                     self._quarantine(f"{path.stem}-{record.key}.bad", record.wire, report)
                     continue
-                self._live[(record.kind, record.key)] = record
+                self._set_live(record)
                 messages[(record.kind, record.key)] = message
             self._journal_bytes += len(data)
             # Append after the last whole record; a torn or corrupt tail gets a fresh
@@ -291,7 +297,7 @@ class Store:
                     continue
                 key = (record.kind, record.key)
                 if key not in self._live:
-                    self._live[key] = record
+                    self._set_live(record)
                     self._pending[key] = record
                     messages[key] = message
                 self._legacy.append(path)
@@ -347,8 +353,12 @@ class Store:
         self.put_command(command, wire)
         return self.flush()
 
-    def flush(self, now: float | None = None) -> bool:
+    def flush(self, now: float | None = None, written: Callable[[], object] | None = None) -> bool:
         """Append every queued record and fsync once; True when nothing is left queued.
+
+        `written`, if given, is called once the batch's bytes are written and before the
+        fsync (the daemon lets its outbox send meanwhile); not at all if the write fails.
+        Records count as stored (`pending` drops them) only after the fsync.
 
         On failure the records stay queued, the error is counted (`write_failures`) and
         kept in `last_error`, and with `now` (monotonic seconds) the next attempt waits
@@ -362,7 +372,7 @@ class Store:
         data = b"".join(frame(r) for r in batch)
         path = self._segment_path(self._segment)
         try:
-            self._append(path, data)
+            self._append(path, data, written)
         except OSError as err:
             self.write_failures += 1
             message = f"cannot write {path}: {err.strerror or err}"
@@ -378,7 +388,7 @@ class Store:
         self._segment_size += len(data)
         self._journal_bytes += len(data)
         for record in batch:
-            self._live[(record.kind, record.key)] = record
+            self._set_live(record)
         self._pending.clear()
         self._drop_legacy()
         self._maybe_compact()
@@ -387,7 +397,7 @@ class Store:
     def _segment_path(self, number: int) -> Path:
         return self.journal_dir / f"{number:08d}.log"
 
-    def _append(self, path: Path, data: bytes) -> None:
+    def _append(self, path: Path, data: bytes, written: Callable[[], object] | None = None) -> None:
         # Opened per batch: a disk remounted read-only under us must refuse the write, not
         # take it through a descriptor opened earlier.
         created = not path.exists()
@@ -396,6 +406,8 @@ class Store:
             try:
                 os.lseek(fd, self._segment_size, os.SEEK_SET)
                 _write_all(fd, data)
+                if written is not None:
+                    written()
                 os.fsync(fd)
                 self.fsyncs += 1
             except OSError:
@@ -422,9 +434,18 @@ class Store:
                 path.unlink()
         self._legacy.clear()
 
+    def _set_live(self, record: Record) -> None:
+        key = (record.kind, record.key)
+        previous = self._live.get(key)
+        if previous is not None:
+            self._live_bytes -= frame_size(previous)
+        self._live[key] = record
+        self._live_bytes += frame_size(record)
+
     def _maybe_compact(self) -> None:
-        live_bytes = sum(len(frame(r)) for r in self._live.values())
-        if self._journal_bytes > max(self.compact_bytes, 2 * live_bytes):
+        # O(1) per flush: summing the live records' frames at every flush cost a flood of
+        # 26,000 events tens of ms per group commit (a CRC per record).
+        if self._journal_bytes > max(self.compact_bytes, 2 * self._live_bytes):
             self.compact()
 
     def compact(self) -> bool:
@@ -484,3 +505,46 @@ def read_records(root: Path) -> dict[tuple[RecordKind, str], Record]:
         for record in scan(data).records:
             live[(record.kind, record.key)] = record
     return live
+
+
+class JournalTail:
+    """The keys of the records in the journal under `root`, read incrementally: each `read`
+    reads only the bytes appended since the last (for a tool polling a running daemon's
+    store every millisecond, where `read_records` would rescan every segment).
+
+    Read only, like `read_records`. A record being appended right now is read whole by a
+    later call; a segment that shrinks or vanishes (compaction) is read again from the start.
+    """
+
+    def __init__(self, root: Path) -> None:
+        self.journal_dir = root / "journal"
+        self.keys: set[tuple[RecordKind, str]] = set()
+        self._offsets: dict[Path, int] = {}
+
+    def read(self) -> set[tuple[RecordKind, str]]:
+        """Every (kind, key) seen in the journal so far (never forgets one)."""
+        try:
+            paths = sorted(p for p in self.journal_dir.glob("*.log") if p.stem.isdigit())
+        except OSError:
+            return self.keys
+        for path in paths:
+            offset = self._offsets.get(path, 0)
+            try:
+                size = path.stat().st_size
+                if size == offset:
+                    continue
+                if size < offset:
+                    offset = 0
+                with path.open("rb") as f:
+                    f.seek(offset)
+                    data = f.read()
+            except OSError:
+                continue
+            scanned = scan(data)
+            for record in scanned.records:
+                self.keys.add((record.kind, record.key))
+            end = len(data)
+            if scanned.bad and scanned.bad[-1][0] + len(scanned.bad[-1][1]) == end:
+                end = scanned.bad[-1][0]  # a torn tail: read again once it is whole
+            self._offsets[path] = offset + end
+        return self.keys

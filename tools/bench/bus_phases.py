@@ -16,7 +16,7 @@ import numpy as np
 
 from protocol import codec, keys
 from protocol.models import AgentState, Event
-from swarmd.store import read_records
+from swarmd.store import JournalTail
 from tools.bench.bus_fleet import (
     CK_PUBLISH_HZ,
     EVENT_TIMEOUT_S,
@@ -268,9 +268,12 @@ def track_event(
     visible: dict[str, float] = {}
     phi: dict[str, float] = {}
     deadline = time.monotonic() + EVENT_TIMEOUT_S
+    # Read incrementally: rescanning every journal each millisecond kept this process on
+    # the GIL, stamping the daemons' states late (notes/h-events-round4.md).
+    tails = {agent: JournalTail(root) for agent, root in roots.items()}
     while time.monotonic() < deadline and (len(visible) < len(roots) or len(phi) < len(roots)):
-        for agent, root in roots.items():
-            if agent in visible or ("event", event_id) not in read_records(root):
+        for agent, tail in tails.items():
+            if agent in visible or ("event", event_id) not in tail.read():
                 continue
             # The journal's mtime is too coarse (kernel ticks) to time one commit by.
             seen = time.time_ns()

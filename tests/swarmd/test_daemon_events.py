@@ -1,0 +1,179 @@
+"""The daemon's event path between ticks, on a real Zenoh session (loopback), in-process.
+
+One `Daemon` is driven by hand: the test calls its `tick` and `_wait_until` (the loop's
+two halves) itself, so it can tell what happened between two ticks without timing
+anything. An operator's Zenoh session in the test puts events as `swarmctl event` does.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+from fleet_support import base_config
+
+from protocol import codec, keys
+from protocol.models import AgentState, Event
+from swarmd.config import parse_config
+from swarmd.daemon import Daemon
+from swarmd.store import read_records
+from tools.sim.fleet import free_ports
+
+pytestmark = pytest.mark.slow
+SWARM = "tev"
+AGENT = "a1"
+
+
+def operator_session(port: int) -> zenoh.Session:
+    config = {
+        "mode": "peer",
+        "listen": {"endpoints": ["tcp/127.0.0.1:0"]},
+        "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"link": {"tx": {"lease": 1000, "keep_alive": 4}}},
+    }
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+
+
+@pytest.fixture
+def daemon(tmp_path: Path) -> Iterator[tuple[Daemon, zenoh.Session]]:
+    (port,) = free_ports(1)
+    config = parse_config(base_config(SWARM, AGENT, tmp_path / "data", port, []), environ={})
+    robot = Daemon(config)
+    robot.connect()
+    assert robot.bus is not None
+    operator = operator_session(port)
+    try:
+        yield robot, operator
+    finally:
+        robot.bus.undeclare()
+        operator.close()
+        assert robot.session is not None
+        robot.session.close()
+        robot.recorder.close()
+        if robot.ingress is not None:
+            robot.ingress.close()
+
+
+def an_event(n: int, origin: str = "op1") -> Event:
+    return Event(
+        id=f"ev{n}",
+        kind="ee" if n % 2 else "dd",
+        status="active",
+        position=(0.1 + 0.8 * (n % 97) / 97, 0.1 + 0.8 * (n % 89) / 89),
+        origin=origin,
+        time=time.time(),
+        revision=0,
+    )
+
+
+def between_ticks_until(robot: Daemon, condition: Callable[[], bool], what: str) -> None:
+    """Run only the loop's between-ticks half (`_wait_until`, in 0.1 s slices) until
+    `condition` holds; no tick runs meanwhile. Generous deadline for a busy machine."""
+    ticks = robot.timer.ticks
+    deadline = time.monotonic() + 30.0
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        robot._wait_until(time.monotonic() + 0.1)
+    assert robot.timer.ticks == ticks
+
+
+def test_an_event_is_stored_and_acted_on_between_ticks(
+    daemon: tuple[Daemon, zenoh.Session],
+) -> None:
+    robot, operator = daemon
+    heard: list[AgentState] = []
+
+    def on_state(sample: zenoh.Sample) -> None:
+        heard.append(codec.decode(sample.payload.to_bytes(), AgentState))
+
+    subscriber = operator.declare_subscriber(keys.all_sync(SWARM), on_state)
+    robot.tick(time.monotonic())  # the state that an event's state is a copy of
+    robot.timer.ticks += 1
+    before = robot.core.phi_revision
+    seq = robot.core.last_state.seq if robot.core.last_state is not None else None
+    event = an_event(1)
+    payload = codec.encode(event)
+
+    def taken() -> bool:
+        if event.id not in {e.id for e in robot.core.events.all()}:
+            # Links take a moment to come up: the same bytes again are a duplicate.
+            operator.put(keys.event_key(SWARM, event.id), payload)
+            return False
+        return True
+
+    between_ticks_until(robot, taken, "the daemon to take the event")
+    # Phi recomposed and the event on disk, with no tick in between.
+    assert robot.core.phi_revision == before + 1
+    assert ("event", event.id) in read_records(robot.config.data_dir)
+    assert robot.store.pending == 0
+    # Peers and operators hear the new phi in a state published between ticks: the last
+    # tick's state (its seq) with the new phi and books.
+    between_ticks_until(
+        robot,
+        lambda: any(s.phi_revision == before + 1 for s in heard),
+        "a state with the new phi",
+    )
+    first = next(s for s in heard if s.phi_revision == before + 1)
+    assert first.seq == seq and first.events_known == 1
+    subscriber.undeclare()
+
+
+def test_a_flood_between_ticks_recomposes_phi_once_and_commits_in_groups(
+    daemon: tuple[Daemon, zenoh.Session],
+) -> None:
+    robot, operator = daemon
+    bus = robot.bus
+    assert bus is not None
+    takes = 0
+    take_urgent = robot.take_urgent
+
+    def counting(bus: Any, deadline: float) -> None:
+        nonlocal takes
+        takes += 1
+        take_urgent(bus, deadline)
+
+    robot.take_urgent = counting  # type: ignore[method-assign]
+    robot.tick(time.monotonic())
+    # Ten origins: each within its rate limit's burst (200), so every event is admitted.
+    events = [an_event(n, origin=f"op{n % 10}") for n in range(600)]
+    probe = an_event(10_000)
+
+    def linked() -> bool:
+        if probe.id not in {e.id for e in robot.core.events.all()}:
+            operator.put(keys.event_key(SWARM, probe.id), codec.encode(probe))
+            return False
+        return True
+
+    between_ticks_until(robot, linked, "the operator's link")
+    for event in events:
+        operator.put(keys.event_key(SWARM, event.id), codec.encode(event))
+    fsyncs, flushes = robot.store.fsyncs, 0
+    wanted = {e.id for e in events} | {probe.id}
+    deadline = time.monotonic() + 60.0
+    while {e.id for e in robot.core.events.all()} != wanted:
+        assert time.monotonic() < deadline, f"{len(robot.core.events)} of {len(wanted)} taken"
+        # One tick period between ticks: at most one recompose in it.
+        revision = robot.core.phi_revision
+        takes_before = takes
+        robot._wait_until(time.monotonic() + 0.1)
+        assert robot.core.phi_revision - revision <= 1
+        flushes += takes - takes_before
+        robot.tick(time.monotonic())
+        robot.timer.ticks += 1
+        flushes += 1
+    # Everything on disk, in group commits: at most one fsync per batch (a take between
+    # ticks or a tick), far fewer than one per event.
+    robot._wait_until(time.monotonic() + 0.1)
+    robot.tick(time.monotonic())
+    flushes += 1 + takes
+    stored = {key for kind, key in read_records(robot.config.data_dir) if kind == "event"}
+    assert stored == wanted
+    assert robot.store.fsyncs - fsyncs <= flushes
+    assert robot.store.fsyncs - fsyncs < len(events) / 4
+    assert robot.rejected_total == 0
