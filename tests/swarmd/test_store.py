@@ -246,3 +246,66 @@ def test_bad_records_are_refused_at_put(tmp_path: Path) -> None:
         store.put(Record("event", "", b"x"))
     with pytest.raises(ValueError, match="over"):
         store.put(Record("event", "dd-1", b"x" * 200_000))
+
+
+def test_written_runs_between_the_write_and_the_fsync(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    store = opened(tmp_path)
+    assert store.save_event(dd("dd-0"))  # the segment exists: one fsync per batch from here
+    calls = count_fsyncs(monkeypatch)
+    seen: list[tuple[int, bool, int]] = []
+
+    def written() -> None:
+        on_disk = ("event", "dd-1") in store_module.read_records(tmp_path)
+        seen.append((len(calls), on_disk, store.pending))
+
+    store.put_event(dd("dd-1"))
+    assert store.flush(written=written)
+    # Called once the bytes are in the journal, before its fsync; still pending until then.
+    assert seen == [(0, True, 1)] and len(calls) == 1 and store.pending == 0
+    # A write that fails calls nothing: what it would have let go waits for the retry.
+    undo = failing_writes(monkeypatch)
+    store.put_event(dd("dd-2"))
+    assert not store.flush(now=10.0, written=written)
+    assert len(seen) == 1 and store.pending == 1
+    undo()
+    assert store.flush(now=20.0, written=written)
+    assert len(seen) == 2
+
+
+def test_the_live_size_follows_the_records(tmp_path: Path) -> None:
+    record = Record("event", "dd-1", codec.encode(dd("dd-1")))
+    assert store_module.frame_size(record) == len(frame(record))
+    store = opened(tmp_path, compact_bytes=1)
+    for revision in range(50):
+        assert store.save_event(dd("dd-1", revision=revision))
+        assert store.save_event(dd("dd-2", x=0.6, revision=revision))
+        live = sum(len(frame(r)) for r in store._live.values())
+        assert store._live_bytes == live
+        # Compacted whenever the journal grew past twice the live data.
+        journal = sum(p.stat().st_size for p in (tmp_path / "journal").glob("*.log"))
+        assert journal <= 2 * live
+    reopened = opened(tmp_path)
+    reopened.load()
+    assert reopened._live_bytes == store._live_bytes
+
+
+def test_a_journal_tail_reads_only_what_was_appended(tmp_path: Path) -> None:
+    store = opened(tmp_path, compact_bytes=4096)
+    tail = store_module.JournalTail(tmp_path)
+    assert tail.read() == set()
+    assert store.save_event(dd("dd-1"))
+    assert tail.read() == {("event", "dd-1")}
+    (segment,) = (tmp_path / "journal").glob("*.log")
+    half = frame(Record("event", "dd-2", codec.encode(dd("dd-2"))))
+    with segment.open("ab") as f:
+        f.write(half[:10])  # an append in progress: not a record yet
+    assert tail.read() == {("event", "dd-1")}
+    with segment.open("ab") as f:
+        f.write(half[10:])
+    assert tail.read() == {("event", "dd-1"), ("event", "dd-2")}
+    # Compaction replaces the segments: the tail follows, and forgets nothing it saw.
+    for revision in range(1, 60):
+        assert store.save_event(dd("dd-3", revision=revision))
+    assert tail.read() == {("event", "dd-1"), ("event", "dd-2"), ("event", "dd-3")}
