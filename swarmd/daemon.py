@@ -430,21 +430,26 @@ class Daemon:
         if self.bus is None and now >= self._next_connect:
             self.connect()
         bus = self.bus
-        # What the drain published (an event's state with its new phi, relays) leaves once
-        # the drain's records are written, while the disk syncs (`flush`'s `written`), not
-        # after the control step; the tick's own puts (c_k, state) leave together when it
-        # ends. A drain that queued nothing wakes no one.
-        with contextlib.ExitStack() as drained:
+        # The tick's puts leave together when it ends, except what the drain published (an
+        # event's state with its new phi, relays): that leaves once the drain's records are
+        # written, while the disk syncs (`flush`'s `written`), not after the control step.
+        # A drain that published nothing (most ticks) keeps the one wake-up per tick.
+        with contextlib.ExitStack() as held:
+            published = False
             if bus is not None:
-                drained.enter_context(bus.batch())
+                held.enter_context(bus.batch())
+                queued = bus.outbox.pending()
                 self.drain(bus, now)
+                published = bus.outbox.pending() > queued
             else:
                 self.take_local(now)
             if self.store.pending:
                 # One fsync per tick for what was admitted since the last; writes that
                 # failed (a full or read-only disk) are retried until they land.
-                self.store.flush(now, written=drained.close)
-        with bus.batch() if bus is not None else contextlib.nullcontext():
+                self.store.flush(now, written=held.close if published else None)
+            if published and bus is not None:
+                held.close()  # a no-op if the flush already let them go
+                held.enter_context(bus.batch())
             self.check_evictions(now)
             vehicle_state = self.vehicle.read(now)
             loop_stats = self.timer.stats(self.rejected_total)
