@@ -268,6 +268,9 @@ class DaemonConfig(Section):
     controller: Literal["ergodic", "smc"] = "ergodic"
     k: int = Field(defaults.K, ge=1, le=32)
     memory_s: float | None = Field(defaults.MEMORY_S, gt=0)
+    # The controller's options (`agents.ergodic.ErgodicController`'s keyword arguments, e.g.
+    # horizon); empty: its defaults for the dynamics model.
+    controller_options: dict[str, float] = Field(default_factory=dict)
     roles: dict[str, dict[str, Any]] = Field(default_factory=dict)
     loop: LoopConfig = LoopConfig()
     limits: LimitsConfig = LimitsConfig()

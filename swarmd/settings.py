@@ -139,6 +139,7 @@ class CoreSettings:
             peer_timeout=loop.peer_timeout_s,
             memory=config.memory_s,
             controller=config.controller,
+            controller_options=dict(config.controller_options),
             state_publish_hz=loop.state_publish_hz,
             sync_period=loop.sync_period_s,
             trust_anchor=trust_anchor,
@@ -164,7 +165,6 @@ class CoreSettings:
 NOT_FROM_CONFIG: dict[str, str] = {
     "use_liveliness": "a daemon always watches Zenoh liveliness (False only in-process)",
     "plan_points": "no config key: every daemon plans with the default",
-    "controller_options": "no config key: every daemon runs the controller's defaults",
     "skid_steer": (
         "[vehicle.model] skid_steer defaults to True for every vehicle, the simulated ones "
         "too: reading it would change the planner of every sim fleet (left to the planner's "

@@ -115,6 +115,7 @@ def _every_value_changed() -> dict[str, object]:
         "controller": "smc",
         "k": 7,
         "memory_s": 33.0,
+        "controller_options": {"horizon": 5.0},
         "workspace": {"width_m": 31.0, "height_m": 17.0},
         "dynamics": {"model": "single_integrator", "max_speed_mps": 2.5},
         "loop": {

@@ -27,11 +27,22 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.dynamics import Dynamics
+from swarmd.vehicle.mavlink_config import MavlinkConfig
+from swarmd.workspace import Workspace
 from tools.bench.coverage import machine_load
 from tools.bench.coverage_metric import IndependentMetric, oracle_smc
 from tools.bench.coverage_runs import densify
-from tools.sim.inprocess import InProcessSwarm, resolve_agents
-from tools.sim.scenario import DynamicsSpec, PlannerSpec, Scenario, SwarmSpec, WorkspaceSpec
+from tools.mavsim.replica import RoverReplica
+from tools.sim.inprocess import InProcessSwarm, ResolvedAgent, VehicleFactory, resolve_agents
+from tools.sim.scenario import (
+    AgentSpec,
+    DynamicsSpec,
+    PlannerSpec,
+    Scenario,
+    SwarmSpec,
+    WorkspaceSpec,
+)
 
 FIELD_M = 25.0
 SPEED_MPS = 1.0
@@ -65,38 +76,152 @@ def _paths(trajectories: Path, dt: float) -> list[np.ndarray]:
     return [np.array([by[t] for t in sorted(by)]) for _, by in sorted(rows.items())]
 
 
-def score(scenario: Scenario, trajectories: Path, metric: IndependentMetric) -> dict[str, float]:
-    """E/E_oracle of the run's rows (`ticks`) and of both paths densified (`dense`)."""
-    starts = np.array([a.start for a in resolve_agents(scenario)])
+def score(
+    scenario: Scenario,
+    trajectories: Path,
+    metric: IndependentMetric,
+    paths: list[np.ndarray] | None = None,
+) -> dict[str, float]:
+    """E/E_oracle of the run's rows (`ticks`) and of both paths densified (`dense`).
+
+    The oracle starts where the run's agents are at t = 0 (their first rows): in-process
+    that is the scenario's starts; a MAVLink rover whose daemon was up first has driven a
+    little before every daemon was (0-2.7 m in the round-3 runs).
+    """
+    if paths is None:
+        paths = _paths(trajectories, scenario.dt)
+    starts = np.array([p[0] for p in paths])
     speed = scenario.swarm.dynamics.speed
     oracle = oracle_smc(metric, TARGET, starts, scenario.duration, scenario.dt, speed)
-    paths = _paths(trajectories, scenario.dt)
+    # E(t) of three rovers over five crossings of the field swings 10x within 15 s, the
+    # oracle's too (seed 0: its E at 105 s and 120 s are 0.0053 and 0.0014), so the ratio
+    # at the end is mostly where in a sweep each run ended. `late` is the geometric mean of
+    # E(t)/E_oracle(t) over the second half (each second): the same comparison, repeatable
+    # enough to tell changes apart (notes/h-mavcov-round4.md).
+    ticks = round(1.0 / scenario.dt)
+    steps = range(len(oracle[0]) // 2 + ticks, len(oracle[0]) + 1, ticks)
+    late = [
+        math.log(
+            metric.error([p[:n] for p in paths], TARGET)
+            / metric.error([o[:n] for o in oracle], TARGET)
+        )
+        for n in steps
+    ]
     return {
+        "late": math.exp(sum(late) / len(late)),
         "ticks": metric.error(paths, TARGET) / metric.error(oracle, TARGET),
         "dense": metric.error([densify(p) for p in paths], TARGET)
         / metric.error([densify(p) for p in oracle], TARGET),
     }
 
 
-def run(seed: int, agents: int, duration: float, vehicle: str, out: Path) -> dict[str, object]:
-    """One run (real daemons over Zenoh with `vehicle`, or in-process for `inprocess`)."""
+def jittered(scenario: Scenario, repeat: int, jitter: float) -> Scenario:
+    """`scenario` with every start moved by N(0, jitter^2) units per axis (repeat 0: as it
+    is), the headings kept: the same seed, run again from a hair away."""
+    if repeat == 0 or jitter == 0.0:
+        return scenario
+    rng = np.random.default_rng([scenario.seed, repeat])
+    lengths = Workspace(scenario.workspace.width, scenario.workspace.height).lengths
+    specs = []
+    for agent in resolve_agents(scenario):
+        moved = [
+            min(max(c + jitter * float(rng.standard_normal()), 0.01 * size), 0.99 * size)
+            for c, size in zip(agent.start, lengths, strict=True)
+        ]
+        specs.append(AgentSpec(id=agent.id, start=(moved[0], moved[1]), heading=agent.heading))
+    swarm = scenario.swarm.model_copy(update={"count": 0})
+    return scenario.model_copy(update={"swarm": swarm, "agents": tuple(specs)})
+
+
+def replica_scenario(scenario: Scenario) -> Scenario:
+    """The scenario on the daemons' field (`field_scale`: 50 m at 2 m/s), the same units:
+    the planner's metres (separation, body, braking) are then the MAVLink run's."""
+    from tools.sim.launcher import field_scale
+
+    stretch = field_scale(scenario, "mavlink")
+    ws = scenario.workspace
+    field = WorkspaceSpec(width=ws.width * stretch, height=ws.height * stretch)
+    return scenario.model_copy(update={"workspace": field})
+
+
+def _replica_factory(
+    scenario: Scenario, telemetry_hz: float, built: list[RoverReplica]
+) -> VehicleFactory:
+    from swarmd.vehicle.model import VehicleModel
+    from tools.mavsim.config import SimConfig
+    from tools.sim.launcher import ROVER_SPEED_MPS
+
+    def build(agent: ResolvedAgent, dynamics: Dynamics, workspace: Workspace) -> RoverReplica:
+        rover = RoverReplica(
+            dynamics,
+            workspace,
+            agent.start,
+            agent.heading,
+            model=VehicleModel(),
+            sim=SimConfig(wp_speed=ROVER_SPEED_MPS + 1.0),
+            telemetry_hz=telemetry_hz,
+        )
+        built.append(rover)
+        return rover
+
+    return build
+
+
+def run(
+    seed: int,
+    agents: int,
+    duration: float,
+    vehicle: str,
+    out: Path,
+    repeat: int = 0,
+    jitter: float = 0.0,
+    telemetry_hz: float | None = None,
+    options: dict[str, float] | None = None,
+) -> dict[str, object]:
+    """One run: real daemons over Zenoh with `vehicle` (`mavlink`, `sim`), in-process with
+    the kinematic vehicle (`inprocess`) or with the MAVLink rover's replica (`replica`).
+    In-process repeats start `jitter` units away (`jittered`); daemon repeats just run again.
+    `telemetry_hz`: the MAVLink driver's (and the replica's) LOCAL_POSITION_NED rate;
+    `options`: the controller's options (`controller_options`, e.g. horizon)."""
     from tools.logs.outputs import write_outputs
 
     scenario = rover_scenario(seed, agents, duration)
-    folder = out / f"{vehicle}-s{seed}"
+    folder = out / (f"{vehicle}-s{seed}" + (f"-r{repeat}" if repeat else ""))
     started = time.perf_counter()
-    if vehicle == "inprocess":
-        record = InProcessSwarm(scenario).run()
-        extra: dict[str, object] = {"mode": "in-process"}
+    rovers: list[RoverReplica] = []
+    overrides = {"controller_options": dict(options)} if options else None
+    truth: list[np.ndarray] | None = None
+    if vehicle in ("inprocess", "replica"):
+        scenario = jittered(scenario, repeat, jitter)
+        if vehicle == "replica":
+            scenario = replica_scenario(scenario)
+            hz = telemetry_hz if telemetry_hz is not None else MavlinkConfig().telemetry_hz
+            factory = _replica_factory(scenario, hz, rovers)
+            record = InProcessSwarm(scenario, overrides=overrides, vehicle_factory=factory).run()
+            truth = [np.array([(x, y) for _, x, y in r.truth]) for r in rovers]
+        else:
+            record = InProcessSwarm(scenario, overrides=overrides).run()
+        extra: dict[str, object] = {"mode": "in-process", "vehicle": vehicle}
     else:
         from tools.sim.launcher import run_with_daemons
 
-        record, extra = run_with_daemons(scenario, folder, vehicle=vehicle)
+        record, extra = run_with_daemons(
+            scenario,
+            folder,
+            vehicle=vehicle,
+            telemetry_hz=telemetry_hz,
+            controller_options=options,
+        )
     write_outputs(record, folder, figures=False, extra=extra)
-    ratios = score(scenario, folder / "trajectories.csv", IndependentMetric())
+    # The replica is scored where its rovers were (as the daemons' states are), not where
+    # their cores last had a fix.
+    ratios = score(scenario, folder / "trajectories.csv", IndependentMetric(), truth)
     return {
         "seed": seed,
+        "repeat": repeat,
         "vehicle": vehicle,
+        "telemetry_hz": telemetry_hz,
+        "options": options or {},
         "agents": agents,
         "duration_s": duration,
         **{f"E_over_oracle_{k}": round(v, 3) for k, v in ratios.items()},
@@ -105,23 +230,74 @@ def run(seed: int, agents: int, duration: float, vehicle: str, out: Path) -> dic
     }
 
 
+def geometric_mean_ci(ratios: list[float], draws: int = 2000) -> tuple[float, float, float]:
+    """(geometric mean, 2.5 %, 97.5 %) of a bootstrap over the runs."""
+    logs = np.log(np.asarray(ratios, dtype=np.float64))
+    boot = np.random.default_rng(0).choice(logs, (draws, len(logs))).mean(axis=1)
+    low, high = np.percentile(boot, [2.5, 97.5])
+    return math.exp(float(logs.mean())), math.exp(float(low)), math.exp(float(high))
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m tools.bench.ground_mavlink")
     parser.add_argument("--seeds", default="0")
     parser.add_argument("--agents", type=int, default=3)
     parser.add_argument("--duration", type=float, default=120.0)
-    parser.add_argument("--vehicle", choices=("mavlink", "sim", "inprocess"), default="mavlink")
+    parser.add_argument(
+        "--vehicle", choices=("mavlink", "sim", "inprocess", "replica"), default="mavlink"
+    )
+    parser.add_argument("--repeats", type=int, default=1, help="runs per seed")
+    parser.add_argument(
+        "--jitter",
+        type=float,
+        default=0.01,
+        help="in-process repeats: starts moved by this (units, std per axis; 0.01 = 0.5 m "
+        "on the daemons' 50 m field)",
+    )
+    parser.add_argument("--telemetry-hz", type=float, default=None)
+    parser.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a controller option (e.g. horizon=16); again for more",
+    )
     parser.add_argument("--out", type=Path, default=Path("runs") / "ground-mavlink")
     args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
+    options: dict[str, float] = {}
+    for item in args.option:
+        key, sep, value = item.partition("=")
+        try:
+            options[key.strip()] = float(value)
+        except ValueError:
+            parser.error(f"--option wants KEY=NUMBER, got {item!r}")
+        if not sep or not key.strip():
+            parser.error(f"--option wants KEY=NUMBER, got {item!r}")
     results = []
     for seed in (int(s) for s in args.seeds.split(",")):
-        result = run(seed, args.agents, args.duration, args.vehicle, args.out)
-        print(json.dumps(result), flush=True)
-        results.append(result)
-    for kind in ("ticks", "dense"):
+        for repeat in range(args.repeats):
+            result = run(
+                seed,
+                args.agents,
+                args.duration,
+                args.vehicle,
+                args.out,
+                repeat,
+                args.jitter,
+                args.telemetry_hz,
+                options,
+            )
+            print(json.dumps(result), flush=True)
+            results.append(result)
+    for kind in ("ticks", "dense", "late"):
         ratios = [float(r[f"E_over_oracle_{kind}"]) for r in results]  # type: ignore[arg-type]
-        geomean = math.exp(sum(math.log(x) for x in ratios) / len(ratios))
-        print(f"{args.vehicle}: E/E_oracle {kind} geometric mean {geomean:.2f} (n={len(ratios)})")
+        mean, low, high = geometric_mean_ci(ratios)
+        print(
+            f"{args.vehicle}: E/E_oracle {kind} geometric mean {mean:.2f} "
+            f"[95% CI {low:.2f}, {high:.2f}] (n={len(ratios)}; {machine_load()})"
+        )
     return 0
 
 

@@ -15,12 +15,13 @@ from __future__ import annotations
 import dataclasses
 import heapq
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from agents.dynamics import make_dynamics
+from agents.dynamics import Dynamics, make_dynamics
 from agents.roles import DEFAULT_ROLES, Role
 from protocol import codec, keys
 from protocol.models import AgentState, CkUpdate, Event, LoopStats, OperatorCommand, Zone
@@ -42,6 +43,11 @@ class ResolvedAgent:
     start: tuple[float, float]
     heading: float
     join_at: float
+
+
+VehicleFactory = Callable[[ResolvedAgent, Dynamics, Workspace], Any]
+"""(agent, its dynamics, the workspace) -> the agent's vehicle (`read`, `send`, `stop`, and
+`dynamics` and `state` in units for a stalled agent's samples)."""
 
 
 def resolve_agents(scenario: Scenario) -> list[ResolvedAgent]:
@@ -131,7 +137,10 @@ class InProcessSwarm:
         scenario: Scenario,
         roles: dict[str, Role] | None = None,
         overrides: dict[str, Any] | None = None,
+        vehicle_factory: VehicleFactory | None = None,
     ) -> None:
+        """`vehicle_factory(agent, dynamics, workspace)`: each agent's vehicle (default: the
+        kinematic `SimVehicle`; `tools.mavsim.replica` replays a MAVLink rover)."""
         self.scenario = scenario
         self.roles = dict(DEFAULT_ROLES) if roles is None else roles
         self.agents = resolve_agents(scenario)
@@ -140,12 +149,18 @@ class InProcessSwarm:
             a.id: AgentCore(core_settings(scenario, a, self.roles, overrides=overrides))
             for a in self.agents
         }
-        self.vehicles = {
-            a.id: SimVehicle(
-                make_dynamics(a.dynamics.model, **a.dynamics.limits()),
-                self.workspace,
-                a.start,  # workspace units, as the vehicle integrates them
-                a.heading,
+        self.vehicles: dict[str, Any] = {
+            a.id: (
+                vehicle_factory(
+                    a, make_dynamics(a.dynamics.model, **a.dynamics.limits()), self.workspace
+                )
+                if vehicle_factory is not None
+                else SimVehicle(
+                    make_dynamics(a.dynamics.model, **a.dynamics.limits()),
+                    self.workspace,
+                    a.start,  # workspace units, as the vehicle integrates them
+                    a.heading,
+                )
             )
             for a in self.agents
         }

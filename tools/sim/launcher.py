@@ -98,6 +98,8 @@ def daemon_config(
     mavlink_port: int | None,
     stretch: float = 1.0,
     hold_until_wall: float | None = None,
+    telemetry_hz: float | None = None,
+    controller_options: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     """The daemon config (as a TOML tree) that runs `agent` of `scenario` on loopback.
 
@@ -145,6 +147,8 @@ def daemon_config(
         config["vehicle"]["sim"]["hold_until_wall"] = hold_until_wall
     if scenario.memory is not None:
         config["memory_s"] = scenario.memory
+    if controller_options:
+        config["controller_options"] = dict(controller_options)
     if vehicle == "mavlink":
         assert mavlink_port is not None
         config["workspace"].update(origin_lat=MAVSIM_ORIGIN[0], origin_lon=MAVSIM_ORIGIN[1])
@@ -154,6 +158,8 @@ def daemon_config(
             # Nobody is there to resume a rover the fence held: setup runs again by itself.
             "fence_breach_policy": "resume",
         }
+        if telemetry_hz is not None:
+            config["vehicle"]["mavlink"]["telemetry_hz"] = telemetry_hz
     return config
 
 
@@ -197,8 +203,12 @@ def run_with_daemons(
     out_dir: Path,
     vehicle: str = "sim",
     progress: RunProgress | None = None,
+    telemetry_hz: float | None = None,
+    controller_options: dict[str, float] | None = None,
 ) -> tuple[RunRecord, dict[str, object]]:
-    """Play `scenario` with one daemon per agent; `progress` shows the run while it plays."""
+    """Play `scenario` with one daemon per agent; `progress` shows the run while it plays.
+    `telemetry_hz`: the MAVLink driver's telemetry rate (None: its default);
+    `controller_options`: the daemons' `controller_options` (None: the controller's)."""
     progress = progress or RunProgress(scenario.name, scenario.duration)
     agents = resolve_agents(scenario)
     run_dir = out_dir / "daemons"
@@ -238,6 +248,8 @@ def run_with_daemons(
                     mav_ports.get(agent.id),
                     stretch,
                     start_wall,
+                    telemetry_hz,
+                    controller_options,
                 )
             )
         )
@@ -332,6 +344,8 @@ def _play(
     ):
         _drain_states(states, latest, None)
         time.sleep(0.05)
+    if start_wall is None:
+        _wait_until_commanding(states, latest, initial)
     operator = OperatorLog()
     pending = sorted(scenario.timeline, key=lambda s: s.at)
     joins = sorted((a.join_at, a.id) for a in agents if a.join_at > 0)
@@ -442,6 +456,23 @@ def _play(
             for a, s in sorted(latest.items())
         },
     }
+
+
+def _wait_until_commanding(
+    subscriber: zenoh.Subscriber, latest: dict[str, AgentState], initial: set[str]
+) -> None:
+    """Until every daemon drives its vehicle (a MAVLink rover in GUIDED, armed, with a
+    position): the run's t = 0. Before that a daemon's state holds no position (0, 0), which
+    the tracks kept as the first rows of the run (1-4 ticks per rover in the round-3 runs).
+    A vehicle that never gets there within READY_TIMEOUT_S starts the run anyway (logged)."""
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while any(not latest[a].vehicle.commanding for a in initial if a in latest):
+        if time.monotonic() > deadline:
+            idle = sorted(a for a in initial if a in latest and not latest[a].vehicle.commanding)
+            log.warning("vehicles of %s not commanded within %.0f s", idle, READY_TIMEOUT_S)
+            return
+        _drain_states(subscriber, latest, None)
+        time.sleep(0.02)
 
 
 def _snapshot(t: float, latest: dict[str, AgentState], agents: int, injected: int) -> Snapshot:
