@@ -33,7 +33,13 @@ class MavlinkConfig(BaseModel):
     # After an autopilot reboot: run setup again by itself ("resume") or wait for the operator.
     reboot_policy: Literal["resume", "operator"] = "resume"
     command_mode: Literal["velocity", "position"] = "velocity"
-    telemetry_hz: float = Field(default=5.0, gt=0.0, le=50.0)
+    # LOCAL_POSITION_NED, ATTITUDE and GLOBAL_POSITION_INT: the control loop's rate
+    # (swarmd.defaults.RATE_HZ), so every tick sees a new fix. At 5 Hz every other tick
+    # reused the last one (0.03-0.17 s old): its statistics counted that point twice and
+    # the controller and the edge braking planned from where the rover had been. About
+    # 1.2 kB/s on the link; `python -m tools.bench.ground_mavlink --vehicle replica
+    # --telemetry-hz 5|10` (notes/h-mavcov-round4.md).
+    telemetry_hz: float = Field(default=10.0, gt=0.0, le=50.0)
     link_timeout_s: float = Field(default=2.0, gt=0.0)
     heartbeat_hz: float = Field(default=1.0, gt=0.0, le=10.0)
     # What our HEARTBEAT says we are. A GCS type matters only where the autopilot's GCS

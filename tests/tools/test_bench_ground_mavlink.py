@@ -108,18 +108,19 @@ def test_daemon_config_carries_telemetry_rate_and_controller_options(tmp_path: P
         14550,
         stretch,
         None,
-        10.0,
+        5.0,
         {"horizon": 16.0},
     )
     config = DaemonConfig.model_validate(tree)
     assert config.vehicle.mavlink is not None
-    assert config.vehicle.mavlink.telemetry_hz == 10.0
+    assert config.vehicle.mavlink.telemetry_hz == 5.0
     settings = CoreSettings.from_config(config)
     assert settings.controller_options == {"horizon": 16.0}
     plain = DaemonConfig.model_validate(
         daemon_config(scenario, agent, 7447, [], tmp_path, "sim", "mavlink", 14550, stretch)
     )
-    assert plain.vehicle.mavlink is not None and plain.vehicle.mavlink.telemetry_hz == 5.0
+    # The driver's default: a new fix every tick of the default 10 Hz loop.
+    assert plain.vehicle.mavlink is not None and plain.vehicle.mavlink.telemetry_hz == 10.0
     assert CoreSettings.from_config(plain).controller_options == {}
 
 
@@ -197,3 +198,14 @@ def test_replica_rejects_a_start_outside_and_a_bad_rate() -> None:
         RoverReplica(dynamics, FIELD, (1.5, 0.5))
     with pytest.raises(ValueError, match="telemetry_hz"):
         RoverReplica(dynamics, FIELD, (0.5, 0.5), telemetry_hz=0.0)
+
+
+def test_a_starved_daemon_marks_its_run() -> None:
+    healthy = {"final_states": {"a1": {"ticks": 1200, "overruns": 30}}}
+    starved = {
+        "final_states": {"a1": {"ticks": 1200, "overruns": 3}, "a2": {"ticks": 775, "overruns": 41}}
+    }
+    assert gm._daemon_health(healthy, 1200.0)["starved"] is False
+    report = gm._daemon_health(starved, 1200.0)
+    assert report["starved"] is True and report["daemon_ticks"] == {"a1": 1200, "a2": 775}
+    assert gm._daemon_health({"mode": "in-process"}, 1200.0) == {}

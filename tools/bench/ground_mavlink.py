@@ -177,19 +177,24 @@ def run(
     jitter: float = 0.0,
     telemetry_hz: float | None = None,
     options: dict[str, float] | None = None,
+    skid_steer: bool | None = None,
 ) -> dict[str, object]:
     """One run: real daemons over Zenoh with `vehicle` (`mavlink`, `sim`), in-process with
     the kinematic vehicle (`inprocess`) or with the MAVLink rover's replica (`replica`).
     In-process repeats start `jitter` units away (`jittered`); daemon repeats just run again.
     `telemetry_hz`: the MAVLink driver's (and the replica's) LOCAL_POSITION_NED rate;
-    `options`: the controller's options (`controller_options`, e.g. horizon)."""
+    `options`: the controller's options (`controller_options`, e.g. horizon); `skid_steer`:
+    in-process, whether the local planner plans with skid-steer mixing (None: as the
+    daemons' `CoreSettings.from_config` would)."""
     from tools.logs.outputs import write_outputs
 
     scenario = rover_scenario(seed, agents, duration)
     folder = out / (f"{vehicle}-s{seed}" + (f"-r{repeat}" if repeat else ""))
     started = time.perf_counter()
     rovers: list[RoverReplica] = []
-    overrides = {"controller_options": dict(options)} if options else None
+    overrides: dict[str, object] = {"controller_options": dict(options)} if options else {}
+    if skid_steer is not None:
+        overrides["skid_steer"] = skid_steer
     truth: list[np.ndarray] | None = None
     if vehicle in ("inprocess", "replica"):
         scenario = jittered(scenario, repeat, jitter)
@@ -197,10 +202,12 @@ def run(
             scenario = replica_scenario(scenario)
             hz = telemetry_hz if telemetry_hz is not None else MavlinkConfig().telemetry_hz
             factory = _replica_factory(scenario, hz, rovers)
-            record = InProcessSwarm(scenario, overrides=overrides, vehicle_factory=factory).run()
+            record = InProcessSwarm(
+                scenario, overrides=overrides or None, vehicle_factory=factory
+            ).run()
             truth = [np.array([(x, y) for _, x, y in r.truth]) for r in rovers]
         else:
-            record = InProcessSwarm(scenario, overrides=overrides).run()
+            record = InProcessSwarm(scenario, overrides=overrides or None).run()
         extra: dict[str, object] = {"mode": "in-process", "vehicle": vehicle}
     else:
         from tools.sim.launcher import run_with_daemons
@@ -225,8 +232,28 @@ def run(
         "agents": agents,
         "duration_s": duration,
         **{f"E_over_oracle_{k}": round(v, 3) for k, v in ratios.items()},
+        **_daemon_health(extra, duration / scenario.dt),
         "seconds": round(time.perf_counter() - started, 1),
         "machine": machine_load(),
+    }
+
+
+STARVED_TICKS = 0.95
+"""A daemon that ran fewer than this share of the run's ticks was starved of CPU: its run
+measures the machine (at a load of 38-45 on 2 cores, seed 2 ran 723-775 of 1200 ticks,
+with 2 s link losses and GUIDED timeouts, and scored 4.5x), not the vehicle model."""
+
+
+def _daemon_health(extra: dict[str, object], ticks: float) -> dict[str, object]:
+    """Each daemon's ticks and overruns, and whether any was starved (daemon runs only)."""
+    states = extra.get("final_states")
+    if not isinstance(states, dict) or not states:
+        return {}
+    ran = {a: (int(s["ticks"]), int(s["overruns"])) for a, s in sorted(states.items())}
+    return {
+        "daemon_ticks": {a: t for a, (t, _) in ran.items()},
+        "daemon_overruns": {a: o for a, (_, o) in ran.items()},
+        "starved": min(t for t, _ in ran.values()) < STARVED_TICKS * ticks,
     }
 
 
@@ -255,6 +282,12 @@ def main(argv: list[str]) -> int:
         "on the daemons' 50 m field)",
     )
     parser.add_argument("--telemetry-hz", type=float, default=None)
+    parser.add_argument(
+        "--skid-steer",
+        choices=("on", "off"),
+        default=None,
+        help="in-process: the local planner's skid-steer mixing (default: the daemons')",
+    )
     parser.add_argument(
         "--option",
         action="append",
@@ -288,6 +321,7 @@ def main(argv: list[str]) -> int:
                 args.jitter,
                 args.telemetry_hz,
                 options,
+                None if args.skid_steer is None else args.skid_steer == "on",
             )
             print(json.dumps(result), flush=True)
             results.append(result)
