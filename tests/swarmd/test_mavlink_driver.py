@@ -109,8 +109,8 @@ def test_reaches_guided_arms_and_follows_velocity_targets() -> None:
         assert state.mode == "GUIDED" and state.armed and not state.human_override
         snap = sim.snapshot()
         assert snap.mode == "GUIDED" and snap.armed
-        # Telemetry asked for at 5 Hz (SET_MESSAGE_INTERVAL), origin at 1 Hz.
-        assert snap.intervals_us[33] == 200000 and snap.intervals_us[32] == 200000
+        # Telemetry asked for at the loop's 10 Hz (SET_MESSAGE_INTERVAL), origin at 1 Hz.
+        assert snap.intervals_us[33] == 100000 and snap.intervals_us[32] == 100000
         assert snap.intervals_us[49] == 1000000
         # Standing still: the driver's EN position is the truth's, through the EKF origin.
         time.sleep(0.3)

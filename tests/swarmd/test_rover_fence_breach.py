@@ -12,6 +12,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from test_roverlink import EAST, Rover, ack, commands, heartbeat, kinds, wire
 
 from swarmd.vehicle import ardurover as ar
+from swarmd.vehicle.mavlink_config import MavlinkConfig
 from swarmd.vehicle.rover_fence import FenceStage
 from swarmd.vehicle.roverlink import Phase
 
@@ -131,4 +132,6 @@ def test_fence_status_is_asked_for_at_the_telemetry_rate() -> None:
         for m in sent
         if int(m.command) == ar.CMD_SET_MESSAGE_INTERVAL
     }
-    assert intervals[mav.MAVLINK_MSG_ID_FENCE_STATUS] == pytest.approx(1e6 / 5.0)
+    # One FENCE_STATUS per telemetry period (the driver default, the loop rate).
+    expected = 1e6 / MavlinkConfig().telemetry_hz
+    assert intervals[mav.MAVLINK_MSG_ID_FENCE_STATUS] == pytest.approx(expected)
