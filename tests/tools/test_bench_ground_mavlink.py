@@ -205,7 +205,7 @@ def test_a_starved_daemon_marks_its_run() -> None:
     starved = {
         "final_states": {"a1": {"ticks": 1200, "overruns": 3}, "a2": {"ticks": 775, "overruns": 41}}
     }
-    assert gm._daemon_health(healthy, 1200.0)["starved"] is False
-    report = gm._daemon_health(starved, 1200.0)
+    assert gm.daemon_health(healthy, 1200.0)["starved"] is False
+    report = gm.daemon_health(starved, 1200.0)
     assert report["starved"] is True and report["daemon_ticks"] == {"a1": 1200, "a2": 775}
-    assert gm._daemon_health({"mode": "in-process"}, 1200.0) == {}
+    assert gm.daemon_health({"mode": "in-process"}, 1200.0) == {}

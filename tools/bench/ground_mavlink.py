@@ -23,6 +23,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -232,7 +233,7 @@ def run(
         "agents": agents,
         "duration_s": duration,
         **{f"E_over_oracle_{k}": round(v, 3) for k, v in ratios.items()},
-        **_daemon_health(extra, duration / scenario.dt),
+        **daemon_health(extra, duration / scenario.dt),
         "seconds": round(time.perf_counter() - started, 1),
         "machine": machine_load(),
     }
@@ -244,7 +245,7 @@ measures the machine (at a load of 38-45 on 2 cores, seed 2 ran 723-775 of 1200 
 with 2 s link losses and GUIDED timeouts, and scored 4.5x), not the vehicle model."""
 
 
-def _daemon_health(extra: dict[str, object], ticks: float) -> dict[str, object]:
+def daemon_health(extra: Mapping[str, object], ticks: float) -> dict[str, object]:
     """Each daemon's ticks and overruns, and whether any was starved (daemon runs only)."""
     states = extra.get("final_states")
     if not isinstance(states, dict) or not states:
