@@ -168,7 +168,8 @@ NOT_FROM_CONFIG: dict[str, str] = {
     "skid_steer": (
         "[vehicle.model] skid_steer defaults to True for every vehicle, the simulated ones "
         "too: reading it would change the planner of every sim fleet (left to the planner's "
-        "owner)"
+        "owner); for MAVLink rovers alone it was measured no better (the replica, seeds 0-7 "
+        "x 3: E/E_oracle 1.14 -> 1.31, second half 0.97 -> 0.97; notes/h-mavcov-round4.md)"
     ),
 }
 """The `CoreSettings` fields `from_config` leaves at their defaults, each with its reason."""
