@@ -175,8 +175,16 @@ def test_queries_waiting_says_when_a_peer_asked(sessions: list[zenoh.Session]) -
     bus = SwarmBus(sessions[0], SWARM, "tx")
     try:
         assert not bus.queries_waiting()
-        sessions[1].get(keys.events_query(SWARM), lambda reply: None, timeout=5.0)
-        _wait(bus.queries_waiting, 20.0, "the peer's query to arrive")
+        # Asked again each second: a get sent before the queryable's declaration reached
+        # the peer finds no queryable and is gone (seen once in CI at load).
+        deadline = time.monotonic() + 20.0
+        while not bus.queries_waiting():
+            sessions[1].get(keys.events_query(SWARM), lambda reply: None, timeout=5.0)
+            try:
+                _wait(bus.queries_waiting, 1.0, "the peer's query to arrive")
+            except AssertionError:
+                if time.monotonic() > deadline:
+                    raise
         assert bus.waiting_queryables()[0][0] is bus.event_queryable
         taken = 0
         while (query := bus.next_query(bus.event_queryable)) is not None:
