@@ -571,8 +571,16 @@ def plan_motion(
         best = int(np.argmin(np.where(lawful, cost, np.inf)))
     else:
         # Edges and zones before peers: with room to stop, the static hazards always leave a
-        # lawful choice, so a crowd never pushes a robot into a zone or over the edge.
-        best = int(np.lexsort((cost, penetration, firm_pen, fixed))[0])
+        # lawful choice, so a crowd never pushes a robot into a zone or over the edge. Then
+        # no speeding up: every peer keeps clear of where this robot would stop braking from
+        # the speed it last shared; a robot that speeds up while nothing is lawful breaks
+        # that room for all of them at once (two robots, each lawful against the other's
+        # braking, sped up into each other: seed 8 at 97.4 s, notes/h-jam-round4.md).
+        if unicycle:
+            faster = np.abs(controls[:, 0]) > abs(forward) + 1e-9
+        else:
+            faster = np.linalg.norm(controls, axis=1) > float(np.linalg.norm(v_now)) + 1e-9
+        best = int(np.lexsort((cost, penetration, firm_pen, faster, fixed))[0])
     chosen = controls[best].copy()
     return LocalPlan(
         control=chosen,

@@ -250,3 +250,38 @@ def test_a_face_to_face_jam_in_a_corner_breaks_up() -> None:
         least = min(least, float(np.linalg.norm(states["r01"][:2] - states["r02"][:2])))
     assert min(moved.values()) > 0.25
     assert least >= LIMITS.separation
+
+
+def test_with_nothing_lawful_a_robot_does_not_speed_up() -> None:
+    # The bench's close pair (seed 8 with zones, 97.4 s, reduced to the one peer that
+    # mattered): r08 at 0.75 m/s along the south edge has no move that keeps clear of where
+    # r01 (its right of way, 2.4 m away) says it goes. The least penetration was to speed up
+    # to 1.5 m/s; r01, which had planned against r08 braking from 0.75 m/s, sped up too, and
+    # 0.6 s later the two were 0.31 m apart. Every peer keeps clear of where this robot
+    # would stop from the speed it shared: with nothing lawful it must not speed up.
+    path = np.array(
+        [
+            [7.78, 1.28], [7.84, 1.29], [7.91, 1.30], [7.99, 1.32], [8.06, 1.35], [8.12, 1.38],
+            [8.19, 1.42], [8.25, 1.46], [8.31, 1.51], [8.36, 1.56], [8.41, 1.62], [8.46, 1.68],
+        ]
+    )  # fmt: skip
+    peer = PeerMotion("r01", (7.86, 1.29), (0.74, 0.13), age=0.1, path=path, path_age=0.2)
+    plan = np.array(
+        [
+            [10.18, 1.01], [10.07, 1.10], [9.96, 1.21], [9.86, 1.32], [9.76, 1.43],
+            [9.67, 1.55], [9.58, 1.67], [9.48, 1.78],
+        ]
+    )  # fmt: skip
+    velocity = (-0.633, 0.402)
+    local = plan_motion(
+        "r08",
+        np.array([10.308, 0.921, 2.576]),
+        velocity,
+        np.array([1.5, -0.8]),
+        plan,
+        World(FIELD, (), (peer,)),
+        LIMITS,
+        stalled=0.3,
+    )
+    assert local.penetration > 0.0  # nothing was lawful
+    assert abs(float(local.control[0])) <= math.hypot(*velocity) + 1e-9
