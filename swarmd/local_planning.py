@@ -11,6 +11,7 @@ settings (metres) are converted to workspace units here, once.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,11 +22,12 @@ from swarmd.settings import CoreSettings
 PLANNED_MODELS = ("unicycle", "single_integrator")
 """Dynamics the planner searches controls for; others drive the controller's control."""
 
-STALL_RADIUS_M = 0.1
+STALL_RADIUS_M = 0.25
 """A robot that stays within this distance (m) of where it was is stalled (turning in
-place counts): the planner is told how long, and pushes it on. (0.5 m broke up the wall
-jam of seed 0 at 117 s but let seed 4 bring two robots to 0.645 m: reverted, see
-notes/h-ground-round3.md.)"""
+place counts): the planner is told how long, and pushes it on. The bench's own measure of
+a robot stationary (`tools.bench.ground.STATIONARY_M`): with 0.1 m a robot that inched
+0.1 m in a corner restarted its count and the push never built up (seed 4 at 192.8 s,
+seed 0 at 121 s); 0.5 m counted slow robots as stalled. notes/h-jam-round4.md."""
 
 
 # Plain tuples, not objects: the recorder's snapshot writes and restores them as they are.
@@ -128,6 +130,18 @@ def planner_limits(settings: CoreSettings) -> PlannerLimits:
     )
 
 
+@dataclass(frozen=True)
+class PlanCall:
+    """One planner call as `LocalPlanning.trace` keeps it: the core's clock (s), the state
+    and the controller's control (workspace units), the stall count (s) and the choice."""
+
+    now: float
+    state: FloatArray
+    desired: FloatArray
+    stalled: float
+    plan: LocalPlan
+
+
 class LocalPlanning:
     """The planner as the core calls it once a tick (after the controller, before Drive)."""
 
@@ -139,6 +153,9 @@ class LocalPlanning:
         self.interventions = 0
         """Ticks the planner changed the controller's control (a counter for logs)."""
         self.last_penetration = 0.0
+        self.trace: list[PlanCall] | None = None
+        """When a list, every call's inputs and choice are appended (a diagnosis: `swarmctl
+        bench ground --explain`); None (the default) keeps nothing."""
         self._stall_radius = STALL_RADIUS_M * settings.workspace.scale
         self._anchor: tuple[float, float, float] | None = None  # x, y (units), since (s)
 
@@ -181,10 +198,21 @@ class LocalPlanning:
             min_speed,
             stalled,
         )
+        if self.trace is not None:
+            self.trace.append(
+                PlanCall(now, here.copy(), np.array(control, dtype=np.float64), stalled, local)
+            )
         if local.intervened:
             self.interventions += 1
         self.last_penetration = local.penetration
         return local
 
 
-__all__ = ["PLANNED_MODELS", "STALL_RADIUS_M", "LocalPlanning", "PeerMotionBook", "planner_limits"]
+__all__ = [
+    "PLANNED_MODELS",
+    "STALL_RADIUS_M",
+    "LocalPlanning",
+    "PeerMotionBook",
+    "PlanCall",
+    "planner_limits",
+]

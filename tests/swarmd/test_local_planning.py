@@ -3,8 +3,28 @@
 from __future__ import annotations
 
 import numpy as np
+from core_inputs import settings
 
-from swarmd.local_planning import PeerMotionBook
+from agents.dynamics import make_dynamics
+from swarmd.local_planning import STALL_RADIUS_M, LocalPlanning, PeerMotionBook
+
+
+def test_a_robot_that_inches_in_a_corner_stays_stalled() -> None:
+    # The bench's corner jam (seed 4 with zones, r04 in the north-west corner from 188.8 s):
+    # boxed in by the walls and a peer with the right of way, the robot turned in place,
+    # inched 0.11 m at 192.3 s and turned again; with a 0.1 m stall radius the inch
+    # restarted its stall count (2.8 s -> 0.4 s), the push that gets it out (after 1 s,
+    # full after 2.5 s) fell away, and it stood for more than 5 s. Inching within the
+    # bench's own 0.25 m is still stalled.
+    planning = LocalPlanning(settings(dynamics=make_dynamics("unicycle", speed=0.075)))
+    scale = planning.settings.workspace.scale  # units per metre
+    wobble = [0.0, 0.0, 0.0, 0.0, 0.0, 0.11, 0.11, 0.2, 0.11, 0.0, 0.0]
+    counts = [
+        planning.stalled_for((0.5 + dx * scale, 0.5), 0.5 * tick) for tick, dx in enumerate(wobble)
+    ]
+    assert counts[-1] == 5.0  # 5 s of inching, not a fresh start at every inch
+    # Driving off does count as moving.
+    assert planning.stalled_for((0.5 + 2.0 * STALL_RADIUS_M * scale, 0.5), 5.5) == 0.0
 
 
 def test_the_book_drops_old_peers_and_reports_their_age() -> None:

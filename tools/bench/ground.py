@@ -36,6 +36,7 @@ import typer
 
 from agents.basis import CosineBasis, FloatArray, ergodic_metric
 from agents.local_planner import polygon_signed_distance
+from swarmd.local_planning import PlanCall
 from tools.bench.coverage import machine_load
 from tools.sim.inprocess import InProcessSwarm
 from tools.sim.scenario import AgentSpec, DynamicsSpec, Scenario, Step, SwarmSpec, WorkspaceSpec
@@ -133,10 +134,11 @@ def _stationary_episodes(track: FloatArray, dt: float) -> int:
     return int(np.count_nonzero(still[1:] & ~still[:-1]) + int(still[0]))
 
 
-def ground_run(job: tuple[int, bool, int, float, float]) -> GroundResult:
-    """One seeded run, with or without the zones; counts in metres."""
-    seed, with_zones, count, duration, speed = job
-    started = time.perf_counter()
+def _ground_swarm(
+    seed: int, with_zones: bool, count: int, duration: float, speed: float
+) -> tuple[InProcessSwarm, Scenario, Any]:
+    """The swarm of one seeded obstacle run (the target set on every core), its scenario
+    and the target's coefficients on the free space."""
     field_m = FIELD_M
     scale = 1.0 / field_m
     zones_units = tuple(tuple((x * scale, y * scale) for x, y in z) for z in ZONES_M)
@@ -154,6 +156,17 @@ def ground_run(job: tuple[int, bool, int, float, float]) -> GroundResult:
     for core in swarm.cores.values():
         core.recompose()
         core.phik = phik.copy()
+    return swarm, scenario, phik
+
+
+def ground_run(job: tuple[int, bool, int, float, float]) -> GroundResult:
+    """One seeded run, with or without the zones; counts in metres."""
+    seed, with_zones, count, duration, speed = job
+    started = time.perf_counter()
+    field_m = FIELD_M
+    scale = 1.0 / field_m
+    swarm, scenario, phik = _ground_swarm(seed, with_zones, count, duration, speed)
+    first = next(iter(swarm.cores.values()))
     record = swarm.run()
     tracks = {a: t[:, 1:3] / scale for a, t in record.trajectories().items()}
     zones_m = [np.array(z) for z in ZONES_M]
@@ -192,6 +205,87 @@ def ground_run(job: tuple[int, bool, int, float, float]) -> GroundResult:
         interventions=sum(c.planning.interventions for c in swarm.cores.values()),
         seconds=time.perf_counter() - started,
     )
+
+
+# -- explaining one run: each stationary episode and close pair, with the planner's calls --
+
+
+def _still_starts(track: FloatArray, dt: float) -> list[int]:
+    """Sample indices where a stationary episode (as `_stationary_episodes` counts) starts."""
+    window = round(STATIONARY_S / dt)
+    if len(track) <= window:
+        return []
+    views = np.lib.stride_tricks.sliding_window_view(track, (window + 1, 2))[:, 0]
+    spread = np.max(np.linalg.norm(views - views[:, :1, :], axis=-1), axis=1)
+    still = spread < STATIONARY_M
+    return [int(k) for k in np.nonzero(still & ~np.concatenate([[False], still[:-1]]))[0]]
+
+
+def _call_line(call: PlanCall, scale: float) -> str:
+    s, u, chosen = call.state, call.desired, call.plan
+    return (
+        f"({s[0] / scale:5.2f},{s[1] / scale:5.2f}) heading {s[2]:+.2f} stalled "
+        f"{call.stalled:3.1f} s wants ({u[0] / scale:.2f} m/s,{u[1]:+.2f}) drives "
+        f"({chosen.control[0] / scale:.2f} m/s,{chosen.control[1]:+.2f}) penetration "
+        f"{chosen.penetration / scale:.3f} m yields to {','.join(chosen.yielded) or '-'}"
+    )
+
+
+def explain_run(job: tuple[int, bool, int, float, float]) -> list[str]:
+    """One seeded run, told: each stationary episode (where, the walls, the robots within
+    3 m, the planner's calls every 0.5 s from 2 s before it) and each pair closer than
+    `min_separation_m` (both robots' calls every 0.2 s from 3 s before)."""
+    seed, with_zones, count, duration, speed = job
+    scale = 1.0 / FIELD_M
+    swarm, scenario, _ = _ground_swarm(seed, with_zones, count, duration, speed)
+    for core in swarm.cores.values():
+        core.planning.trace = []
+    record = swarm.run()
+    tracks = {a: t[:, 1:3] / scale for a, t in sorted(record.trajectories().items())}
+    agents = list(tracks)
+    times = next(iter(record.trajectories().values()))[:, 0]
+    stacked = np.stack([tracks[a] for a in agents])  # (N, T, 2) m
+    traces = {a: swarm.cores[a].planning.trace or [] for a in agents}
+    stamps = {a: np.array([c.now for c in traces[a]]) for a in agents}
+
+    def call(agent: str, k: int) -> str:
+        index = min(int(np.searchsorted(stamps[agent], times[k] - 1e-6)), len(traces[agent]) - 1)
+        return _call_line(traces[agent][index], scale) if index >= 0 else "no call"
+
+    def near(i: int, k: int, within: float) -> str:
+        gaps = np.linalg.norm(stacked[:, k] - stacked[i, k], axis=1)
+        return " ".join(
+            f"{agents[j]}@{gaps[j]:.2f}" for j in np.argsort(gaps) if j != i and gaps[j] < within
+        )
+
+    lines = [f"seed {seed} {'with' if with_zones else 'without'} zones, {duration:g} s"]
+    last = len(times) - 1
+    for i, agent in enumerate(agents):
+        for k in _still_starts(stacked[i], scenario.dt):
+            x, y = stacked[i, k]
+            lines.append(
+                f"  stationary {agent} from {times[k]:.1f} s at ({x:.2f},{y:.2f}) m, walls "
+                f"W {x:.2f} E {FIELD_M - x:.2f} S {y:.2f} N {FIELD_M - y:.2f}, near "
+                f"{near(i, k, 3.0) or '-'}"
+            )
+            window = round(STATIONARY_S / scenario.dt)
+            for kk in range(max(0, k - 20), min(last, k + window + 10) + 1, 5):
+                lines.append(f"    {times[kk]:6.1f} {call(agent, kk)}; near {near(i, kk, 2.5)}")
+    for i in range(len(agents)):
+        for j in range(i + 1, len(agents)):
+            gaps = np.linalg.norm(stacked[i] - stacked[j], axis=1)
+            close = gaps < MIN_SEPARATION_M
+            if not close.any():
+                continue
+            k, first = int(np.argmin(gaps)), int(np.argmax(close))
+            lines.append(
+                f"  close {agents[i]}-{agents[j]}: {gaps[k]:.3f} m at {times[k]:.1f} s, "
+                f"{int(close.sum())} samples below {MIN_SEPARATION_M} m from {times[first]:.1f} s"
+            )
+            for kk in range(max(0, first - 30), min(last, k + 4) + 1, 2):
+                for a in (agents[i], agents[j]):
+                    lines.append(f"    {times[kk]:6.1f} {a} {call(a, kk)}; gap {gaps[kk]:.3f}")
+    return lines
 
 
 # -- DD avoidance timing ------------------------------------------------------------------
@@ -305,8 +399,21 @@ def ground(
     progress: Annotated[
         Path | None, typer.Option(help="Append each obstacle run's counts here (JSON lines).")
     ] = None,
+    explain: Annotated[
+        int | None,
+        typer.Option(
+            min=0,
+            help="Only this seed, with and without the zones: print each stationary episode "
+            "and close pair with positions, neighbours and the planner's calls.",
+        ),
+    ] = None,
 ) -> None:
     """Obstacles, separation, edges and stalls of N rovers on the ground, and DD timing."""
+    if explain is not None:
+        jobs = [(explain, z, agents, duration, speed) for z in (True, False)]
+        for lines in _pool_map(explain_run, jobs, processes):
+            typer.echo("\n".join(lines))
+        return
     if quick:
         seeds, duration, dd_seeds = min(seeds, 3), min(duration, 60.0), min(dd_seeds, 4)
     started = time.perf_counter()
