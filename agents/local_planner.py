@@ -572,14 +572,18 @@ def plan_motion(
     else:
         # Edges and zones before peers: with room to stop, the static hazards always leave a
         # lawful choice, so a crowd never pushes a robot into a zone or over the edge. Then
-        # no speeding up: every peer keeps clear of where this robot would stop braking from
-        # the speed it last shared; a robot that speeds up while nothing is lawful breaks
-        # that room for all of them at once (two robots, each lawful against the other's
-        # braking, sped up into each other: seed 8 at 97.4 s, notes/h-jam-round4.md).
+        # no speeding up beyond a crawl: every peer keeps clear of where this robot would
+        # stop braking from the speed it last shared; a robot that speeds up while nothing
+        # is lawful breaks that room for all of them at once (two robots, each lawful
+        # against the other's braking, sped up into each other: seed 8 at 97.4 s,
+        # notes/h-jam-round4.md). A crawl (the grid's least speed) stays free, so a robot
+        # standing still with nothing lawful can still creep out rather than only turn.
+        crawl = _SPEED_FRACTIONS[-2] * limits.speed
         if unicycle:
-            faster = np.abs(controls[:, 0]) > abs(forward) + 1e-9
+            faster = np.abs(controls[:, 0]) > max(abs(forward), crawl) + 1e-9
         else:
-            faster = np.linalg.norm(controls, axis=1) > float(np.linalg.norm(v_now)) + 1e-9
+            moving = float(np.linalg.norm(v_now))
+            faster = np.linalg.norm(controls, axis=1) > max(moving, crawl) + 1e-9
         best = int(np.lexsort((cost, penetration, firm_pen, faster, fixed))[0])
     chosen = controls[best].copy()
     return LocalPlan(
