@@ -11,6 +11,8 @@ from tools.bench.ground import (
     DD_FIELD_M,
     GroundResult,
     _stationary_episodes,
+    _still_starts,
+    explain_run,
     ground_run,
     halving_time,
 )
@@ -42,6 +44,25 @@ def test_stationary_episodes_counts_a_robot_that_stands() -> None:
     assert _stationary_episodes(moving, 0.1) == 0
     standing = np.vstack([moving[:50], np.repeat(moving[49:50], 80, axis=0), moving[50:] + 0.0])
     assert _stationary_episodes(standing, 0.1) == 1
+
+
+def test_explain_finds_the_episodes_the_bench_counts() -> None:
+    moving = np.stack([np.linspace(0, 10, 200), np.zeros(200)], axis=1)
+    stand = np.repeat(moving[49:50], 80, axis=0)
+    twice = np.vstack([moving[:50], stand, moving[50:120], moving[119:120].repeat(70, 0)])
+    starts = _still_starts(twice, 0.1)
+    assert len(starts) == _stationary_episodes(twice, 0.1) == 2
+    # From the first sample within STATIONARY_M (0.25 m) of where the robot stopped.
+    assert (
+        np.linalg.norm(twice[starts[0]] - twice[49])
+        < 0.25
+        <= np.linalg.norm(twice[starts[0] - 1] - twice[49])
+    )
+
+
+def test_explain_prints_a_run_it_was_asked_about() -> None:
+    # 2 rovers, 2 s: no episode, no close pair, only the heading (the planner's trace is on).
+    assert explain_run((0, True, 2, 2.0, 1.5)) == ["seed 0 with zones, 2 s"]
 
 
 def test_halving_time_reads_the_first_full_window() -> None:
