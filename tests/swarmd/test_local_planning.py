@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from core_inputs import settings
 
 from agents.dynamics import make_dynamics
@@ -18,11 +19,17 @@ def test_a_robot_that_inches_in_a_corner_stays_stalled() -> None:
     # bench's own 0.25 m is still stalled.
     planning = LocalPlanning(settings(dynamics=make_dynamics("unicycle", speed=0.075)))
     scale = planning.settings.workspace.scale  # units per metre
-    wobble = [0.0, 0.0, 0.0, 0.0, 0.0, 0.11, 0.11, 0.2, 0.11, 0.0, 0.0]
+    # r04's recorded positions (m), every 0.5 s from 188.8 s.
+    track = [
+        (0.77, 18.74), (0.72, 18.88), (0.72, 18.92), (0.72, 18.92), (0.74, 18.95),
+        (0.74, 18.95), (0.74, 18.95), (0.81, 18.94), (0.85, 18.93), (0.85, 18.93),
+        (0.85, 18.93), (0.85, 18.93),
+    ]  # fmt: skip
     counts = [
-        planning.stalled_for((0.5 + dx * scale, 0.5), 0.5 * tick) for tick, dx in enumerate(wobble)
+        planning.stalled_for((x * scale, y * scale), 188.8 + 0.5 * tick)
+        for tick, (x, y) in enumerate(track)
     ]
-    assert counts[-1] == 5.0  # 5 s of inching, not a fresh start at every inch
+    assert counts[-1] == pytest.approx(5.5)  # 5.5 s of standing, not a fresh start at 192.8 s
     # Driving off does count as moving.
     assert planning.stalled_for((0.5 + 2.0 * STALL_RADIUS_M * scale, 0.5), 5.5) == 0.0
 
