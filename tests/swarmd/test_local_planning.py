@@ -31,7 +31,8 @@ def test_a_robot_that_inches_in_a_corner_stays_stalled() -> None:
     ]
     assert counts[-1] == pytest.approx(5.5)  # 5.5 s of standing, not a fresh start at 192.8 s
     # Driving off does count as moving.
-    assert planning.stalled_for((0.5 + 2.0 * STALL_RADIUS_M * scale, 0.5), 5.5) == 0.0
+    away = ((0.77 + 2.0 * STALL_RADIUS_M) * scale, 18.74 * scale)
+    assert planning.stalled_for(away, 194.8) == 0.0
 
 
 def test_the_book_drops_old_peers_and_reports_their_age() -> None:
