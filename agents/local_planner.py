@@ -263,21 +263,28 @@ def _escape_direction(
     and peers (position, clearance needed) that are within `reach` of their limit; zero in
     the open."""
     x, y = float(here[0]), float(here[1])
-    out = np.array(
-        [
-            _push(x - body, reach) - _push(lengths[0] - x - body, reach),
-            _push(y - body, reach) - _push(lengths[1] - y - body, reach),
-        ]
-    )
+    west, east = _push(x - body, reach), _push(lengths[0] - x - body, reach)
+    south, north = _push(y - body, reach), _push(lengths[1] - y - body, reach)
+    out = np.array([west - east, south - north])
+    normals: list[FloatArray] = []  # out of the zones within reach
     for centre, gradient in zones:
         norm = math.sqrt(float(gradient.dot(gradient)))
         if norm > 0.0:
             out += _push(centre - body, reach) * gradient / norm
+            normals += [gradient / norm] if centre - body < reach else []
     for position, needed in peers:
         away = here - position
         gap = math.sqrt(float(away.dot(away)))
         if gap > 1e-12:
             out += _push(gap - needed, reach) * away / gap
+    # Never into an edge or zone within reach (peers on the open side outweighed the edge:
+    # seed 0's r07 faced the south edge and stood); what is left runs along them.
+    if (west > 0.0 and out[0] < 0.0) or (east > 0.0 and out[0] > 0.0):
+        out[0] = 0.0
+    if (south > 0.0 and out[1] < 0.0) or (north > 0.0 and out[1] > 0.0):
+        out[1] = 0.0
+    for normal in normals:
+        out -= min(float(out @ normal), 0.0) * normal
     return out
 
 
@@ -572,12 +579,10 @@ def plan_motion(
     else:
         # Edges and zones before peers: with room to stop, the static hazards always leave a
         # lawful choice, so a crowd never pushes a robot into a zone or over the edge. Then
-        # no speeding up beyond a crawl: every peer keeps clear of where this robot would
-        # stop braking from the speed it last shared; a robot that speeds up while nothing
-        # is lawful breaks that room for all of them at once (two robots, each lawful
-        # against the other's braking, sped up into each other: seed 8 at 97.4 s,
-        # notes/h-jam-round4.md). A crawl (the grid's least speed) stays free, so a robot
-        # standing still with nothing lawful can still creep out rather than only turn.
+        # no speeding up beyond a crawl: every peer keeps clear of where this robot stops
+        # braking from the speed it shared, and speeding up breaks that for all of them (two
+        # robots sped up into each other: seed 8, 97.4 s, notes/h-jam-round4.md). A crawl
+        # (the grid's least speed) stays free: a robot standing still can creep out.
         crawl = _SPEED_FRACTIONS[-2] * limits.speed
         if unicycle:
             faster = np.abs(controls[:, 0]) > max(abs(forward), crawl) + 1e-9
