@@ -23,6 +23,7 @@ __all__ = [
     "KEEP_OUT_VERTICES",
     "MAX_ACTIVE_ZONES",
     "MAX_ACTIVE_ZONE_VERTICES",
+    "MAX_DD_KEEP_OUTS",
     "ZoneBook",
     "dd_keep_outs",
     "keep_out_radius",
@@ -159,6 +160,13 @@ def keep_out_radius(event: Event, sigmas: float, lengths: tuple[float, float]) -
     return min(sigmas * spread, KEEP_OUT_MAX_FRACTION * min(lengths))
 
 
+# The planner checks every rollout against every keep-out, so their number bounds its work: a
+# flood of 3,000 distinct signed DDs made each tick plan against 3,000 polygons (stored events
+# fell from 1,237 to 113 a minute). A field has a handful of DDs; past this many, the
+# heaviest, then the newest, are kept out of, and the target still repels from all of them.
+MAX_DD_KEEP_OUTS = 32
+
+
 def dd_keep_outs(
     events: Iterable[Event], sigmas: float, lengths: tuple[float, float]
 ) -> tuple[FloatArray, ...]:
@@ -168,17 +176,22 @@ def dd_keep_outs(
     rollout go deeper), none plans in. Not part of the target (the DD's density already
     repels) nor of the autopilot's fence (a DD is the operators' guess, not a wall).
 
+    At most `MAX_DD_KEEP_OUTS`: the heaviest DDs, then the newest, then by id.
+
     Raises ValueError for a `sigmas` that is not finite.
     """
     angles = 2.0 * math.pi * (np.arange(KEEP_OUT_VERTICES) + 0.5) / KEEP_OUT_VERTICES
     unit = np.stack([np.cos(angles), np.sin(angles)], axis=1) / math.cos(
         math.pi / KEEP_OUT_VERTICES
     )
+    sized = [(event, keep_out_radius(event, sigmas, lengths)) for event in events]
+    sized = [(event, radius) for event, radius in sized if radius > 0.0]
+    if len(sized) > MAX_DD_KEEP_OUTS:
+        sized.sort(key=lambda pair: (-pair[0].weight, -pair[0].time, pair[0].id))
+        sized = sized[:MAX_DD_KEEP_OUTS]
     out = []
-    for event in sorted(events, key=lambda e: e.id):
-        radius = keep_out_radius(event, sigmas, lengths)
-        if radius > 0.0:
-            polygon = np.asarray(event.position, dtype=np.float64)[None, :] + radius * unit
-            polygon.flags.writeable = False
-            out.append(polygon)
+    for event, radius in sorted(sized, key=lambda pair: pair[0].id):
+        polygon = np.asarray(event.position, dtype=np.float64)[None, :] + radius * unit
+        polygon.flags.writeable = False
+        out.append(polygon)
     return tuple(out)

@@ -21,7 +21,7 @@ from swarmd.effects import Persist, Rejected, Relay, Reply
 from swarmd.inputs import Received
 from swarmd.security import generate_ca
 from swarmd.signing import Signer, issue_signing_certificate
-from swarmd.zones import dd_keep_outs, keep_out_radius
+from swarmd.zones import MAX_DD_KEEP_OUTS, dd_keep_outs, keep_out_radius
 
 SQUARE = ((0.3, 0.3), (0.6, 0.3), (0.6, 0.6), (0.3, 0.6))
 
@@ -272,3 +272,33 @@ def test_a_keep_out_is_bounded_and_can_be_turned_off() -> None:
     off.feed(tick(0.0))
     off.feed(put_event(event("dd1", kind="dd"), now=0.05))
     assert off.planner_zones() == ()
+
+
+def test_a_flood_of_dds_gives_the_planner_a_bounded_number_of_keep_outs() -> None:
+    def dd(index: int, weight: float) -> Event:
+        return Event(
+            id=f"dd{index:04d}",
+            kind="dd",
+            status="active",
+            position=(0.1 + 0.8 * (index % 50) / 50, 0.1 + 0.8 * (index // 50) / 60),
+            origin="op1",
+            weight=weight,
+            time=100.0 + index,
+            revision=0,
+        )
+
+    flood = [dd(i, 1.0) for i in range(3000)]
+    heavy = dd(3000, 5.0)  # the oldest would lose on time; its weight keeps it
+    heavy = heavy.model_copy(update={"time": 1.0})
+    keep_outs = dd_keep_outs([*flood, heavy], 1.5, (1.0, 1.0))
+    assert len(keep_outs) == MAX_DD_KEEP_OUTS
+    centres = {tuple(np.round(polygon.mean(axis=0), 6)) for polygon in keep_outs}
+    assert tuple(np.round(heavy.position, 6)) in centres
+    # Then the newest: dd2999 down to dd2969 (31 of them).
+    newest = {tuple(np.round(e.position, 6)) for e in flood[-(MAX_DD_KEEP_OUTS - 1) :]}
+    assert newest <= centres
+    # A field's handful of DDs is untouched: every one, by id.
+    few = dd_keep_outs(flood[:5], 1.5, (1.0, 1.0))
+    assert [tuple(np.round(p.mean(axis=0), 6)) for p in few] == [
+        tuple(np.round(e.position, 6)) for e in flood[:5]
+    ]
