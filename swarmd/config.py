@@ -42,6 +42,30 @@ class Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+class ControllerOptions(Section):
+    """`agents.ergodic.ErgodicController`'s keyword arguments; one left out (None) takes the
+    controller's default for the dynamics model. Each is bounded where it stops meaning
+    anything physical: a horizon of 1e308 steps would be an allocation at start, not a plan."""
+
+    horizon: int | None = Field(None, ge=1, le=64)
+    """Steps of the receding horizon (one tick each)."""
+    R: float | None = Field(None, ge=1e-6, le=1e6)
+    """Control weight (scalar), in units of the normalized ergodic forcing."""
+    barrier_weight: float | None = Field(None, ge=0, le=1e6)
+    barrier_band: float | None = Field(None, ge=0, le=0.5)
+    """Width of the wall barrier's band, workspace units (longer side = 1)."""
+    blend: float | None = Field(None, gt=0, le=1)
+    max_turn: float | None = Field(None, gt=0, le=180)
+    """Largest heading change per tick, degrees."""
+    peer_prediction: float | None = Field(None, ge=0, le=10)
+    current_weight: float | None = Field(None, ge=0.5, le=10)
+    plan_gain: float | None = Field(None, ge=0, le=10)
+
+    def as_kwargs(self) -> dict[str, float]:
+        """The options given, as the controller's keyword arguments."""
+        return {name: float(value) for name, value in self.model_dump(exclude_none=True).items()}
+
+
 class LoopConfig(Section):
     rate_hz: float = Field(defaults.RATE_HZ, gt=0, le=200)
     ck_publish_hz: float = Field(defaults.CK_PUBLISH_HZ, gt=0, le=200)
@@ -273,9 +297,7 @@ class DaemonConfig(Section):
     controller: Literal["ergodic", "smc"] = "ergodic"
     k: int = Field(defaults.K, ge=1, le=32)
     memory_s: float | None = Field(defaults.MEMORY_S, gt=0)
-    # The controller's options (`agents.ergodic.ErgodicController`'s keyword arguments, e.g.
-    # horizon); empty: its defaults for the dynamics model.
-    controller_options: dict[str, float] = Field(default_factory=dict)
+    controller_options: ControllerOptions = ControllerOptions()
     roles: dict[str, dict[str, Any]] = Field(default_factory=dict)
     loop: LoopConfig = LoopConfig()
     limits: LimitsConfig = LimitsConfig()

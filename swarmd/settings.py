@@ -139,7 +139,7 @@ class CoreSettings:
             peer_timeout=loop.peer_timeout_s,
             memory=config.memory_s,
             controller=config.controller,
-            controller_options=dict(config.controller_options),
+            controller_options=config.controller_options.as_kwargs(),
             state_publish_hz=loop.state_publish_hz,
             sync_period=loop.sync_period_s,
             trust_anchor=trust_anchor,

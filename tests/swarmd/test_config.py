@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from swarmd.config import ConfigError, apply_env, load_config, parse_config
+from swarmd.settings import CoreSettings
 
 EXAMPLES = sorted((Path(__file__).resolve().parents[2] / "deploy" / "examples").glob("*.toml"))
 BASE = {"swarm": "s1", "agent": "r1"}
@@ -170,3 +171,30 @@ def test_core_settings_take_every_field_from_the_config() -> None:
     assert same == [], f"CoreSettings fields not read from the config: {same}"
     assert changed.rate_hz == 7.0 and changed.decel_mps2 == 2.2 and changed.k == 7
     assert changed.workspace.width == 31.0 and changed.no_go_zones[0][1] == (0.4, 0.1)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"horizon": 1e308},
+        {"horizon": 2**63},
+        {"horizon": 0},
+        {"R": 1e-300},
+        {"R": 1e308},
+        {"barrier_weight": -1.0},
+        {"max_turn": 1e308},
+        {"blend": float("nan")},
+        {"no_such_option": 1.0},
+    ],
+)
+def test_controller_options_are_bounded(options: dict[str, float]) -> None:
+    # A robot refuses such a config at start, in one line, instead of allocating a horizon of
+    # 1e308 steps or failing inside the controller with a TypeError.
+    with pytest.raises(ConfigError, match="controller_options"):
+        parse_config({**BASE, "controller_options": options}, environ={})
+
+
+def test_controller_options_reach_the_core_as_given() -> None:
+    config = parse_config({**BASE, "controller_options": {"horizon": 16, "R": 0.5}}, environ={})
+    assert CoreSettings.from_config(config).controller_options == {"horizon": 16.0, "R": 0.5}
+    assert CoreSettings.from_config(parse_config(BASE, environ={})).controller_options == {}
