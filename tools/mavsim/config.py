@@ -5,11 +5,13 @@ Defaults follow ArduRover's parameters where it has one (see `tools.mavsim.sim`)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmd.geodesy import GeoFrame
+from tools.mavsim import physics
 
 # Rover custom modes (Rover/mode.h Mode::Number).
 MANUAL, ACRO, STEERING, HOLD, LOITER, FOLLOW, SIMPLE = 0, 1, 3, 4, 5, 6, 7
@@ -108,6 +110,17 @@ class SimConfig:
             raise ValueError("sysid must be 1..255 and compid 0..255")
         if not self.boot_scale >= 0:
             raise ValueError(f"boot_scale must be >= 0, got {self.boot_scale!r}")
+
+    def limits(self) -> physics.Limits:
+        """The body's limits from ArduRover's parameters (the simulator's and the replica's)."""
+        return physics.Limits(
+            speed_max=self.wp_speed,
+            accel_max=self.accel_max,
+            decel_max=self.decel_max,
+            turn_rate_max=math.radians(self.turn_rate_max_dps),
+            turn_max_g=self.turn_max_g,
+            skid_steer=self.skid_steer,
+        )
 
 
 @dataclass(frozen=True)

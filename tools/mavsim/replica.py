@@ -66,14 +66,7 @@ class RoverReplica:
         self.tracker = Tracker(self.model, self.rover_field)
         c = sim or SimConfig()
         self.sim = c
-        self.limits = physics.Limits(
-            speed_max=c.wp_speed,
-            accel_max=c.accel_max,
-            decel_max=c.decel_max,
-            turn_rate_max=math.radians(c.turn_rate_max_dps),
-            turn_max_g=c.turn_max_g,
-            skid_steer=c.skid_steer,
-        )
+        self.limits = c.limits()
         east, north = workspace.to_metres(start)
         self.body = physics.Body(
             east * stretch, north * stretch, wrap_pi(math.pi / 2 - heading) % (2 * math.pi)

@@ -133,14 +133,7 @@ class RoverSimulator(GuidedRules, Telemetry, ControlPort):
         self._fence_breached = False
         self._fence_breaches = 0
         self._fence_breach_ms = 0
-        self._limits = physics.Limits(
-            speed_max=c.wp_speed,
-            accel_max=c.accel_max,
-            decel_max=c.decel_max,
-            turn_rate_max=math.radians(c.turn_rate_max_dps),
-            turn_max_g=c.turn_max_g,
-            skid_steer=c.skid_steer,
-        )
+        self._limits = c.limits()
         self._next_step = 0.0
 
     # --- lifecycle ----------------------------------------------------------------------------
