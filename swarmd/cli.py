@@ -45,6 +45,9 @@ def parser() -> argparse.ArgumentParser:
 
 def run(config: Path, log_level: str = "info") -> None:
     """Run the daemon until SIGTERM or SIGINT; exits the process with the daemon's code."""
+    from swarmd.startup_env import prepare_process
+
+    settled = prepare_process()  # before numpy, pydantic and hashlib are imported
     from swarmd.config import load_config
     from swarmd.errors import SwarmdError
 
@@ -55,6 +58,7 @@ def run(config: Path, log_level: str = "info") -> None:
         else "%(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
+    logging.getLogger("swarmd").debug("process: %s", ", ".join(settled) or "as given")
     try:
         daemon_config = load_config(config)
         from swarmd.daemon import Daemon

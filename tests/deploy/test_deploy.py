@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from swarmd import zenoh_runtime
+from swarmd import startup_env, zenoh_runtime
 from swarmd.security import access_control_config, generate_ca, issue_certificate
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -122,6 +122,8 @@ def test_unit_settings() -> None:
     env = dict(v.split("=", 1) for v in s["Service.Environment"])
     assert env["SWARMD_DATA_DIR"] == "%S/swarmd/%i"
     assert env["MALLOC_ARENA_MAX"] == str(zenoh_runtime.MALLOC_ARENAS)
+    for name, (value, _reader) in startup_env.ENVIRONMENT.items():
+        assert env[name] == value, name  # the unit and the daemon's own defaults agree
     assert "char-ttyACM rw" in s["Service.DeviceAllow"]
 
 

@@ -54,6 +54,12 @@ def thread_arenas(pid: int) -> int:
     return count
 
 
+def mapped_libraries(pid: int) -> set[str]:
+    """The files `pid` has mapped (libraries among them)."""
+    with open(f"/proc/{pid}/maps") as f:
+        return {parts[5] for parts in (line.split() for line in f) if len(parts) > 5}
+
+
 def thread_names(pid: int) -> list[str]:
     names = []
     for tid in os.listdir(f"/proc/{pid}/task"):
@@ -93,6 +99,7 @@ def test_the_daemon_joins_without_the_modules_it_does_not_need(tmp_path: Path) -
         )
         names = thread_names(wrapped.pid)
         arenas = thread_arenas(wrapped.pid)
+        libraries = mapped_libraries(wrapped.pid)
         wrapped.send_signal(signal.SIGTERM)
         code = wrapped.wait(60)
     finally:
@@ -106,6 +113,8 @@ def test_the_daemon_joins_without_the_modules_it_does_not_need(tmp_path: Path) -
     assert {"zenoh", "numpy", "swarmd.daemon", "swarmd.bus"} <= modules
     loaded = sorted(m for m in modules if m.split(".")[0] in NOT_AT_START or m in NOT_AT_START)
     assert loaded == [], loaded
+    # hashlib without OpenSSL (swarmd.startup_env): libcrypto is never mapped.
+    assert not [lib for lib in libraries if "libcrypto" in lib], libraries
     # RX_THREADS workers, and on demand a thread or two of the runtime's blocking pool
     # (named alike); never the default's sixteen.
     rx = sum(n.startswith("rx-") for n in names)

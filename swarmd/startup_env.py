@@ -1,0 +1,60 @@
+"""What the daemon's process settles before it imports numpy, pydantic or hashlib.
+
+Each item was measured on a running daemon (notes/h-zen.md, `notes/h-zen/lean_stages.py`
+and `probe.py`); each leaves what the daemon computes unchanged:
+
+- **No OpenSSL behind hashlib.** `pydantic.types` imports `secrets`, which imports `hmac`,
+  which imports `_hashlib`: that maps libcrypto (3.3-3.6 MB of RSS per daemon, 0.4 MB of it
+  private relocations) for nothing the daemon needs. The daemon hashes with sha256 and
+  blake2b only, which CPython also builds in (`_sha256`, `_blake2`): the same digests, bit
+  for bit. Blocking `_hashlib` makes `hashlib` and `hmac` use those. A process that
+  imported `_hashlib` already keeps it (blocking it then buys nothing). `cryptography`,
+  which the signing daemon loads, carries its own OpenSSL and does not use `_hashlib`.
+- **pydantic's plugins off** (``PYDANTIC_DISABLE_PLUGINS=__all__``): the first model a
+  process builds otherwise scans every installed distribution's entry points for pydantic
+  plugins; a robot runs none.
+- **One OpenBLAS thread** (``OPENBLAS_NUM_THREADS=1``): the daemon's matrices are a few
+  dozen elements; OpenBLAS's worker threads (one per core) only wake up and spin. It is
+  read when numpy loads OpenBLAS, so it is set only if numpy is not imported yet.
+
+An operator's own environment wins (the unit sets the same variables), and
+``SWARMD_KEEP_OPENSSL_HASHLIB=1`` keeps `_hashlib`.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import MutableMapping
+from typing import Any
+
+KEEP_HASHLIB_ENV = "SWARMD_KEEP_OPENSSL_HASHLIB"
+ENVIRONMENT = {
+    "PYDANTIC_DISABLE_PLUGINS": ("__all__", "pydantic"),
+    "OPENBLAS_NUM_THREADS": ("1", "numpy"),
+}
+"""Variable -> (value, the module that reads it at import: set only before that import)."""
+
+
+def prepare_process(
+    environ: MutableMapping[str, str] | None = None,
+    modules: MutableMapping[str, Any] | None = None,
+) -> list[str]:
+    """Settle the daemon's process before its imports (see the module's doc); return what
+    was changed, for the log (``NAME=value``, or ``_hashlib blocked``).
+
+    `environ` and `modules` default to the process's own (``os.environ``, ``sys.modules``).
+    """
+    env = os.environ if environ is None else environ
+    mods = sys.modules if modules is None else modules
+    changed = []
+    for name, (value, reader) in ENVIRONMENT.items():
+        if name not in env and reader not in mods:
+            env[name] = value
+            changed.append(f"{name}={value}")
+    if env.get(KEEP_HASHLIB_ENV) != "1" and "_hashlib" not in mods and "hashlib" not in mods:
+        # `import _hashlib` now raises ImportError: hashlib and hmac fall back to CPython's
+        # built-in sha256/blake2b (the same digests).
+        mods["_hashlib"] = None
+        changed.append("_hashlib blocked")
+    return changed
