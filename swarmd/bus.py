@@ -83,8 +83,10 @@ def zenoh_config_dict(config: ZenohConfig, swarm: str | None = None) -> dict[str
             "unicast": unicast_timeouts(),
         },
     }
+    # QoS off: the daemon sets no priorities, and one queue per link instead of eight.
+    data["transport"]["unicast"]["qos"] = {"enabled": False}
     if config.transport == "lowlatency":
-        data["transport"]["unicast"] = {"lowlatency": True, "qos": {"enabled": False}}
+        data["transport"]["unicast"]["lowlatency"] = True
     if config.tls is not None:
         from swarmd.security import tls_config
 

@@ -192,19 +192,23 @@ class ZenohConfig(Section):
     """How long a silent peer stays linked. 1 s: a split was seen by every daemon in
     0.97-1.05 s (`swarmctl partition run split-heal --repeat 10`); one lease everywhere,
     because asymmetric leases broke recovery after a heal."""
-    # Zenoh's unicast transport. "lowlatency" writes on the caller's thread, which is why
-    # every put goes through the daemon's outbox thread. Both transports stalled the links
-    # that stay up for ~10 s in a split until `rx_threads` (below) fixed it (9.6 s silences
-    # with Zenoh's own runtime, 0.2 s with 16 workers, for "universal" too; `swarmctl
-    # partition probe`); "lowlatency" is kept for what it measured on top: a split seen in
-    # 1.0 s where "universal" took 11-12 s.
-    transport: Literal["universal", "lowlatency"] = "lowlatency"
+    # Zenoh's unicast transport, QoS off either way (the daemon sets no priorities). Both
+    # stalled the links that stay up for ~10 s in a split until `rx_threads` (below) fixed
+    # it (9.6 s silences with Zenoh's own runtime, 0.2 s with 16 workers; `swarmctl
+    # partition probe`). "lowlatency" was then kept for a split seen in 1.0 s where
+    # "universal" had taken 11-12 s; with the workers "universal" sees it in 0.53-0.86 s
+    # (`swarmctl partition run notes/h-zen/split-heal-universal.toml --repeat 3`) and costs
+    # less: it sends keep-alives only on idle links, batches, and a put only queues the
+    # message for Zenoh's threads ("lowlatency" writes on the caller's thread, and sends 4
+    # keep-alives per lease on every link each way). notes/h-zen.md.
+    transport: Literal["universal", "lowlatency"] = "universal"
     keep_alive: int = Field(4, ge=1, le=16)
     """Keep-alives per lease (Zenoh's default): a lost peer is noticed within one lease.
     The "lowlatency" transport sends them on every link at this rate each way, data or not
     (zenoh-transport's `keepalive_task`), about half of Zenoh's own threads' CPU at 16
-    daemons. 2 would save 0.27 % of a core per daemon there (notes/h-mem-round4.md), but it
-    leaves a busy sender only half a lease before its peers drop a link that is up, and the
+    daemons; "universal" sends them only on a link with nothing else to send. 2 would save
+    0.27 % of a core per daemon with "lowlatency" (notes/h-mem-round4.md), but it leaves a
+    busy sender only half a lease before its peers drop a link that is up, and the
     split-heal test failed once at load 60 with it: kept at 4 until that is shown safe."""
     rx_threads: int = Field(DEFAULT_RX_THREADS, ge=2, le=MAX_RX_THREADS)
     """Zenoh receive workers: more than the peers this robot can lose at once, or a split

@@ -6,6 +6,9 @@ by package) and the number of pydantic models built."""
 
 import tracemalloc
 
+from swarmd.startup_env import prepare_process
+
+prepare_process()
 tracemalloc.start(1)
 import collections
 import os
