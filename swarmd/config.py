@@ -195,13 +195,14 @@ class ZenohConfig(Section):
     # Zenoh's unicast transport, QoS off either way (the daemon sets no priorities). Both
     # stalled the links that stay up for ~10 s in a split until `rx_threads` (below) fixed
     # it (9.6 s silences with Zenoh's own runtime, 0.2 s with 16 workers; `swarmctl
-    # partition probe`). "lowlatency" was then kept for a split seen in 1.0 s where
-    # "universal" had taken 11-12 s; with the workers "universal" sees it in 0.53-0.86 s
-    # (`swarmctl partition run notes/h-zen/split-heal-universal.toml --repeat 3`) and costs
-    # less: it sends keep-alives only on idle links, batches, and a put only queues the
-    # message for Zenoh's threads ("lowlatency" writes on the caller's thread, and sends 4
-    # keep-alives per lease on every link each way). notes/h-zen.md.
-    transport: Literal["universal", "lowlatency"] = "universal"
+    # partition probe`). "lowlatency" was kept for a split seen in 1.0 s where "universal"
+    # had taken 11-12 s; with the workers "universal" sees it in 0.53-0.86 s (`swarmctl
+    # partition run notes/h-zen/split-heal-universal.toml --repeat 3`) and cost 0-16 % less
+    # CPU per daemon, but the split-heal test failed with it once at load 97 (every loop
+    # stalled 13-22 s; a BLOCK reply queued behind a lost peer's link is the suspect, as
+    # the loop replies to queries itself): "lowlatency" stays until that is shown safe
+    # (notes/h-zen.md).
+    transport: Literal["universal", "lowlatency"] = "lowlatency"
     keep_alive: int = Field(4, ge=1, le=16)
     """Keep-alives per lease (Zenoh's default): a lost peer is noticed within one lease.
     The "lowlatency" transport sends them on every link at this rate each way, data or not
