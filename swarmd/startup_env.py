@@ -45,8 +45,8 @@ def prepare_process(
 
     `environ` and `modules` default to the process's own (``os.environ``, ``sys.modules``).
     """
-    env = os.environ if environ is None else environ
-    mods = sys.modules if modules is None else modules
+    env: MutableMapping[str, str] = os.environ if environ is None else environ
+    mods: MutableMapping[str, Any] = sys.modules if modules is None else modules
     changed = []
     for name, (value, reader) in ENVIRONMENT.items():
         if name not in env and reader not in mods:
