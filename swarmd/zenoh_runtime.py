@@ -19,15 +19,11 @@ So a session needs one receive worker per peer it can lose at once, plus one. Id
 sleep; the default covers a swarm of up to `DEFAULT_RX_THREADS` - 1 peers losing all of them
 at once, and a larger swarm sets ``[zenoh] rx_threads``.
 
-The other runtimes (``tx``: keep-alives and queued sends; ``net``: connecting; ``acc``:
-accepting; ``app``) are handed over to the receive runtime, so one pool of workers, one I/O
-driver and one timer wheel serve them all. Each runtime had its own, and a keep-alive timer
-firing on ``tx`` woke a thread of its own: at 8 daemons (`notes/h-zen/probe.py 8 20`, three
-fleets side by side, load 32-40) Zenoh's threads took 1.08 % of a core per daemon with five
-runtimes and 0.76 % with one; the sixteen receive workers themselves cost no more than two
-(1.10 %). The spare workers that keep a split from stalling the links that stay up serve the
-handed-over work too: the lowlatency transport writes data on the caller's thread, and what
-the other runtimes did is a keep-alive per link per quarter lease and the odd connect.
+Handing Zenoh's other runtimes over to this one (zenoh-runtime's ``handover``: one pool,
+one I/O driver, one timer wheel) cut Zenoh's threads' CPU by about 30 % (1.73 -> 1.17 % of
+a core per daemon at 16) but brought the stall back: `tests/tools/test_zenoh_probe.py`'s
+same-side links went silent for 5.6-10.1 s in 3 runs of 3. Handing them to ``tx`` instead
+kept the links talking and saved nothing (notes/h-zen.md). So each runtime keeps its own.
 
 Zenoh reads its runtime configuration from the environment variable ``ZENOH_RUNTIME`` once,
 when the first session opens, so `prepare` must run before that; an operator's own
@@ -54,8 +50,6 @@ ENV = "ZENOH_RUNTIME"
 DEFAULT_RX_THREADS = 16
 """Receive workers per session: a swarm of 16 can lose 15 peers at once without a stall."""
 MAX_RX_THREADS = 256
-HANDED_OVER = ("tx", "acc", "net", "app")
-"""Zenoh's runtimes whose work the receive runtime's workers do (zenoh-runtime's `handover`)."""
 ARENA_ENV = "MALLOC_ARENA_MAX"
 MALLOC_ARENAS = 2
 """glibc malloc arenas per process: the main one and one that every other thread shares."""
@@ -63,16 +57,14 @@ _M_ARENA_MAX = -8  # glibc's mallopt parameter (malloc.h)
 
 
 def runtime_spec(rx_threads: int) -> str:
-    """The ``ZENOH_RUNTIME`` value that gives Zenoh's receive runtime ``rx_threads`` workers
-    and hands the other runtimes over to it (`HANDED_OVER`).
+    """The ``ZENOH_RUNTIME`` value that gives Zenoh's receive runtime ``rx_threads`` workers.
 
     Raises:
         ValueError: ``rx_threads`` is not in [2, `MAX_RX_THREADS`].
     """
     if not 2 <= rx_threads <= MAX_RX_THREADS:
         raise ValueError(f"rx_threads must be in [2, {MAX_RX_THREADS}], got {rx_threads}")
-    handed_over = ", ".join(f"{name}: (handover: rx)" for name in HANDED_OVER)
-    return f"(rx: (worker_threads: {rx_threads}), {handed_over})"
+    return f"(rx: (worker_threads: {rx_threads}))"
 
 
 def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> int | None:

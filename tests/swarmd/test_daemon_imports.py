@@ -119,8 +119,6 @@ def test_the_daemon_joins_without_the_modules_it_does_not_need(tmp_path: Path) -
     # (named alike); never the default's sixteen.
     rx = sum(n.startswith("rx-") for n in names)
     assert RX_THREADS <= rx < zenoh_runtime.DEFAULT_RX_THREADS, names
-    # The other runtimes are handed over to the receive runtime: no threads of their own.
-    assert not [n for n in names if n.split("-")[0] in zenoh_runtime.HANDED_OVER], names
     # The main arena is the brk heap; one more for every other thread at most.
     assert len(names) > 2 * zenoh_runtime.MALLOC_ARENAS
     assert arenas <= zenoh_runtime.MALLOC_ARENAS - 1, arenas

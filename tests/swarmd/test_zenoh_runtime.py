@@ -9,10 +9,7 @@ from swarmd.config import ZenohConfig
 
 
 def test_the_spec_gives_the_receive_runtime_its_workers() -> None:
-    assert zenoh_runtime.runtime_spec(16) == (
-        "(rx: (worker_threads: 16), tx: (handover: rx), acc: (handover: rx),"
-        " net: (handover: rx), app: (handover: rx))"
-    )
+    assert zenoh_runtime.runtime_spec(16) == "(rx: (worker_threads: 16))"
 
 
 @pytest.mark.parametrize("threads", [0, 1, zenoh_runtime.MAX_RX_THREADS + 1])
@@ -25,8 +22,8 @@ def test_prepare_sets_the_environment_once_and_an_operators_own_setting_wins(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     monkeypatch.delenv(zenoh_runtime.ENV, raising=False)
-    assert zenoh_runtime.prepare(8) == zenoh_runtime.runtime_spec(8)
-    assert zenoh_runtime.prepare(32) == zenoh_runtime.runtime_spec(8)
+    assert zenoh_runtime.prepare(8) == "(rx: (worker_threads: 8))"
+    assert zenoh_runtime.prepare(32) == "(rx: (worker_threads: 8))"
     monkeypatch.setenv(zenoh_runtime.ENV, "(rx: (worker_threads: 3))")
     assert zenoh_runtime.prepare() == "(rx: (worker_threads: 3))"
 
