@@ -19,6 +19,12 @@ So a session needs one receive worker per peer it can lose at once, plus one. Id
 sleep; the default covers a swarm of up to `DEFAULT_RX_THREADS` - 1 peers losing all of them
 at once, and a larger swarm sets ``[zenoh] rx_threads``.
 
+Handing Zenoh's other runtimes over to this one (zenoh-runtime's ``handover``: one pool,
+one I/O driver, one timer wheel) cut Zenoh's threads' CPU by about 30 % (1.73 -> 1.17 % of
+a core per daemon at 16) but brought the stall back: `tests/tools/test_zenoh_probe.py`'s
+same-side links went silent for 5.6-10.1 s in 3 runs of 3. Handing them to ``tx`` instead
+kept the links talking and saved nothing (notes/h-zen.md). So each runtime keeps its own.
+
 Zenoh reads its runtime configuration from the environment variable ``ZENOH_RUNTIME`` once,
 when the first session opens, so `prepare` must run before that; an operator's own
 ``ZENOH_RUNTIME`` wins.
