@@ -94,6 +94,13 @@ from swarmd.zones import ZoneBook, dd_keep_outs, over_budget, target_phik, zone_
 # the rest reach the others through their digests.
 RELAYS_PER_TICK = 16
 
+# Between ticks, phi follows the books at most once per this share of a tick period: an
+# event that lands soon after the last recompose waits at most that long for the next take,
+# not a whole tick (and the control step after it) as with one recompose per tick interval.
+# A flood still pays a bounded 1 + 1 / RECOMPOSE_SPACING recomposes per tick (0.12 ms each
+# without zones, `agents/composition.py`).
+RECOMPOSE_SPACING = 0.25
+
 
 def coefficient_bound(basis: CosineBasis) -> float:
     """The largest |c_k| any real trajectory can have (`protocol.limits.max_coefficient`),
@@ -187,6 +194,7 @@ class AgentCore(Gossip, ControlStep):
         self._phi_dirty = True
         self._phi_changed_since_tick = False
         self._recomposed_since_tick = False
+        self._last_recompose = -math.inf
         self.last_state: AgentState | None = None
         self._seq = 0
         self._state_seq = 0
@@ -484,11 +492,15 @@ class AgentCore(Gossip, ControlStep):
 
     def _books_changed(self, now: float) -> list[Effect]:
         """Phi must follow the books: at once for the first change since the last tick, so
-        peers and operators see an event taken without waiting; at the tick after that."""
+        peers and operators see an event taken without waiting; after that at once too if
+        the last recompose between ticks is `RECOMPOSE_SPACING` of a tick old, else at the
+        next change past that or at the tick."""
         self._phi_dirty = True
         self._differs_since.clear()
-        if self._recomposed_since_tick:
+        spacing = RECOMPOSE_SPACING * self.settings.dt
+        if self._recomposed_since_tick and now - self._last_recompose < spacing:
             return []
+        self._last_recompose = now
         effects = self._recompose()
         if self._phi_changed_since_tick and self.last_state is not None:
             state = self.state_between_ticks(now + self._wall_offset)

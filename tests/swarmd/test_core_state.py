@@ -24,7 +24,7 @@ from core_inputs import (
 
 from protocol import codec, keys
 from protocol.models import AgentState, CkUpdate, ControlRequest
-from swarmd.core import AgentCore
+from swarmd.core import RECOMPOSE_SPACING, AgentCore
 from swarmd.effects import Control, Drive, Fetch, Log, Persist, Publish, Rejected, Relay, Reply
 from swarmd.inputs import Received
 
@@ -213,6 +213,34 @@ def test_a_flood_of_events_recomposes_phi_at_most_once_between_ticks(core: Agent
     effects = core.feed(tick(0.1))
     assert core.phi_revision == start + 2 and len(core.events) == 200
     assert isinstance(effects[0], Drive) and not reasons(effects)
+
+
+def test_between_ticks_phi_follows_each_event_a_spacing_apart(core: AgentCore) -> None:
+    core.feed(tick(0.0))
+    spacing = RECOMPOSE_SPACING * core.settings.dt
+    start = core.phi_revision
+    # Events a spacing apart are each acted on at once, without waiting for the tick.
+    for n in range(3):
+        effects = core.feed(put_event(event(f"ee{n}"), now=0.001 + n * spacing))
+        assert "Publish" in kinds(effects)
+        assert core.phi_revision == start + 1 + n
+    # One a hair sooner waits: for the next change past the spacing, or the tick.
+    late = 0.001 + 2 * spacing + 0.5 * spacing
+    assert "Publish" not in kinds(core.feed(put_event(event("ee3"), now=late)))
+    assert core.phi_revision == start + 3
+    core.feed(put_event(event("ee4"), now=0.001 + 3 * spacing))
+    assert core.phi_revision == start + 4 and len(core.events) == 5
+
+
+def test_a_flood_spread_between_ticks_recomposes_phi_a_bounded_number_of_times(
+    core: AgentCore,
+) -> None:
+    core.feed(tick(0.0))
+    start = core.phi_revision
+    for n in range(1000):  # one event every 0.1 ms, one tick period long
+        core.feed(put_event(event(f"f{n}"), now=1e-4 * n, via="reply"))
+    bound = 1 + math.ceil(1.0 / RECOMPOSE_SPACING)
+    assert 1 < core.phi_revision - start <= bound
 
 
 def test_liveliness_asks_for_a_fetch_after_the_debounce(core: AgentCore) -> None:

@@ -8,6 +8,7 @@ anything. An operator's Zenoh session in the test puts events as `swarmctl event
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -20,6 +21,7 @@ from fleet_support import base_config
 from protocol import codec, keys
 from protocol.models import AgentState, Event
 from swarmd.config import parse_config
+from swarmd.core import RECOMPOSE_SPACING
 from swarmd.daemon import Daemon
 from swarmd.store import read_records
 from tools.sim.fleet import free_ports
@@ -124,7 +126,7 @@ def test_an_event_is_stored_and_acted_on_between_ticks(
     subscriber.undeclare()
 
 
-def test_a_flood_between_ticks_recomposes_phi_once_and_commits_in_groups(
+def test_a_flood_between_ticks_recomposes_phi_a_bounded_number_of_times_and_commits_in_groups(
     daemon: tuple[Daemon, zenoh.Session],
 ) -> None:
     robot, operator = daemon
@@ -154,15 +156,16 @@ def test_a_flood_between_ticks_recomposes_phi_once_and_commits_in_groups(
     for event in events:
         operator.put(keys.event_key(SWARM, event.id), codec.encode(event))
     fsyncs, flushes = robot.store.fsyncs, 0
+    recomposes_per_slice = 1 + math.ceil(0.1 / (RECOMPOSE_SPACING * robot.timer.period))
     wanted = {e.id for e in events} | {probe.id}
     deadline = time.monotonic() + 60.0
     while {e.id for e in robot.core.events.all()} != wanted:
         assert time.monotonic() < deadline, f"{len(robot.core.events)} of {len(wanted)} taken"
-        # One tick period between ticks: at most one recompose in it.
+        # 0.1 s between ticks: at most one recompose per `RECOMPOSE_SPACING` of a tick.
         revision = robot.core.phi_revision
         takes_before = takes
         robot._wait_until(time.monotonic() + 0.1)
-        assert robot.core.phi_revision - revision <= 1
+        assert robot.core.phi_revision - revision <= recomposes_per_slice
         flushes += takes - takes_before
         robot.tick(time.monotonic())
         robot.timer.ticks += 1
