@@ -430,21 +430,24 @@ class Daemon:
         bus = self.bus
         # The tick's puts leave together when it ends, except what the drain published (an
         # event's state with its new phi, relays): that leaves once the drain's records are
-        # written, while the disk syncs (`flush`'s `written`), not after the control step.
-        # A drain that published nothing (most ticks) keeps the one wake-up per tick.
+        # durable (after the fsync: a state reports what the store holds), not after the
+        # control step. A drain that admitted and published nothing (most ticks) keeps the
+        # one wake-up per tick.
         with contextlib.ExitStack() as held:
             published = False
             if bus is not None:
                 held.enter_context(bus.batch())
                 queued = bus.outbox.pending()
                 self.drain(bus, now)
-                published = bus.outbox.pending() > queued
+                # The outbox thread may be sending the last tick's puts meanwhile, so a
+                # shorter queue does not mean nothing was put: what was admitted was.
+                published = bus.outbox.pending() > queued or bool(self.store.pending)
             else:
                 self.take_local(now)
             if self.store.pending:
                 # One fsync per tick for what was admitted since the last; writes that
                 # failed (a full or read-only disk) are retried until they land.
-                self.store.flush(now, written=held.close if published else None)
+                self.store.flush(now)
             if published and bus is not None:
                 held.close()  # a no-op if the flush already let them go
                 held.enter_context(bus.batch())
@@ -555,11 +558,9 @@ class Daemon:
         next tick, so a flood of them never makes the tick late."""
         now = time.monotonic()
         budget_end = min(now + DRAIN_BUDGET * self.timer.period, deadline - URGENT_SLACK_S)
-        # The batch's puts (its state with the new phi) leave once its records are written,
-        # while the disk syncs: the outbox's thread then takes the GIL from a loop that is
-        # waiting on the disk, not from one still admitting or writing.
-        with contextlib.ExitStack() as batch:
-            batch.enter_context(bus.batch())
+        # The batch's puts (its state with the new phi and books) leave once its records are
+        # durable, after the one fsync: a state reports only what the store holds.
+        with bus.batch():
             for inbox in (bus.event_inbox, bus.cmd_inbox):
                 for inbound in bus.drain(inbox, DRAIN_BATCH):
                     self.take(inbound, now)
@@ -568,7 +569,7 @@ class Daemon:
             if bus.event_inbox.queue or bus.cmd_inbox.queue:
                 bus.wake.set()  # more than one batch: come back after a look at the clock
             if self.store.pending:
-                self.store.flush(time.monotonic(), written=batch.close)  # one fsync
+                self.store.flush(time.monotonic())  # one fsync
 
     def install_signal_handlers(self) -> None:
         def handler(signum: int, frame: FrameType | None) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -124,6 +125,50 @@ def test_an_event_is_stored_and_acted_on_between_ticks(
     first = next(s for s in heard if s.phi_revision == before + 1)
     assert first.seq == seq and first.events_known == 1
     subscriber.undeclare()
+
+
+@pytest.mark.parametrize("where", ["between ticks", "at a tick"])
+def test_the_state_reporting_an_event_leaves_only_once_the_event_is_durable(
+    daemon: tuple[Daemon, zenoh.Session], monkeypatch: pytest.MonkeyPatch, where: str
+) -> None:
+    robot, operator = daemon
+    bus = robot.bus
+    assert bus is not None
+    robot.tick(time.monotonic())
+    robot.timer.ticks += 1
+    before = robot.core.phi_revision
+    at_fsync: list[tuple[bool, int, int]] = []
+    real_fsync = os.fsync
+
+    def fsync(fd: int) -> None:
+        # What the outbox holds while the disk syncs: the new phi's state must still be in it.
+        at_fsync.append((bus.outbox._held, bus.outbox.pending(), robot.core.phi_revision))
+        real_fsync(fd)
+
+    monkeypatch.setattr("swarmd.store.os.fsync", fsync)
+    event = an_event(7)
+    payload = codec.encode(event)
+
+    def taken() -> bool:
+        if event.id in {e.id for e in robot.core.events.all()}:
+            return True
+        operator.put(keys.event_key(SWARM, event.id), payload)
+        if where == "at a tick":
+            time.sleep(0.05)  # let it land in the inbox, then take it in a tick's drain
+            robot.tick(time.monotonic())
+            robot.timer.ticks += 1
+        else:
+            robot._wait_until(time.monotonic() + 0.1)
+        return False
+
+    deadline = time.monotonic() + 30.0
+    while not taken():
+        assert time.monotonic() < deadline, "timed out waiting for the daemon to take it"
+    assert robot.core.phi_revision == before + 1 and robot.store.pending == 0
+    synced = [(held, pending) for held, pending, phi in at_fsync if phi == before + 1]
+    assert synced, "the event was never synced"
+    held, pending = synced[0]
+    assert held and pending >= 1
 
 
 def test_a_flood_between_ticks_recomposes_phi_a_bounded_number_of_times_and_commits_in_groups(
