@@ -146,6 +146,8 @@ class Outbox:
         self.dropped = 0
         self.failed = 0
         self._queue: collections.deque[tuple[str, bytes, Any]] = collections.deque()
+        # Puts made inside a `batch`, only the loop's thread touches it.
+        self._holding: collections.deque[tuple[str, bytes, Any]] = collections.deque()
         self._wake: queue.SimpleQueue[None] = queue.SimpleQueue()
         self._closing = False
         self._held = False
@@ -156,30 +158,45 @@ class Outbox:
         if self._closing:
             return
         items = self._queue
-        while len(items) >= self.limit:
+        holding = self._holding
+        while len(items) + len(holding) >= self.limit:
             try:
                 items.popleft()
-            except IndexError:  # the sending thread took it meanwhile
-                break
+            except IndexError:  # the sending thread took it meanwhile, or all are held
+                if not holding:
+                    break
+                holding.popleft()
             self.dropped += 1
+        if self._held:
+            # Not on the queue yet: a sending thread still busy with earlier puts would
+            # take it at once, before what the batch waits for (an fsync) is done.
+            holding.append((key, payload, publisher))
+            return
         items.append((key, payload, publisher))
-        if not self._held:
-            self._wake.put(None)
+        self._wake.put(None)
 
     @contextlib.contextmanager
     def batch(self) -> Iterator[None]:
-        """Puts inside wake the sending thread once, at the end: a wake-up per put cost
-        the loop more than the put itself (`swarmctl bench bus` profile)."""
+        """Puts inside leave together at the end, with one wake-up of the sending thread: a
+        wake-up per put cost the loop more than the put itself (`swarmctl bench bus`
+        profile). None leaves before the end, even while the thread is sending others."""
         self._held = True
         try:
             yield
         finally:
             self._held = False
+            holding = self._holding
+            while holding:
+                self._queue.append(holding.popleft())
             if self._queue:
                 self._wake.put(None)
 
     def pending(self) -> int:
-        return len(self._queue)
+        return len(self._queue) + len(self._holding)
+
+    def held(self) -> int:
+        """Puts made inside the current `batch` (0 outside one)."""
+        return len(self._holding)
 
     def _run(self) -> None:
         items = self._queue

@@ -437,11 +437,8 @@ class Daemon:
             published = False
             if bus is not None:
                 held.enter_context(bus.batch())
-                queued = bus.outbox.pending()
                 self.drain(bus, now)
-                # The outbox thread may be sending the last tick's puts meanwhile, so a
-                # shorter queue does not mean nothing was put: what was admitted was.
-                published = bus.outbox.pending() > queued or bool(self.store.pending)
+                published = bus.outbox.held() > 0
             else:
                 self.take_local(now)
             if self.store.pending:

@@ -77,6 +77,41 @@ def test_a_batch_leaves_when_it_ends_and_a_full_queue_drops_the_oldest(
     del subscriber
 
 
+class Blocking:
+    """A publisher whose put waits for `release`: the sending thread is busy meanwhile."""
+
+    def __init__(self, inner: object) -> None:
+        self.inner = inner
+        self.entered = threading.Event()
+        self.release = threading.Event()
+
+    def put(self, payload: bytes) -> None:
+        self.entered.set()
+        assert self.release.wait(20.0)
+        self.inner.put(payload)  # type: ignore[attr-defined]
+
+
+def test_a_batch_leaves_at_its_end_even_while_the_thread_sends_earlier_puts(
+    session: zenoh.Session,
+) -> None:
+    heard, subscriber = _heard(session)
+    outbox = Outbox(session)
+    blocking = Blocking(session.declare_publisher(KEY))
+    outbox.put(KEY, b"before", blocking)
+    assert blocking.entered.wait(20.0)  # the thread is inside the put, between pops
+    with outbox.batch():
+        outbox.put(KEY, b"held")
+        assert outbox.pending() == 1
+        blocking.release.set()
+        _wait(lambda: heard == [b"before"])
+        time.sleep(0.2)  # time for a busy thread to pop what it should not
+        assert heard == [b"before"] and outbox.pending() == 1
+    _wait(lambda: heard == [b"before", b"held"])
+    assert outbox.sent == 2 and outbox.pending() == 0
+    outbox.close()
+    del subscriber
+
+
 def test_close_sends_what_is_queued_and_later_puts_are_ignored(session: zenoh.Session) -> None:
     heard, subscriber = _heard(session)
     outbox = Outbox(session)
