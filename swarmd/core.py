@@ -83,6 +83,7 @@ from swarmd.effects import (
 from swarmd.gossip import RESYNC_DEBOUNCE_S, Gossip
 from swarmd.inputs import CoreInput, LinkChange, Received, Tick
 from swarmd.local_planning import LocalPlanning
+from swarmd.loop_schedule import RECOMPOSE_SPACING
 from swarmd.peers import PeerTable
 from swarmd.rate_limits import OriginLimiter, RateLimit
 from swarmd.settings import CoreSettings
@@ -93,13 +94,6 @@ from swarmd.zones import ZoneBook, dd_keep_outs, over_budget, target_phik, zone_
 # Re-announcements of newly learned events and commands per tick, at most: under a flood
 # the rest reach the others through their digests.
 RELAYS_PER_TICK = 16
-
-# Between ticks, phi follows the books at most once per this share of a tick period: an
-# event that lands soon after the last recompose waits at most that long for the next take,
-# not a whole tick (and the control step after it) as with one recompose per tick interval.
-# A flood still pays a bounded 1 + 1 / RECOMPOSE_SPACING recomposes per tick (0.12 ms each
-# without zones, `agents/composition.py`).
-RECOMPOSE_SPACING = 0.25
 
 
 def coefficient_bound(basis: CosineBasis) -> float:
@@ -491,10 +485,8 @@ class AgentCore(Gossip, ControlStep):
         return effects  # a clear of a zone that was not active changes no target
 
     def _books_changed(self, now: float) -> list[Effect]:
-        """Phi must follow the books: at once for the first change since the last tick, so
-        peers and operators see an event taken without waiting; after that at once too if
-        the last recompose between ticks is `RECOMPOSE_SPACING` of a tick old, else at the
-        next change past that or at the tick."""
+        """Phi must follow the books at once, so peers and operators see an event taken
+        without waiting; within `RECOMPOSE_SPACING` of the last, at the next change or tick."""
         self._phi_dirty = True
         self._differs_since.clear()
         spacing = RECOMPOSE_SPACING * self.settings.dt

@@ -11,7 +11,14 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["next_slot"]
+__all__ = ["RECOMPOSE_SPACING", "next_slot"]
+
+RECOMPOSE_SPACING = 0.25
+"""Between ticks, phi is recomposed at most once per this share of a tick period
+(`AgentCore._books_changed`), so an event that lands soon after another waits at most that
+long for the next change, or for the tick: one recompose per tick interval made it wait for
+the tick and its control step (notes/h-events-round5.md). A flood pays at most
+1 + 1 / RECOMPOSE_SPACING recomposes per tick, 0.12 ms each without zones."""
 
 
 def next_slot(origin: float, period: float, slot: int, end: float) -> tuple[int, bool]:

@@ -24,9 +24,10 @@ from core_inputs import (
 
 from protocol import codec, keys
 from protocol.models import AgentState, CkUpdate, ControlRequest
-from swarmd.core import RECOMPOSE_SPACING, AgentCore
+from swarmd.core import AgentCore
 from swarmd.effects import Control, Drive, Fetch, Log, Persist, Publish, Rejected, Relay, Reply
 from swarmd.inputs import Received
+from swarmd.loop_schedule import RECOMPOSE_SPACING
 
 
 def kinds(effects: Sequence[object]) -> list[str]:

@@ -22,8 +22,8 @@ from fleet_support import base_config
 from protocol import codec, keys
 from protocol.models import AgentState, Event
 from swarmd.config import parse_config
-from swarmd.core import RECOMPOSE_SPACING
 from swarmd.daemon import Daemon
+from swarmd.loop_schedule import RECOMPOSE_SPACING
 from swarmd.store import read_records
 from tools.sim.fleet import free_ports
 
