@@ -36,7 +36,15 @@ for pat in sys.argv[1:]:
             f"  {f.split('/')[-1]}: load {host['loadavg_1m_start']}-{host['loadavg_1m_end']} others {host['other_cpu_pct']}% | "
             + " | ".join(line)
             + f" | overruns {ev['overrun_pct']}% missing {ev['missing']}"
+            + f" | tick p50 {ev['tick_work_ms_p50']} ms fleet {host['fleet_cpu_pct']}% bench {host['bench_cpu_pct']}%"
         )
+        bh = r.get("blackhole")
+        if bh:
+            m = bh["live_daemons_ms"]
+            print(
+                f"     blackhole ({bh['events']} events, {bh['black_hole']} frozen): store p50/p99 {m['store_write']['p50']}/{m['store_write']['p99']}"
+                f" phi p50/p99 {m['phi_state']['p50']}/{m['phi_state']['p99']} missing {bh['missing']} caught up {bh['caught_up_after_thaw_s']} s"
+            )
     for k, v in pooled.items():
         if v:
             v = np.asarray(v)
