@@ -446,7 +446,7 @@ class Daemon:
                 # failed (a full or read-only disk) are retried until they land.
                 self.store.flush(now)
             if published and bus is not None:
-                held.close()  # a no-op if the flush already let them go
+                held.close()  # the drain's puts go now, the control step's at the end
                 held.enter_context(bus.batch())
             self.check_evictions(now)
             vehicle_state = self.vehicle.read(now)

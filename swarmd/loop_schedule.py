@@ -18,7 +18,8 @@ RECOMPOSE_SPACING = 0.25
 (`AgentCore._books_changed`), so an event that lands soon after another waits at most that
 long for the next change, or for the tick: one recompose per tick interval made it wait for
 the tick and its control step (notes/h-events-round5.md). A flood pays at most
-1 + 1 / RECOMPOSE_SPACING recomposes per tick, 0.12 ms each without zones."""
+1 + 1 / RECOMPOSE_SPACING recomposes between two ticks (and the tick's own), 0.12 ms each
+without zones."""
 
 
 def next_slot(origin: float, period: float, slot: int, end: float) -> tuple[int, bool]:
