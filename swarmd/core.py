@@ -485,11 +485,11 @@ class AgentCore(Gossip, ControlStep):
         return effects  # a clear of a zone that was not active changes no target
 
     def _books_changed(self, now: float) -> list[Effect]:
-        """Phi must follow the books at once, so peers and operators see an event taken
-        without waiting; within `RECOMPOSE_SPACING` of the last, at the next change or tick."""
+        """Phi follows the books at once, but within `RECOMPOSE_SPACING` of the last at the
+        next change or tick (with zones, a recompose is O(events): once per tick interval)."""
         self._phi_dirty = True
         self._differs_since.clear()
-        spacing = RECOMPOSE_SPACING * self.settings.dt
+        spacing = math.inf if self.no_go_zones() else RECOMPOSE_SPACING * self.settings.dt
         if self._recomposed_since_tick and now - self._last_recompose < spacing:
             return []
         self._last_recompose = now

@@ -233,6 +233,19 @@ def test_between_ticks_phi_follows_each_event_a_spacing_apart(core: AgentCore) -
     assert core.phi_revision == start + 4 and len(core.events) == 5
 
 
+def test_with_zones_in_force_phi_is_recomposed_once_between_ticks() -> None:
+    # On the raster a recompose is O(events): the spacing does not apply.
+    zone = ((0.2, 0.2), (0.4, 0.2), (0.4, 0.4), (0.2, 0.4))
+    core = AgentCore(settings(no_go_zones=(zone,)))
+    core.feed(tick(0.0))
+    start = core.phi_revision
+    for n in range(3):
+        core.feed(put_event(event(f"ee{n}"), now=0.001 + n * core.settings.dt / 2))
+    assert core.phi_revision == start + 1
+    core.feed(tick(core.settings.dt))
+    assert core.phi_revision == start + 2
+
+
 def test_a_flood_spread_between_ticks_recomposes_phi_a_bounded_number_of_times(
     core: AgentCore,
 ) -> None:
