@@ -374,16 +374,13 @@ class SwarmBus:
         # (`swarmd.fanout`); nobody's on the operators' full-rate key. Its rings count
         # their evictions too.
         self.state_sub = StateInbox(session, swarm, RING_SIZE, make_handler=CountingRing)
-        # On the Zenoh thread that received them (`direct`): a Python thread of their own was
-        # one more thread to be woken and scheduled before the loop's, on a busy machine.
-        events, commands = self.event_inbox, self.cmd_inbox
-        self.event_sub = session.declare_subscriber(keys.all_events(swarm), direct(events))
+        self.event_sub = session.declare_subscriber(keys.all_events(swarm), self.event_inbox)
         self.relay_sub = session.declare_subscriber(
-            keys.all_relay(swarm), direct(events), allowed_origin=remote
+            keys.all_relay(swarm), self.event_inbox, allowed_origin=remote
         )
-        self.cmd_sub = session.declare_subscriber(keys.all_commands(swarm), direct(commands))
+        self.cmd_sub = session.declare_subscriber(keys.all_commands(swarm), self.cmd_inbox)
         # No-go zones are operators' orders like commands, and as rare: they share its inbox.
-        self.zone_sub = session.declare_subscriber(keys.all_zones(swarm), direct(commands))
+        self.zone_sub = session.declare_subscriber(keys.all_zones(swarm), self.cmd_inbox)
         self.alive_sub = session.liveliness().declare_subscriber(
             keys.all_alive(swarm), ring["alive"], history=True
         )
