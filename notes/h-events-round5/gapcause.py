@@ -1,5 +1,6 @@
 # ruff: noqa  (a measurement script kept with its note, not part of the package)
 """Per event and daemon: phi_seen - store_seen (ms), and what the daemon did in between."""
+
 import glob, json, sys, collections
 import numpy as np
 
@@ -33,7 +34,11 @@ for e, b in B.items():
             continue
         rc = first(recs, "recompose1", t0["t"])
         f1 = first(recs, "flush1", t_pub - 10**6, lambda r: e in r["es"] and r["ok"])
-        ss = first(recs, "state_sent", rc["t"], lambda r: r.get("phi", -1) >= rc["phi"]) if rc else None
+        ss = (
+            first(recs, "state_sent", rc["t"], lambda r: r.get("phi", -1) >= rc["phi"])
+            if rc
+            else None
+        )
         if not (rc and ss and f1):
             continue
         tick_end = first(recs, "tick1", t0["t"])
