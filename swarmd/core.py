@@ -83,6 +83,7 @@ from swarmd.effects import (
 from swarmd.gossip import RESYNC_DEBOUNCE_S, Gossip
 from swarmd.inputs import CoreInput, LinkChange, Received, Tick
 from swarmd.local_planning import LocalPlanning
+from swarmd.loop_schedule import RECOMPOSE_SPACING
 from swarmd.peers import PeerTable
 from swarmd.rate_limits import OriginLimiter, RateLimit
 from swarmd.settings import CoreSettings
@@ -187,6 +188,7 @@ class AgentCore(Gossip, ControlStep):
         self._phi_dirty = True
         self._phi_changed_since_tick = False
         self._recomposed_since_tick = False
+        self._last_recompose = -math.inf
         self.last_state: AgentState | None = None
         self._seq = 0
         self._state_seq = 0
@@ -483,12 +485,14 @@ class AgentCore(Gossip, ControlStep):
         return effects  # a clear of a zone that was not active changes no target
 
     def _books_changed(self, now: float) -> list[Effect]:
-        """Phi must follow the books: at once for the first change since the last tick, so
-        peers and operators see an event taken without waiting; at the tick after that."""
+        """Phi follows the books at once, but within `RECOMPOSE_SPACING` of the last at the
+        next change or tick (with zones, a recompose is O(events): once per tick interval)."""
         self._phi_dirty = True
         self._differs_since.clear()
-        if self._recomposed_since_tick:
+        spacing = math.inf if self.no_go_zones() else RECOMPOSE_SPACING * self.settings.dt
+        if self._recomposed_since_tick and now - self._last_recompose < spacing:
             return []
+        self._last_recompose = now
         effects = self._recompose()
         if self._phi_changed_since_tick and self.last_state is not None:
             state = self.state_between_ticks(now + self._wall_offset)
