@@ -110,8 +110,9 @@ class SwarmSum:
         self.weight -= factor * part.weight
         if part.points.shape[0] >= 2:
             ticks, increments = part.segments or self._segments(part)
-            # The ticks are increasing: the first `count` segments have been credited.
-            count = int(np.searchsorted(ticks, self._tick, side="right"))
+            # The ticks are part.tick + 1, + 2, ...: the first `count` have been credited
+            # (what `np.searchsorted(ticks, self._tick, side="right")` finds).
+            count = min(max(self._tick - part.tick, 0), ticks.shape[0])
             if count:
                 # Credited at their ticks, decaying since. (`np.dot` of the flattened
                 # increments is what `np.tensordot(factors, increments, axes=1)` computes.)
@@ -120,9 +121,7 @@ class SwarmSum:
                 self.integral -= credited.reshape(self.integral.shape)
                 self.weight -= self.dt * float(factors.sum())
             if count < ticks.shape[0]:
-                slots = ticks[count:] % self.lookahead
-                self._ring[slots] -= increments[count:]
-                self._ring_weight[slots] -= self.dt
+                self._ring_add(int(ticks[count]), increments[count:], -1.0)
         if not self._parts:
             # Nothing left: clear rounding residue instead of carrying it forever.
             self.integral.fill(0.0)
@@ -168,11 +167,32 @@ class SwarmSum:
         if points is not None and points.shape[0] >= 2:
             part.points = points[: self.lookahead + 1].copy()
             part.segments = ticks, increments = self._segments(part)
-            # At most `lookahead` segments: their slots are distinct.
-            slots = ticks % self.lookahead
-            self._ring[slots] += increments
-            self._ring_weight[slots] += self.dt
+            self._ring_add(int(ticks[0]), increments, 1.0)
         self._parts[peer] = part
+
+    def _ring_add(self, first: int, increments: FloatArray, sign: float) -> None:
+        """Add (`sign` 1) or take out (-1) the increments (P, K, K) of the consecutive ticks
+        first, first + 1, ... in their ring slots, and dt each in the weights.
+
+        P <= `lookahead`, so the slots are distinct: they are at most two slices of the
+        ring, and adding through slices does per slot what `ring[ticks % lookahead] +=`
+        does (the same additions, so the same bits), without the gather and scatter.
+        """
+        start = first % self.lookahead
+        head = min(increments.shape[0], self.lookahead - start)
+        ring, weights = self._ring, self._ring_weight
+        if sign > 0:
+            ring[start : start + head] += increments[:head]
+            weights[start : start + head] += self.dt
+            if head < increments.shape[0]:
+                ring[: increments.shape[0] - head] += increments[head:]
+                weights[: increments.shape[0] - head] += self.dt
+        else:
+            ring[start : start + head] -= increments[:head]
+            weights[start : start + head] -= self.dt
+            if head < increments.shape[0]:
+                ring[: increments.shape[0] - head] -= increments[head:]
+                weights[: increments.shape[0] - head] -= self.dt
 
     def _segments(self, part: SumPart) -> tuple[NDArray[np.int64], FloatArray]:
         """The ticks (P,) a part's predicted segments are credited at, and their increments

@@ -142,7 +142,33 @@ def test_a_plan_out_of_range_is_refused_by_the_model() -> None:
 
 class _RecomputingSum(SwarmSum):
     """The sum as it was before the segments were kept (round 2): `drop` recomputes each
-    part's increments from its points and takes them out with `np.tensordot` over a mask."""
+    part's increments from its points and takes them out with `np.tensordot` over a mask;
+    `receive` puts them in the ring through `ring[ticks % lookahead]` (round 4), where the
+    sum now adds them through slices of the ring."""
+
+    def receive(
+        self,
+        peer: str,
+        coefficients: np.ndarray,
+        weight: float,
+        plan: np.ndarray | None = None,
+    ) -> None:
+        from agents.swarm_sum import SumPart
+
+        c = np.asarray(coefficients, dtype=np.float64)
+        integral = c * weight
+        points = None if plan is None else np.asarray(plan, dtype=np.float64)
+        self.drop(peer)
+        part = SumPart(integral, float(weight), self._tick)
+        self.integral += part.integral
+        self.weight += part.weight
+        if points is not None and points.shape[0] >= 2:
+            part.points = points[: self.lookahead + 1].copy()
+            part.segments = ticks, increments = self._segments(part)
+            slots = ticks % self.lookahead
+            self._ring[slots] += increments
+            self._ring_weight[slots] += self.dt
+        self._parts[peer] = part
 
     def drop(self, peer: str) -> None:
         part = self._parts.pop(peer, None)
@@ -198,6 +224,7 @@ def test_kept_segments_give_the_same_bits_as_recomputing_them(memory: float | No
         assert kept.weight == old.weight
         assert np.array_equal(kept.integral, old.integral)
         assert np.array_equal(kept._ring, old._ring)
+        assert np.array_equal(kept._ring_weight, old._ring_weight)
         increments, seconds = kept.ahead(5)
         expected, expected_seconds = old.ahead(5)
         assert np.array_equal(increments, expected) and seconds == expected_seconds
