@@ -183,7 +183,7 @@ def decode(
     if bounds is not None and not _known_bounds(bounds, margin):
         _check_bounds_arg(bounds, margin)
         _remember_bounds(bounds, margin)
-    if not isinstance(data, bytes | bytearray | memoryview):
+    if type(data) is not bytes and not isinstance(data, bytes | bytearray | memoryview):
         raise TypeError(f"data must be bytes, got {type(data).__name__}")
 
     size = len(data) if type(data) is bytes else memoryview(data).nbytes
@@ -270,8 +270,8 @@ def _unpack_envelope(obj: object) -> tuple[type[Message], dict[str, Any]]:
     for key in ("v", "t", "b"):
         if key not in obj:
             raise DecodeError(key, "missing from envelope", "envelope")
-    extra = [k for k in obj if k not in _ENVELOPE_KEYS]
-    if extra:
+    if len(obj) != 3:  # the three are there: anything more is a key too many
+        extra = [k for k in obj if k not in _ENVELOPE_KEYS]
         raise DecodeError("message", f"unexpected envelope key {_short(extra[0])}", "envelope")
 
     version = obj["v"]
@@ -390,6 +390,12 @@ def check_positions(msg: Message, bounds: tuple[float, float], margin: float = 0
 
 
 def _check_positions(msg: Message, bounds: tuple[float, float], margin: float) -> None:
+    if type(msg) is AgentState or type(msg) is Event:
+        # The common case, one position inside: two comparisons, no generator. (Anything
+        # else, or a position outside, goes the long way, which names the culprit.)
+        x, y = msg.position
+        if -margin <= x <= bounds[0] + margin and -margin <= y <= bounds[1] + margin:
+            return
     for field, point in _positions(msg):
         for axis, (value, length) in enumerate(zip(point, bounds, strict=True)):
             if not -margin <= value <= length + margin:

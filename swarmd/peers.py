@@ -17,6 +17,7 @@ first).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -142,9 +143,9 @@ class PeerTable:
             return "own_agent_id"
         if coefficients.shape != (self.k, self.k):
             return "k_mismatch"
-        if not np.isfinite(coefficients).all() or (
-            float(np.abs(coefficients).max()) > self.coefficient_bound
-        ):
+        # One pass: a NaN or an infinity makes the largest magnitude NaN or inf.
+        largest = float(np.abs(coefficients).max())
+        if not (math.isfinite(largest) and largest <= self.coefficient_bound):
             return "coefficients_out_of_bounds"
         if weight > self.max_weight:
             return "weight_out_of_bounds"

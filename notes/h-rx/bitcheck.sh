@@ -5,8 +5,8 @@
 tree=$1; out=$2; py=/work/wt-rx/.venv/bin/python
 mkdir -p "$out"; cd /tmp || exit 1
 run() { PYTHONSAFEPATH=1 PYTHONPATH="$tree" nice -n 10 "$py" -c 'import sys; from tools.cli import main; sys.argv[0] = "swarmctl"; main()' "$@"; }
-run sim ee-dd --seed 1 --duration 20 > "$out/sim1.txt" 2>&1
-grep -i final_metric "$out/sim1.txt" > "$out/sim1.final" || true
+run sim ee-dd --seed 1 --duration 20 --no-figures --out "$out/sim1" > "$out/sim1.txt" 2>&1
+grep -r final_metric "$out/sim1/summary.json" > "$out/sim1.final"
 run bench coverage --seeds 0,1 --duration 20 --processes 1 --json > "$out/cov.json" 2> "$out/cov.err"
 "$py" -c '
 import json, sys

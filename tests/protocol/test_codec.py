@@ -174,6 +174,10 @@ def test_region_points_travel_as_float64() -> None:
 def test_bounds_accept_inside_margin() -> None:
     inside = STATE.model_copy(update={"position": (-0.05, 0.65)})
     assert decode(encode(inside), bounds=(1.0, 0.6)) == inside
+    # The other two edges are in too (`test_positions_out_of_bounds` has each axis just out,
+    # against its own length).
+    corner = STATE.model_copy(update={"position": (1.05, -0.05)})
+    assert decode(encode(corner), bounds=(1.0, 0.6)) == corner
 
 
 @given(
@@ -557,6 +561,7 @@ def test_nil_shape_is_accepted() -> None:
     ("msg", "field"),
     [
         (STATE.model_copy(update={"position": (1.06, 0.3)}), "position"),
+        (STATE.model_copy(update={"position": (-0.051, 0.3)}), "position"),
         (STATE.model_copy(update={"position": (0.3, -0.051)}), "position"),
         (STATE.model_copy(update={"position": (0.3, 0.651)}), "position"),
         (EVENT.model_copy(update={"position": (0.3, 0.7)}), "position"),
