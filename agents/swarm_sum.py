@@ -150,7 +150,9 @@ class SwarmSum:
             raise ValueError(f"weight must be a finite number >= 0, got {weight!r}")
         with np.errstate(over="ignore", invalid="ignore"):
             integral = c * weight
-        if not math.isfinite(float(integral.sum())) or not np.isfinite(integral).all():
+        # A NaN or an infinity anywhere makes the sum NaN or infinite (IEEE additions never
+        # come back from either), so a finite sum is a finite array.
+        if not math.isfinite(float(integral.sum())):
             raise ValueError("coefficients times weight must be finite")
         points = None
         if plan is not None:

@@ -101,6 +101,35 @@ def test_bad_shapes_are_refused() -> None:
     assert total.finite and total.weight == 0.0
 
 
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {(0, 0): np.nan},
+        {(0, 0): np.inf},
+        {(1, 2): -np.inf},
+        {(0, 0): np.inf, (3, 3): -np.inf},  # would cancel if a sum could
+        {(0, 1): 1.7e308, (0, 2): -1.7e308},  # finite, and so is their sum
+    ],
+)
+def test_a_part_that_is_not_finite_is_refused_and_changes_nothing(
+    bad: dict[tuple[int, int], float],
+) -> None:
+    total = SwarmSum(BASIS, DT, None)
+    c = np.full(BASIS.shape, 0.5)
+    for index, value in bad.items():
+        c[index] = value
+    if all(np.isfinite(v) for v in bad.values()):
+        total.receive("b", c, 1.0)  # finite values are taken, whatever their size
+        assert "b" in total
+        return
+    with np.errstate(invalid="ignore", over="ignore"):
+        with pytest.raises(ValueError, match="finite"):
+            total.receive("b", c, 1.0)
+        with pytest.raises(ValueError, match="finite"):
+            total.receive("b", np.full(BASIS.shape, 1e308), 10.0)  # overflows to inf
+    assert "b" not in total and total.finite and total.weight == 0.0
+
+
 def test_the_intended_path_continues_the_plan_inside_the_walls() -> None:
     path = intended_path(np.array([0.9, 0.5]), np.array([[0.95, 0.5], [1.0, 0.5]]), 6, (1.0, 1.0))
     assert path.shape == (6, 2)
