@@ -317,6 +317,8 @@ def held_key(
     ("cmd", operator) it is for and its bytes, to compare with what the receiver holds
     (equal bytes are a duplicate, found without decoding). None for anything else,
     including relays under our own id (admission rejects those)."""
+    if "/event/" not in key and "/cmd/" not in key and not key.endswith("/relay"):
+        return None  # most of what arrives (states, c_k): none of the three shapes below
     parts = key.split("/")
     if len(parts) < 4 or parts[0] != "swarm" or parts[1] != swarm:
         return None

@@ -13,7 +13,7 @@ import json, sys
 d = json.load(open(sys.argv[1]))
 def strip(o):
     if isinstance(o, dict):
-        return {k: strip(v) for k, v in o.items() if k != "run_seconds"}
+        return {k: strip(v) for k, v in o.items() if k not in ("run_seconds", "elapsed_s") and not k.startswith("load")}
     if isinstance(o, list):
         return [strip(v) for v in o]
     return o

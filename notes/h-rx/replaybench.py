@@ -2,7 +2,7 @@
 and a `McapRecorder`, as the daemon's loop does, and print thread CPU per tick per function
 (inclusive, outermost call only; the minimum over REPEATS runs) and the core's metric.
 
-    PYTHONSAFEPATH=1 PYTHONPATH=<tree> python <tree-independent copy>/replaybench.py IN.pkl [REPEATS]
+    cd /tmp && PYTHONSAFEPATH=1 PYTHONPATH=<tree> python <copy>/replaybench.py IN.pkl [REPEATS]
 
 Run it from /tmp with PYTHONPATH set to the base or the branch, alternating.
 """
@@ -39,6 +39,12 @@ TIMED = [
     "swarmd.recorder.inputs:encode_result",
     "swarmd.recorder.inputs:encode_received",
     "swarmd.local_planning:LocalPlanning.plan",
+    "swarmd.recorder.writer:McapRecorder._write_batch",
+    "swarmd.recorder.messages:ChunkAppender.add",
+    "swarmd.recorder.inputs:encode_batch",
+    "swarmd.recorder.encoder:RecordEncoder.write",
+    "zstandard:compress",
+    "mcap.writer:Writer.flush",
 ]
 
 totals: dict[str, int] = {}
@@ -123,7 +129,8 @@ def run(inputs: list[Any], agents: int, duration: float) -> tuple[int, float, in
 
 
 def main() -> None:
-    data = pickle.load(open(sys.argv[1], "rb"))
+    with open(sys.argv[1], "rb") as f:
+        data = pickle.load(f)
     repeats = int(sys.argv[2]) if len(sys.argv) > 2 else 5
     install()
     best: dict[str, float] = {}
