@@ -22,6 +22,7 @@ rejections with ``reason_code``.
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from collections.abc import Iterator
@@ -200,9 +201,10 @@ def decode(
             fields = _ck_fields(body)
             # Coefficients from float32 bytes need no second rounding (`FROM_FLOAT32`).
             context = FROM_FLOAT32 if "c" in body else None
-            msg = cls.model_validate(fields, context=context)
+            msg = cls.__pydantic_validator__.validate_python(fields, context=context)
         else:
-            msg = cls.model_validate(_body_to_fields(cls, body))
+            # What `model_validate` calls, without its Python wrapper (per message).
+            msg = cls.__pydantic_validator__.validate_python(_body_to_fields(cls, body))
     except ValidationError as exc:
         raise _from_validation_error(exc) from None
     if bounds is not None:
@@ -245,17 +247,21 @@ def _reject_ext(code: int, data: bytes) -> Any:
     raise ValueError(f"ext type {code} is not allowed")
 
 
+_unpackb: Final = functools.partial(
+    msgpack.unpackb,
+    raw=False,
+    strict_map_key=True,
+    # Tuples are what the strict models accept for sequences.
+    use_list=False,
+    ext_hook=_reject_ext,
+    **_UNPACK_LIMITS,
+)
+"""`msgpack.unpackb` with the wire's options, bound once (not a dict of keywords per call)."""
+
+
 def _unpack(data: bytes | bytearray | memoryview) -> object:
     try:
-        return msgpack.unpackb(
-            data,
-            raw=False,
-            strict_map_key=True,
-            # Tuples are what the strict models accept for sequences.
-            use_list=False,
-            ext_hook=_reject_ext,
-            **_UNPACK_LIMITS,
-        )
+        return _unpackb(data)
     except Exception as exc:
         # The unpacker signals hostile input through several unrelated exception
         # types (ValueError, StackError, FormatError, ExtraData, OutOfData...); for a
