@@ -8,6 +8,7 @@ every agent's coverage estimate.
 
 from __future__ import annotations
 
+import re
 import struct
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Annotated, Any, Literal
@@ -18,6 +19,8 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationInfo,
+    ValidatorFunctionWrapHandler,
+    WrapValidator,
     field_validator,
     model_validator,
 )
@@ -130,6 +133,31 @@ def _id_checker(kind: str) -> AfterValidator:
 
 
 AgentId = Annotated[str, _id_checker("agent")]
+
+_ONLY_STR: frozenset[type] = frozenset((str,))
+_IDS_RE = re.compile(rf"{ID_RE.pattern}(?:/{ID_RE.pattern})*")
+"""Valid ids joined by "/" (which no valid id contains)."""
+
+
+def _agent_ids(value: object, handler: ValidatorFunctionWrapHandler) -> object:
+    """A tuple of at most `MAX_PEERS` valid agent ids as is, checked in a few C calls (a
+    state names every peer: 15 Python validator calls per state at 16 robots); anything
+    else through the full validation (`handler`), which names the culprit by its index.
+
+    The ids are joined by "/" and matched at once; the count of "/" must be one less than
+    the number of ids, so an id that itself holds a "/" (invalid) is never taken for two.
+    """
+    if type(value) is tuple and len(value) <= MAX_PEERS and _ONLY_STR.issuperset(map(type, value)):
+        if not value:
+            return value
+        joined = "/".join(value)
+        if joined.count("/") == len(value) - 1 and _IDS_RE.fullmatch(joined) is not None:
+            return value
+    return handler(value)
+
+
+AgentIds = Annotated[tuple[AgentId, ...], Field(max_length=MAX_PEERS), WrapValidator(_agent_ids)]
+"""Agent ids, at most `MAX_PEERS` of them."""
 OperatorId = Annotated[str, _id_checker("operator")]
 EventId = Annotated[str, _id_checker("event")]
 CommandId = Annotated[str, _id_checker("command")]
@@ -288,7 +316,7 @@ class AgentState(_Model):
     """Workspace units per second, in [0, 100]."""
     vehicle: VehicleInfo
     loop: LoopStats
-    peers: Annotated[tuple[AgentId, ...], Field(max_length=MAX_PEERS)]
+    peers: AgentIds
     """Agents whose statistics this agent currently counts."""
     metric: Annotated[float, Field(allow_inf_nan=False, ge=0, le=MAX_METRIC)]
     """Ergodic metric of this agent's own view of the swarm, in [0, 1e12]."""

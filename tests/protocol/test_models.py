@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 import pytest
@@ -10,7 +10,7 @@ from builders import loop_stats, vehicle_info
 from hypothesis import given
 from hypothesis import strategies as st
 from protocol_strategies import commands, events
-from pydantic import ValidationError
+from pydantic import Field, ValidationError
 
 from protocol import (
     MAX_K,
@@ -23,6 +23,8 @@ from protocol import (
     Region,
     limits,
 )
+from protocol.keys import MAX_PEERS
+from protocol.models import AgentId
 
 
 def first_error(exc: pytest.ExceptionInfo[ValidationError]) -> tuple[str, str]:
@@ -452,3 +454,50 @@ def test_the_bounds_themselves_are_admitted() -> None:
     # The variance bounds are the physical ones the docstrings state.
     assert pytest.approx((limits.GRID_CELL / 10) ** 2) == limits.MIN_VARIANCE
     assert pytest.approx(limits.WORKSPACE_SIZE**2) == limits.MAX_VARIANCE
+
+
+# -- a state's peer ids: the fast path must give what the full validation gives ----------
+
+
+class _StateAsBefore(AgentState):
+    """`AgentState` with its peer ids validated as before their fast path (round 4)."""
+
+    peers: Annotated[tuple[AgentId, ...], Field(max_length=MAX_PEERS)]
+
+
+def _outcome(model: type[AgentState], value: object) -> object:
+    fields = state().model_dump() | {"peers": value}
+    try:
+        return model.model_validate(fields).model_dump()
+    except ValidationError as exc:
+        return exc.errors(include_url=False)
+
+
+_ID_PIECES = st.sampled_from(
+    [
+        *("a1", "r-2", "x.y_z", "", "/", "a/b", "a//b", "-a", "a\n", "é", "\u0661"),
+        *("a" * 64, "a" * 65, "*", "a b", "ok/", "/ok"),
+    ]
+)
+
+
+@given(st.lists(_ID_PIECES, max_size=8).map(tuple))
+def test_peer_ids_are_refused_and_taken_exactly_as_before(value: tuple[str, ...]) -> None:
+    assert _outcome(AgentState, value) == _outcome(_StateAsBefore, value)
+
+
+@pytest.mark.parametrize(
+    "value",
+    [
+        ("a1", "a/b"),
+        ("a1/a2",),
+        ("a1", ""),
+        tuple(f"a{i}" for i in range(MAX_PEERS + 1)),
+        tuple(f"a{i}" for i in range(MAX_PEERS)),
+        ["a1", "a2"],
+        ("a1", 2),
+        (),
+    ],
+)
+def test_peer_ids_edge_cases_as_before(value: object) -> None:
+    assert _outcome(AgentState, value) == _outcome(_StateAsBefore, value)
