@@ -374,6 +374,9 @@ _UNKNOWN_KEY_ERRORS: Final = frozenset(("extra_forbidden", "invalid_key"))
 def _from_validation_error(exc: ValidationError) -> DecodeError:
     first = exc.errors(include_url=False, include_input=False)[0]
     loc = first["loc"]
+    index = first.get("ctx", {}).get("index") if first["type"] == "invalid_id" else None
+    if type(index) is int:
+        loc = (*loc, index)  # an id in a list checked at once (`AgentState.peers`)
     field = ".".join(_loc_part(part) for part in loc) or "b"
     code = None
     if first["type"] in _UNKNOWN_KEY_ERRORS:

@@ -19,8 +19,6 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationInfo,
-    ValidatorFunctionWrapHandler,
-    WrapValidator,
     field_validator,
     model_validator,
 )
@@ -134,29 +132,32 @@ def _id_checker(kind: str) -> AfterValidator:
 
 AgentId = Annotated[str, _id_checker("agent")]
 
-_ONLY_STR: frozenset[type] = frozenset((str,))
 _IDS_RE = re.compile(rf"{ID_RE.pattern}(?:/{ID_RE.pattern})*")
 """Valid ids joined by "/" (which no valid id contains)."""
 
 
-def _agent_ids(value: object, handler: ValidatorFunctionWrapHandler) -> object:
-    """A tuple of at most `MAX_PEERS` valid agent ids as is, checked in a few C calls (a
-    state names every peer: 15 Python validator calls per state at 16 robots); anything
-    else through the full validation (`handler`), which names the culprit by its index.
-
-    The ids are joined by "/" and matched at once; the count of "/" must be one less than
-    the number of ids, so an id that itself holds a "/" (invalid) is never taken for two.
-    """
-    if type(value) is tuple and len(value) <= MAX_PEERS and _ONLY_STR.issuperset(map(type, value)):
-        if not value:
-            return value
+def _check_agent_ids(value: tuple[str, ...]) -> tuple[str, ...]:
+    """Every id valid, checked at once: a state names every peer (15 Python validator calls
+    per state at 16 robots, one here). The ids are joined by "/" and matched by one regex;
+    the count of "/" must be one less than the number of ids, so an id that itself holds a
+    "/" (invalid) is never taken for two. Otherwise the first invalid id is named, its
+    index in the error's context (`protocol.codec` puts it in the field's path)."""
+    if value:
         joined = "/".join(value)
         if joined.count("/") == len(value) - 1 and _IDS_RE.fullmatch(joined) is not None:
             return value
-    return handler(value)
+    for index, item in enumerate(value):
+        if ID_RE.fullmatch(item) is None:
+            try:
+                validate_id("agent", item)
+            except ValueError as exc:
+                raise PydanticCustomError(
+                    "invalid_id", "{reason}", {"reason": str(exc), "index": index}
+                ) from None
+    return value
 
 
-AgentIds = Annotated[tuple[AgentId, ...], Field(max_length=MAX_PEERS), WrapValidator(_agent_ids)]
+AgentIds = Annotated[tuple[str, ...], Field(max_length=MAX_PEERS), AfterValidator(_check_agent_ids)]
 """Agent ids, at most `MAX_PEERS` of them."""
 OperatorId = Annotated[str, _id_checker("operator")]
 EventId = Annotated[str, _id_checker("event")]

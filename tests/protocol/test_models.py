@@ -466,11 +466,17 @@ class _StateAsBefore(AgentState):
 
 
 def _outcome(model: type[AgentState], value: object) -> object:
+    """The dump of what is taken, or the first error as `protocol.codec` reports it (its
+    path with the index of an id from the error's context, its message and type)."""
     fields = state().model_dump() | {"peers": value}
     try:
         return model.model_validate(fields).model_dump()
     except ValidationError as exc:
-        return exc.errors(include_url=False)
+        first = exc.errors(include_url=False)[0]
+        loc = first["loc"]
+        if first["type"] == "invalid_id" and "index" in first.get("ctx", {}):
+            loc = (*loc, first["ctx"]["index"])
+        return loc, first["msg"], first["type"]
 
 
 _ID_PIECES = st.sampled_from(
