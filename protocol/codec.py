@@ -22,6 +22,7 @@ rejections with ``reason_code``.
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from collections.abc import Iterator
@@ -183,7 +184,7 @@ def decode(
     if bounds is not None and not _known_bounds(bounds, margin):
         _check_bounds_arg(bounds, margin)
         _remember_bounds(bounds, margin)
-    if not isinstance(data, bytes | bytearray | memoryview):
+    if type(data) is not bytes and not isinstance(data, bytes | bytearray | memoryview):
         raise TypeError(f"data must be bytes, got {type(data).__name__}")
 
     size = len(data) if type(data) is bytes else memoryview(data).nbytes
@@ -200,9 +201,10 @@ def decode(
             fields = _ck_fields(body)
             # Coefficients from float32 bytes need no second rounding (`FROM_FLOAT32`).
             context = FROM_FLOAT32 if "c" in body else None
-            msg = cls.model_validate(fields, context=context)
+            msg = cls.__pydantic_validator__.validate_python(fields, context=context)
         else:
-            msg = cls.model_validate(_body_to_fields(cls, body))
+            # What `model_validate` calls, without its Python wrapper (per message).
+            msg = cls.__pydantic_validator__.validate_python(_body_to_fields(cls, body))
     except ValidationError as exc:
         raise _from_validation_error(exc) from None
     if bounds is not None:
@@ -245,17 +247,21 @@ def _reject_ext(code: int, data: bytes) -> Any:
     raise ValueError(f"ext type {code} is not allowed")
 
 
+_unpackb: Final = functools.partial(
+    msgpack.unpackb,
+    raw=False,
+    strict_map_key=True,
+    # Tuples are what the strict models accept for sequences.
+    use_list=False,
+    ext_hook=_reject_ext,
+    **_UNPACK_LIMITS,
+)
+"""`msgpack.unpackb` with the wire's options, bound once (not a dict of keywords per call)."""
+
+
 def _unpack(data: bytes | bytearray | memoryview) -> object:
     try:
-        return msgpack.unpackb(
-            data,
-            raw=False,
-            strict_map_key=True,
-            # Tuples are what the strict models accept for sequences.
-            use_list=False,
-            ext_hook=_reject_ext,
-            **_UNPACK_LIMITS,
-        )
+        return _unpackb(data)
     except Exception as exc:
         # The unpacker signals hostile input through several unrelated exception
         # types (ValueError, StackError, FormatError, ExtraData, OutOfData...); for a
@@ -270,8 +276,8 @@ def _unpack_envelope(obj: object) -> tuple[type[Message], dict[str, Any]]:
     for key in ("v", "t", "b"):
         if key not in obj:
             raise DecodeError(key, "missing from envelope", "envelope")
-    extra = [k for k in obj if k not in _ENVELOPE_KEYS]
-    if extra:
+    if len(obj) != 3:  # the three are there: anything more is a key too many
+        extra = [k for k in obj if k not in _ENVELOPE_KEYS]
         raise DecodeError("message", f"unexpected envelope key {_short(extra[0])}", "envelope")
 
     version = obj["v"]
@@ -368,6 +374,9 @@ _UNKNOWN_KEY_ERRORS: Final = frozenset(("extra_forbidden", "invalid_key"))
 def _from_validation_error(exc: ValidationError) -> DecodeError:
     first = exc.errors(include_url=False, include_input=False)[0]
     loc = first["loc"]
+    index = first.get("ctx", {}).get("index") if first["type"] == "invalid_id" else None
+    if type(index) is int:
+        loc = (*loc, index)  # an id in a list checked at once (`AgentState.peers`)
     field = ".".join(_loc_part(part) for part in loc) or "b"
     code = None
     if first["type"] in _UNKNOWN_KEY_ERRORS:
@@ -390,6 +399,12 @@ def check_positions(msg: Message, bounds: tuple[float, float], margin: float = 0
 
 
 def _check_positions(msg: Message, bounds: tuple[float, float], margin: float) -> None:
+    if type(msg) is AgentState or type(msg) is Event:
+        # The common case, one position inside: two comparisons, no generator. (Anything
+        # else, or a position outside, goes the long way, which names the culprit.)
+        x, y = msg.position
+        if -margin <= x <= bounds[0] + margin and -margin <= y <= bounds[1] + margin:
+            return
     for field, point in _positions(msg):
         for axis, (value, length) in enumerate(zip(point, bounds, strict=True)):
             if not -margin <= value <= length + margin:

@@ -8,6 +8,7 @@ every agent's coverage estimate.
 
 from __future__ import annotations
 
+import re
 import struct
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Annotated, Any, Literal
@@ -130,6 +131,34 @@ def _id_checker(kind: str) -> AfterValidator:
 
 
 AgentId = Annotated[str, _id_checker("agent")]
+
+_IDS_RE = re.compile(rf"{ID_RE.pattern}(?:/{ID_RE.pattern})*")
+"""Valid ids joined by "/" (which no valid id contains)."""
+
+
+def _check_agent_ids(value: tuple[str, ...]) -> tuple[str, ...]:
+    """Every id valid, checked at once: a state names every peer (15 Python validator calls
+    per state at 16 robots, one here). The ids are joined by "/" and matched by one regex;
+    the count of "/" must be one less than the number of ids, so an id that itself holds a
+    "/" (invalid) is never taken for two. Otherwise the first invalid id is named, its
+    index in the error's context (`protocol.codec` puts it in the field's path)."""
+    if value:
+        joined = "/".join(value)
+        if joined.count("/") == len(value) - 1 and _IDS_RE.fullmatch(joined) is not None:
+            return value
+    for index, item in enumerate(value):
+        if ID_RE.fullmatch(item) is None:
+            try:
+                validate_id("agent", item)
+            except ValueError as exc:
+                raise PydanticCustomError(
+                    "invalid_id", "{reason}", {"reason": str(exc), "index": index}
+                ) from None
+    return value
+
+
+AgentIds = Annotated[tuple[str, ...], Field(max_length=MAX_PEERS), AfterValidator(_check_agent_ids)]
+"""Agent ids, at most `MAX_PEERS` of them."""
 OperatorId = Annotated[str, _id_checker("operator")]
 EventId = Annotated[str, _id_checker("event")]
 CommandId = Annotated[str, _id_checker("command")]
@@ -288,7 +317,7 @@ class AgentState(_Model):
     """Workspace units per second, in [0, 100]."""
     vehicle: VehicleInfo
     loop: LoopStats
-    peers: Annotated[tuple[AgentId, ...], Field(max_length=MAX_PEERS)]
+    peers: AgentIds
     """Agents whose statistics this agent currently counts."""
     metric: Annotated[float, Field(allow_inf_nan=False, ge=0, le=MAX_METRIC)]
     """Ergodic metric of this agent's own view of the swarm, in [0, 1e12]."""

@@ -101,6 +101,35 @@ def test_bad_shapes_are_refused() -> None:
     assert total.finite and total.weight == 0.0
 
 
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {(0, 0): np.nan},
+        {(0, 0): np.inf},
+        {(1, 2): -np.inf},
+        {(0, 0): np.inf, (3, 3): -np.inf},  # would cancel if a sum could
+        {(0, 1): 1.7e308, (0, 2): -1.7e308},  # finite, and so is their sum
+    ],
+)
+def test_a_part_that_is_not_finite_is_refused_and_changes_nothing(
+    bad: dict[tuple[int, int], float],
+) -> None:
+    total = SwarmSum(BASIS, DT, None)
+    c = np.full(BASIS.shape, 0.5)
+    for index, value in bad.items():
+        c[index] = value
+    if all(np.isfinite(v) for v in bad.values()):
+        total.receive("b", c, 1.0)  # finite values are taken, whatever their size
+        assert "b" in total
+        return
+    with np.errstate(invalid="ignore", over="ignore"):
+        with pytest.raises(ValueError, match="finite"):
+            total.receive("b", c, 1.0)
+        with pytest.raises(ValueError, match="finite"):
+            total.receive("b", np.full(BASIS.shape, 1e308), 10.0)  # overflows to inf
+    assert "b" not in total and total.finite and total.weight == 0.0
+
+
 def test_the_intended_path_continues_the_plan_inside_the_walls() -> None:
     path = intended_path(np.array([0.9, 0.5]), np.array([[0.95, 0.5], [1.0, 0.5]]), 6, (1.0, 1.0))
     assert path.shape == (6, 2)
@@ -142,7 +171,33 @@ def test_a_plan_out_of_range_is_refused_by_the_model() -> None:
 
 class _RecomputingSum(SwarmSum):
     """The sum as it was before the segments were kept (round 2): `drop` recomputes each
-    part's increments from its points and takes them out with `np.tensordot` over a mask."""
+    part's increments from its points and takes them out with `np.tensordot` over a mask;
+    `receive` puts them in the ring through `ring[ticks % lookahead]` (round 4), where the
+    sum now adds them through slices of the ring."""
+
+    def receive(
+        self,
+        peer: str,
+        coefficients: np.ndarray,
+        weight: float,
+        plan: np.ndarray | None = None,
+    ) -> None:
+        from agents.swarm_sum import SumPart
+
+        c = np.asarray(coefficients, dtype=np.float64)
+        integral = c * weight
+        points = None if plan is None else np.asarray(plan, dtype=np.float64)
+        self.drop(peer)
+        part = SumPart(integral, float(weight), self._tick)
+        self.integral += part.integral
+        self.weight += part.weight
+        if points is not None and points.shape[0] >= 2:
+            part.points = points[: self.lookahead + 1].copy()
+            part.segments = ticks, increments = self._segments(part)
+            slots = ticks % self.lookahead
+            self._ring[slots] += increments
+            self._ring_weight[slots] += self.dt
+        self._parts[peer] = part
 
     def drop(self, peer: str) -> None:
         part = self._parts.pop(peer, None)
@@ -198,6 +253,7 @@ def test_kept_segments_give_the_same_bits_as_recomputing_them(memory: float | No
         assert kept.weight == old.weight
         assert np.array_equal(kept.integral, old.integral)
         assert np.array_equal(kept._ring, old._ring)
+        assert np.array_equal(kept._ring_weight, old._ring_weight)
         increments, seconds = kept.ahead(5)
         expected, expected_seconds = old.ahead(5)
         assert np.array_equal(increments, expected) and seconds == expected_seconds
