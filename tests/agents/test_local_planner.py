@@ -291,14 +291,14 @@ def test_the_way_out_never_points_into_an_edge() -> None:
     # The bench's seed 0 (with zones, r07 from 237 s): on the south edge, two peers 1.2-1.6 m
     # to the north; their push outweighed the edge's and the way out pointed south, so the
     # stalled robot turned to face the edge and stood. What is left runs along the edge.
-    from agents.local_planner import _escape_direction
+    from agents.way_out import escape_direction
 
     here = np.array([6.64, 0.59])
     peers = [(np.array([6.4, 1.75]), 1.1), (np.array([5.5, 1.7]), 1.1)]
-    out = _escape_direction(here, FIELD, 0.4, [], peers, 2.0)
+    out = escape_direction(here, FIELD, 0.4, [], peers, 2.0)
     assert out[1] >= 0.0 and abs(out[0]) > 0.0
     # In a corner, peers from the open side leave no way into either edge.
-    corner = _escape_direction(
+    corner = escape_direction(
         np.array([19.25, 18.98]), FIELD, 0.4, [], [(np.array([18.0, 18.1]), 1.1)], 2.0
     )
     assert corner[0] <= 0.0 and corner[1] <= 0.0
