@@ -245,6 +245,26 @@ def _holonomic_rollouts(
     return positions, speeds, headings
 
 
+def _facing_cost(
+    heading: float, omega: FloatArray, way: float, limits: PlannerLimits
+) -> FloatArray:
+    """(C,) in [0, 1.1]: how far from facing `way` (rad) turning in place at `omega` (C,)
+    leaves the robot after the horizon, a turn stopping once it faces the way (a real one
+    does: the next tick's call turns no further), plus a tenth for the time it takes.
+    Measured at the horizon's end with no stop, a turn at 0.6 of the rate that ended on
+    the way beat the full rate: seed 8's r10 turned at 0.48 rad/s of 0.8 for 2 s."""
+    error = math.atan2(math.sin(way - heading), math.cos(way - heading))
+    toward = omega * error > 0.0
+    rate = np.maximum(np.abs(omega), 1e-12)
+    left = np.where(
+        toward,
+        np.maximum(0.0, abs(error) - rate * limits.horizon),
+        np.abs(np.angle(np.exp(1j * (heading + omega * limits.horizon - way)))),
+    )
+    taken = np.where(toward, np.minimum(abs(error) / rate, limits.horizon), limits.horizon)
+    return np.asarray(0.5 * (1.0 - np.cos(left)) + 0.1 * taken / limits.horizon)
+
+
 def plan_motion(
     agent: str,
     state: FloatArray,
@@ -504,12 +524,19 @@ def plan_motion(
             + 0.2 * ~escaping * ((controls[:, 1] - u[1]) / limits.turn_rate) ** 2
         )
         cost += _W_SLOW * (1.0 - np.clip(controls[:, 0], 0.0, None) / limits.speed)
-        cost += _W_RIGHT * approach * controls[:, 1] / limits.turn_rate
+        # Keep right is for passing: a robot standing still turns the short way to its way
+        # out (seed 8's r07 turned the long way round a corner, notes/h-stall-round5.md).
+        cost += _W_RIGHT * approach * ~still * controls[:, 1] / limits.turn_rate
         if escape_norm > 1e-9:
             # Standing still by a hazard: face the way out (a steady choice, not the
             # controller's turn, which flips as the heading sweeps past its goal).
-            facing = np.cos(headings[:, -1] - math.atan2(way_out[1], way_out[0]))
-            cost += _W_ESCAPE * still * 0.5 * (1.0 - facing)
+            cost += (
+                _W_ESCAPE
+                * still
+                * _facing_cost(
+                    float(s[2]), controls[:, 1], math.atan2(way_out[1], way_out[0]), limits
+                )
+            )
         else:
             cost += _W_STALL * still * (1.0 - np.abs(controls[:, 1]) / limits.turn_rate)
     else:
