@@ -302,3 +302,93 @@ def test_the_way_out_never_points_into_an_edge() -> None:
         np.array([19.25, 18.98]), FIELD, 0.4, [], [(np.array([18.0, 18.1]), 1.1)], 2.0
     )
     assert corner[0] <= 0.0 and corner[1] <= 0.0
+
+
+def _recorded_peer(
+    agent: str, position: list[float], velocity: list[float], path: list
+) -> PeerMotion:
+    return PeerMotion(
+        agent, (position[0], position[1]), (velocity[0], velocity[1]), 0.1, np.array(path), 0.1, 0.3
+    )
+
+
+def test_a_robot_standing_in_a_corner_turns_the_short_way_out() -> None:
+    # The bench's seed 8 without zones (r07 from 47 s, 5.1 s stationary): in the north-east
+    # corner facing north, r02 (its right of way) 1.5 m to the south-west. The way out lies
+    # south-west (-2.0 rad): 2.8 rad turning left, 3.5 rad turning right. The keep-right
+    # preference (meant for passing) turned the standing robot right, the long way, after
+    # it had turned 0.8 rad left; it stood until the stall count ran past 5 s.
+    peers = (
+        _recorded_peer(
+            "r02", [18.05, 18.17], [-0.53, 0.53],
+            [[18.21, 18.01], [18.16, 18.06], [18.1, 18.11], [18.05, 18.17], [18.0, 18.22],
+             [17.94, 18.27], [17.89, 18.32], [17.84, 18.38], [17.78, 18.43], [17.73, 18.48],
+             [17.67, 18.53], [17.62, 18.59]],
+        ),
+        _recorded_peer(
+            "r08", [15.4, 18.82], [-0.32, 0.2],
+            [[15.5, 18.76], [15.46, 18.79], [15.43, 18.8], [15.4, 18.82], [15.37, 18.84],
+             [15.34, 18.86], [15.3, 18.88], [15.27, 18.9], [15.24, 18.92], [15.21, 18.94],
+             [15.17, 18.95], [15.14, 18.97]],
+        ),
+    )  # fmt: skip
+    plan = np.array(
+        [[19.0, 19.29], [19.0, 19.44], [19.02, 19.59], [19.04, 19.74], [19.08, 19.88],
+         [19.13, 20.02], [19.18, 20.17], [19.23, 20.31]]
+    )  # fmt: skip
+    local = plan_motion(
+        "r07",
+        np.array([18.99, 19.25, 1.5]),
+        (0.0, 0.0),
+        np.array([0.38, 0.41]),
+        plan,
+        World(FIELD, (), peers),
+        LIMITS,
+        stalled=2.1,
+    )
+    assert float(local.control[0]) == 0.0  # nothing lawful forward: it turns in place
+    assert float(local.control[1]) > 0.0  # ... left, the short way
+
+
+def test_a_robot_turning_in_place_to_its_way_out_turns_at_the_full_rate() -> None:
+    # The bench's seed 8 with zones (r10 from 210.3 s, > 5 s stationary): on the east edge,
+    # facing north-east, r04, r05 and r08 (all with the right of way) 2-2.5 m to the south,
+    # west and north. The way out lay 1.1 rad to the left; measured at the horizon's end a
+    # turn at 0.6 of the rate (0.48 rad/s) ended on it and beat the full rate: it turned
+    # slower for 2 s while the way out moved on.
+    peers = (
+        _recorded_peer(
+            "r04", [19.26, 0.94], [-0.04, -0.37],
+            [[19.26, 1.02], [19.26, 1.0], [19.26, 0.96], [19.26, 0.92], [19.25, 0.89],
+             [19.24, 0.85], [19.23, 0.81], [19.21, 0.78], [19.19, 0.75], [19.17, 0.72],
+             [19.14, 0.69], [19.12, 0.66]],
+        ),
+        _recorded_peer(
+            "r05", [17.15, 2.47], [0.01, -0.75],
+            [[17.15, 2.62], [17.15, 2.55], [17.15, 2.47], [17.15, 2.4], [17.16, 2.32],
+             [17.16, 2.25], [17.16, 2.17], [17.16, 2.1], [17.16, 2.02], [17.16, 1.95],
+             [17.16, 1.87], [17.16, 1.8]],
+        ),
+        _recorded_peer(
+            "r08", [19.23, 5.58], [0.07, -0.37],
+            [[19.21, 5.66], [19.22, 5.62], [19.23, 5.58], [19.23, 5.55], [19.24, 5.51],
+             [19.25, 5.47], [19.25, 5.43], [19.26, 5.4], [19.26, 5.36], [19.27, 5.32],
+             [19.27, 5.29], [19.28, 5.25]],
+        ),
+    )  # fmt: skip
+    plan = np.array(
+        [[19.14, 3.13], [19.24, 3.25], [19.32, 3.38], [19.39, 3.51], [19.46, 3.64],
+         [19.52, 3.78], [19.58, 3.91], [19.65, 4.05]]
+    )  # fmt: skip
+    local = plan_motion(
+        "r10",
+        np.array([19.04, 3.03, 0.78]),
+        (0.0, 0.0),
+        np.array([1.5, 0.8]),
+        plan,
+        World(FIELD, (), peers),
+        LIMITS,
+        stalled=0.9,
+    )
+    assert float(local.control[0]) == 0.0
+    assert float(local.control[1]) == pytest.approx(LIMITS.turn_rate)
