@@ -57,6 +57,7 @@ from agents.planner_geometry import (
     wall_clearance,
     zone_probes,
 )
+from agents.way_out import escape_direction
 
 FloatArray = NDArray[np.float64]
 
@@ -244,48 +245,24 @@ def _holonomic_rollouts(
     return positions, speeds, headings
 
 
-def _push(extra: float, reach: float) -> float:
-    """How hard a hazard `extra` beyond the clearance it needs pushes: 1 at the limit, 0 at
-    `reach` beyond it, up to 2 when already broken."""
-    return min(max(1.0 - extra / reach, 0.0), 2.0)
-
-
-def _escape_direction(
-    here: FloatArray,
-    lengths: tuple[float, float],
-    body: float,
-    zones: list[tuple[float, FloatArray]],
-    peers: list[tuple[FloatArray, float]],
-    reach: float,
+def _facing_cost(
+    heading: float, omega: FloatArray, way: float, limits: PlannerLimits
 ) -> FloatArray:
-    """The way out (2,), not normalised: the sum of unit pushes away from the edges, zones
-    (each as its signed distance at `here` and that distance's gradient, `_ZONE_PROBES`)
-    and peers (position, clearance needed) that are within `reach` of their limit; zero in
-    the open."""
-    x, y = float(here[0]), float(here[1])
-    west, east = _push(x - body, reach), _push(lengths[0] - x - body, reach)
-    south, north = _push(y - body, reach), _push(lengths[1] - y - body, reach)
-    out = np.array([west - east, south - north])
-    normals: list[FloatArray] = []  # out of the zones within reach
-    for centre, gradient in zones:
-        norm = math.sqrt(float(gradient.dot(gradient)))
-        if norm > 0.0:
-            out += _push(centre - body, reach) * gradient / norm
-            normals += [gradient / norm] if centre - body < reach else []
-    for position, needed in peers:
-        away = here - position
-        gap = math.sqrt(float(away.dot(away)))
-        if gap > 1e-12:
-            out += _push(gap - needed, reach) * away / gap
-    # Never into an edge or zone within reach (peers on the open side outweighed the edge:
-    # seed 0's r07 faced the south edge and stood); what is left runs along them.
-    if (west > 0.0 and out[0] < 0.0) or (east > 0.0 and out[0] > 0.0):
-        out[0] = 0.0
-    if (south > 0.0 and out[1] < 0.0) or (north > 0.0 and out[1] > 0.0):
-        out[1] = 0.0
-    for normal in normals:
-        out -= min(float(out @ normal), 0.0) * normal
-    return out
+    """(C,) in [0, 1.1]: how far from facing `way` (rad) turning in place at `omega` (C,)
+    leaves the robot after the horizon, a turn stopping once it faces the way (a real one
+    does: the next tick's call turns no further), plus a tenth for the time it takes.
+    Measured at the horizon's end with no stop, a turn at 0.6 of the rate that ended on
+    the way beat the full rate: seed 8's r10 turned at 0.48 rad/s of 0.8 for 2 s."""
+    error = math.atan2(math.sin(way - heading), math.cos(way - heading))
+    toward = omega * error > 0.0
+    rate = np.maximum(np.abs(omega), 1e-12)
+    left = np.where(
+        toward,
+        np.maximum(0.0, abs(error) - rate * limits.horizon),
+        np.abs(np.angle(np.exp(1j * (heading + omega * limits.horizon - way)))),
+    )
+    taken = np.where(toward, np.minimum(abs(error) / rate, limits.horizon), limits.horizon)
+    return np.asarray(0.5 * (1.0 - np.cos(left)) + 0.1 * taken / limits.horizon)
 
 
 def plan_motion(
@@ -522,7 +499,7 @@ def plan_motion(
         firm_pen = penetration.copy()
 
     # -- cost: follow the plan (less and less while stalled) ------------------------------
-    escape = _escape_direction(
+    escape = escape_direction(
         s[0:2],
         world.lengths,
         body,
@@ -547,12 +524,19 @@ def plan_motion(
             + 0.2 * ~escaping * ((controls[:, 1] - u[1]) / limits.turn_rate) ** 2
         )
         cost += _W_SLOW * (1.0 - np.clip(controls[:, 0], 0.0, None) / limits.speed)
-        cost += _W_RIGHT * approach * controls[:, 1] / limits.turn_rate
+        # Keep right is for passing: a robot standing still turns the short way to its way
+        # out (seed 8's r07 turned the long way round a corner, notes/h-stall-round5.md).
+        cost += _W_RIGHT * approach * ~still * controls[:, 1] / limits.turn_rate
         if escape_norm > 1e-9:
             # Standing still by a hazard: face the way out (a steady choice, not the
             # controller's turn, which flips as the heading sweeps past its goal).
-            facing = np.cos(headings[:, -1] - math.atan2(way_out[1], way_out[0]))
-            cost += _W_ESCAPE * still * 0.5 * (1.0 - facing)
+            cost += (
+                _W_ESCAPE
+                * still
+                * _facing_cost(
+                    float(s[2]), controls[:, 1], math.atan2(way_out[1], way_out[0]), limits
+                )
+            )
         else:
             cost += _W_STALL * still * (1.0 - np.abs(controls[:, 1]) / limits.turn_rate)
     else:
