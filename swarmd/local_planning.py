@@ -17,6 +17,7 @@ import numpy as np
 
 from agents.basis import FloatArray
 from agents.local_planner import LocalPlan, PeerMotion, PlannerLimits, World, plan_motion
+from agents.planner_open import plan_in_the_open, zone_boxes
 from swarmd.settings import CoreSettings
 
 PLANNED_MODELS = ("unicycle", "single_integrator")
@@ -158,6 +159,21 @@ class LocalPlanning:
         bench ground --explain`); None (the default) keeps nothing."""
         self._stall_radius = STALL_RADIUS_M * settings.workspace.scale
         self._anchor: tuple[float, float, float] | None = None  # x, y (units), since (s)
+        self._try_open = True
+        """Whether to try `plan_in_the_open` first: after a tick it answered or the planner
+        did not change the controller's control (clear ticks come in runs). Only the cost
+        depends on it: the shortcut answers what `plan_motion` would, or not at all."""
+        self._zones: tuple[FloatArray, ...] = ()
+        self._zone_boxes = zone_boxes(())
+
+    def _boxes(self, zones: tuple[FloatArray, ...]) -> FloatArray:
+        """The zones' bounding boxes, computed again only when the zones change (the same
+        arrays: the core keeps them; the tuple is kept so their ids stay theirs)."""
+        cached = self._zones
+        if len(zones) != len(cached) or any(a is not b for a, b in zip(zones, cached, strict=True)):
+            self._zones = zones
+            self._zone_boxes = zone_boxes(zones)
+        return self._zone_boxes
 
     def stalled_for(self, position: tuple[float, float], now: float) -> float:
         """Seconds the robot has stayed within `STALL_RADIUS_M` of one point, up to `now`."""
@@ -187,7 +203,7 @@ class LocalPlanning:
         min_speed = float(getattr(self.settings.dynamics, "min_speed", 0.0))
         here = np.asarray(state, dtype=np.float64).reshape(-1)
         stalled = self.stalled_for((float(here[0]), float(here[1])), now)
-        local = plan_motion(
+        args = (
             self.settings.agent,
             state,
             velocity,
@@ -198,6 +214,11 @@ class LocalPlanning:
             min_speed,
             stalled,
         )
+        local = plan_in_the_open(*args, boxes=self._boxes(zones)) if self._try_open else None
+        self._try_open = local is not None
+        if local is None:
+            local = plan_motion(*args)
+            self._try_open = not local.intervened
         if self.trace is not None:
             self.trace.append(
                 PlanCall(now, here.copy(), np.array(control, dtype=np.float64), stalled, local)

@@ -1,0 +1,129 @@
+"""The planner's shortcut in the open answers what `plan_motion` answers, or nothing.
+
+Thousands of random worlds, free and nearly free (peers around, some within the planner's
+reach, zones near and far, the edges close), with the stall and escape states: whenever
+`plan_in_the_open` answers, its answer is `plan_motion`'s bit for bit. If `plan_motion`'s
+behaviour changes in what the shortcut covers, this fails.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.local_planner import LocalPlan, PeerMotion, PlannerLimits, World, plan_motion
+from agents.planner_open import plan_in_the_open, zone_boxes
+
+STALLS = (0.0, 0.4, 0.99, 1.0, 1.3, 2.0, 6.0)
+
+
+def _random_world(rng: np.random.Generator, crowd: float) -> tuple[tuple, dict]:  # type: ignore[type-arg]
+    scale = float(rng.choice([1.0, 1.0, 2.5]))
+    lengths = (scale, scale * float(rng.choice([1.0, 0.6])))
+    speed = float(rng.uniform(0.02, 0.12))
+    limits = PlannerLimits(
+        speed=speed,
+        turn_rate=float(rng.uniform(0.8, 3.0)),
+        decel=float(rng.choice([0.06, 0.2, 1e9])),
+        radius=float(rng.choice([0.0, 0.015])),
+        separation=float(rng.choice([0.0, 0.05])),
+        margin=float(rng.choice([0.0, 0.005])),
+        yield_margin=float(rng.choice([0.0, 0.015])),
+        skid_steer=bool(rng.random() < 0.3),
+        horizon=float(rng.choice([1.0, 2.0, 1.96])),
+        dt=0.1,
+    )
+    edge = 0.02 if rng.random() < 0.3 else 0.2
+    x = float(rng.uniform(edge, lengths[0] - edge))
+    y = float(rng.uniform(edge, lengths[1] - edge))
+    heading = float(rng.uniform(-math.pi, math.pi))
+    state = np.array([x, y, heading])
+    forward = float(rng.uniform(-0.3, 1.3)) * speed
+    velocity = (forward * math.cos(heading), forward * math.sin(heading))
+    desired = np.array([rng.uniform(-0.5, 1.5) * speed, rng.uniform(-1.5, 1.5)])
+    plan = np.cumsum(rng.normal(0.0, 0.3 * speed * 0.1, (20, 2)), axis=0) + state[:2]
+    peers = []
+    for index in range(int(rng.integers(0, 12))):
+        distance = float(rng.uniform(0.05, 1.0 / max(crowd, 1e-3)))
+        angle = float(rng.uniform(-math.pi, math.pi))
+        position = (x + distance * math.cos(angle), y + distance * math.sin(angle))
+        peer_heading = float(rng.uniform(-math.pi, math.pi))
+        peer_speed = float(rng.choice([0.0, rng.uniform(0.0, 1.2) * speed]))
+        path = None
+        if rng.random() < 0.7:
+            points = int(rng.choice([2, 8, 24]))
+            start = np.array(position)
+            step = peer_speed * 0.1 * np.array([math.cos(peer_heading), math.sin(peer_heading)])
+            path = start + np.arange(points)[:, None] * step + rng.normal(0, 0.002, (points, 2))
+        peers.append(
+            PeerMotion(
+                agent=f"r{int(rng.integers(0, 30)):02d}{index}",
+                position=position,
+                velocity=(peer_speed * math.cos(peer_heading), peer_speed * math.sin(peer_heading)),
+                age=float(rng.choice([0.0, rng.uniform(0.0, 0.6)])),
+                path=path,
+                path_dt=float(rng.choice([0.1, 0.1, 0.2])),
+                path_age=float(rng.choice([0.0, rng.uniform(0.0, 3.0)])),
+            )
+        )
+    zones = []
+    for _ in range(int(rng.choice([0, 0, 0, 1, 2]))):
+        cx, cy = rng.uniform(0.0, lengths[0]), rng.uniform(0.0, lengths[1])
+        half = float(rng.uniform(0.02, 0.1))
+        zones.append(np.array([[cx - half, cy - half], [cx + half, cy - half], [cx, cy + half]]))
+    world = World(lengths, tuple(zones), tuple(sorted(peers, key=lambda p: p.agent)))
+    min_speed = float(rng.choice([0.0, -0.03]))
+    stalled = float(rng.choice(STALLS))
+    args = ("r05", state, velocity, desired, plan, world, limits, min_speed, stalled)
+    return args, {"boxes": zone_boxes(world.zones)}
+
+
+def _same(a: LocalPlan, b: LocalPlan) -> bool:
+    return (
+        np.array_equal(a.control, b.control)
+        and a.control.tobytes() == b.control.tobytes()
+        and a.path.tobytes() == b.path.tobytes()
+        and a.path.shape == b.path.shape
+        and a.intervened == b.intervened
+        and a.penetration == b.penetration
+        and a.yielded == b.yielded
+    )
+
+
+@pytest.mark.parametrize("crowd", [0.5, 2.0, 5.0])
+def test_the_shortcut_answers_what_plan_motion_answers(crowd: float) -> None:
+    rng = np.random.default_rng(int(crowd * 10))
+    answered = yielded = stalled = moved = 0
+    worlds = 1500
+    for _ in range(worlds):
+        args, extra = _random_world(rng, crowd)
+        fast = plan_in_the_open(*args, **extra)
+        full = plan_motion(*args)
+        if fast is None:
+            continue
+        assert _same(fast, full), (args, fast, full)
+        answered += 1
+        yielded += bool(fast.yielded)
+        stalled += args[-1] > 1.0
+        moved += fast.intervened
+    # Not a test that cannot fail: the shortcut answers often, in every kind of state.
+    assert answered >= worlds // 10
+    assert yielded > 0 and stalled > 0 and moved > 0
+
+
+def test_the_shortcut_needs_no_boxes_and_declines_what_it_does_not_cover() -> None:
+    rng = np.random.default_rng(7)
+    args, _ = _random_world(rng, 0.5)
+    holonomic = (args[0], args[1][:2], *args[2:])
+    assert plan_in_the_open(*holonomic) is None
+    nan = (args[0], args[1], args[2], np.array([math.nan, 0.0]), *args[4:])
+    assert plan_in_the_open(*nan) is None
+    for _ in range(200):
+        args, extra = _random_world(rng, 0.5)
+        with_boxes = plan_in_the_open(*args, **extra)
+        without = plan_in_the_open(*args)
+        assert (with_boxes is None) == (without is None)
+        if with_boxes is not None and without is not None:
+            assert _same(with_boxes, without)
