@@ -86,6 +86,15 @@ def zone_boxes(zones: tuple[FloatArray, ...]) -> FloatArray:
     return np.array([(*np.min(z, axis=0), *np.max(z, axis=0)) for z in zones], dtype=np.float64)
 
 
+def _allclose(a: FloatArray, b: FloatArray) -> bool:
+    """`np.allclose(a, b)` of two (2,) arrays: for finite values the same test in the same
+    float64 arithmetic (|a - b| <= atol + rtol |b|), without numpy's calls."""
+    x, y = a.tolist(), b.tolist()
+    if not all(map(math.isfinite, x + y)):
+        return bool(np.allclose(a, b))
+    return all(abs(p - q) <= 1e-08 + 1e-05 * abs(q) for p, q in zip(x, y, strict=True))
+
+
 def _has_path(peer: PeerMotion) -> bool:
     return peer.path is not None and len(peer.path) >= 2
 
@@ -240,7 +249,7 @@ def plan_in_the_open(
     return LocalPlan(
         control=chosen,
         path=positions[0].copy(),
-        intervened=not np.allclose(chosen, u),
+        intervened=not _allclose(chosen, u),
         penetration=current,
         yielded=tuple(sorted(yielded)),
     )
