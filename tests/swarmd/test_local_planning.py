@@ -43,3 +43,50 @@ def test_the_book_drops_old_peers_and_reports_their_age() -> None:
     assert peer.agent == "a2" and peer.age == 0.5 and peer.path_age == 0.5
     assert peer.path is not None and peer.path.shape == (2, 2)
     assert book.peers(4.5) == ()
+
+
+def test_the_shortcut_changes_only_the_cost() -> None:
+    # Two planners fed the same ticks, one never trying the shortcut in the open: the same
+    # plans bit for bit, and the shortcut answered on most of the open ticks.
+    import swarmd.local_planning as local_planning
+
+    both = [LocalPlanning(settings(dynamics=make_dynamics("unicycle", speed=0.075)))]
+    both.append(LocalPlanning(both[0].settings))
+    answered = 0
+    original = local_planning.plan_in_the_open
+
+    def counted(*args, **kwargs):  # type: ignore[no-untyped-def]
+        nonlocal answered
+        out = original(*args, **kwargs)
+        answered += out is not None
+        return out
+
+    rng = np.random.default_rng(3)
+    zone = np.array([[0.6, 0.6], [0.7, 0.6], [0.65, 0.7]])
+    state = np.array([0.3, 0.3, 0.4])
+    for tick in range(120):
+        now = 0.1 * tick
+        for planning in both:
+            planning.motion.note_state("a0", (0.3 + 0.002 * tick, 0.45), -0.3, 0.03, now)
+        control = np.array([0.075 * rng.uniform(0.3, 1.2), rng.uniform(-1.0, 1.0)])
+        plan = state[:2] + np.cumsum(np.full((20, 2), 0.005), axis=0)
+        zones = (zone,) if tick > 60 else ()
+        velocity = (0.05 * np.cos(state[2]), 0.05 * np.sin(state[2]))
+        both[1]._try_open = False
+        local_planning.plan_in_the_open = counted
+        try:
+            fast = both[0].plan(state, velocity, control, plan, zones, now)
+        finally:
+            local_planning.plan_in_the_open = original
+        full = both[1].plan(state, velocity, control, plan, zones, now)
+        assert fast is not None and full is not None
+        assert fast.control.tobytes() == full.control.tobytes()
+        assert fast.path.tobytes() == full.path.tobytes()
+        assert (fast.intervened, fast.penetration, fast.yielded) == (
+            full.intervened,
+            full.penetration,
+            full.yielded,
+        )
+        state = np.array([*fast.path[0], state[2] + 0.1 * float(fast.control[1])])
+    assert both[0].interventions == both[1].interventions > 0
+    assert answered >= 30
