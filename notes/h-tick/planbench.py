@@ -2,7 +2,7 @@
 
 Usage: python notes/h-tick/planbench.py CALLS.pkl [REPEATS] [profile]
 Prints thread CPU per call (min over repeats) of `plan_motion` and of
-`swarmd.local_planning.plan_fast` when the tree has it, and checks both against the
+the shortcut then `plan_motion` (`agents.planner_open`) when the tree has it, and checks both against the
 captured result.
 """
 
@@ -16,7 +16,8 @@ import numpy as np
 
 from agents.local_planner import plan_motion
 
-calls = pickle.load(open(sys.argv[1], "rb"))
+with open(sys.argv[1], "rb") as file:
+    calls = pickle.load(file)
 repeats = int(sys.argv[2]) if len(sys.argv) > 2 else 3
 
 
@@ -46,10 +47,16 @@ world = calls[0][0][5]
 print("peers per call", np.mean([len(a[5].peers) for a, _ in calls]), "zones", len(world.zones))
 print(f"plan_motion {bench(plan_motion):8.1f} us/call")
 try:
-    from swarmd.local_planning import plan_fast  # type: ignore[attr-defined]
-except ImportError:
-    plan_fast = None
-if plan_fast is not None:
+    from agents.planner_open import plan_in_the_open
+except ImportError:  # the base tree has no shortcut
+    plan_in_the_open = None
+
+
+def plan_fast(*args):  # type: ignore[no-untyped-def]
+    return plan_in_the_open(*args) or plan_motion(*args)
+
+
+if plan_in_the_open is not None:
     bad = sum(not same(plan_fast(*a), r) for a, r in calls)
     print(f"plan_fast: {bad} differ")
     print(f"plan_fast   {bench(plan_fast):8.1f} us/call")
