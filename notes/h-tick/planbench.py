@@ -1,9 +1,8 @@
 """Planner bench: replay captured `plan_motion` calls (capture*.py) and time them.
 
 Usage: python notes/h-tick/planbench.py CALLS.pkl [REPEATS] [profile]
-Prints thread CPU per call (min over repeats) of `plan_motion` and of
-the shortcut then `plan_motion` (`agents.planner_open`) when the tree has it, and checks both against the
-captured result.
+Prints thread CPU per call (min over repeats) of `plan_motion` and, when the tree has
+`agents.planner_open`, of the shortcut then `plan_motion`; checks both against the capture.
 """
 
 import cProfile
