@@ -170,11 +170,13 @@ def plan_in_the_open(
     bounding boxes when the caller keeps them (`zone_boxes(world.zones)` otherwise).
     None: not sure, call `plan_motion` (which also raises for inputs of the wrong shape).
     """
-    del plan  # the clear case drives the controller's control whatever its plan
     s = np.asarray(state, dtype=np.float64).reshape(-1)
     u = np.asarray(desired, dtype=np.float64).reshape(-1)
+    planned = np.asarray(plan)
     if s.shape != (3,) or u.shape != (2,):
         return None
+    if planned.size and (planned.ndim != 2 or planned.shape[1] != 2):
+        return None  # `plan_motion` raises (the clear case drives the control whatever the plan)
     v_now = np.asarray(velocity, dtype=np.float64)
     if v_now.shape != (2,):
         return None

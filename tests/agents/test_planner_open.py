@@ -120,6 +120,11 @@ def test_the_shortcut_needs_no_boxes_and_declines_what_it_does_not_cover() -> No
     assert plan_in_the_open(*holonomic) is None
     nan = (args[0], args[1], args[2], np.array([math.nan, 0.0]), *args[4:])
     assert plan_in_the_open(*nan) is None
+    # What `plan_motion` refuses, the shortcut does not answer.
+    flat = (*args[:4], np.zeros((4, 3)), *args[5:])
+    with pytest.raises(ValueError, match="plan must have shape"):
+        plan_motion(*flat)
+    assert plan_in_the_open(*flat) is None
     for _ in range(200):
         args, extra = _random_world(rng, 0.5)
         with_boxes = plan_in_the_open(*args, **extra)
