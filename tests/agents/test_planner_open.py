@@ -19,7 +19,7 @@ from agents.planner_open import plan_in_the_open, zone_boxes
 STALLS = (0.0, 0.4, 0.99, 1.0, 1.3, 2.0, 6.0)
 
 
-def _random_world(rng: np.random.Generator, crowd: float) -> tuple[tuple, dict]:  # type: ignore[type-arg]
+def _random_world(rng: np.random.Generator, crowd: float) -> tuple[tuple, dict]:
     scale = float(rng.choice([1.0, 1.0, 2.5]))
     lengths = (scale, scale * float(rng.choice([1.0, 0.6])))
     speed = float(rng.uniform(0.02, 0.12))
