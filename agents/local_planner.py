@@ -25,7 +25,7 @@ The priority rule (`yields_to`): of two robots, the one with the smaller id keep
 way. The other yields: it keeps clear of where the first is going (its shared intended path,
 and its velocity held), with an extra `yield_margin`. The one with the right of way keeps
 clear of where the other is now and of where it says it goes (its path, else its velocity),
-without the extra margin, and, once it has stood still for `_STALL_GRACE_S`, only of where
+without the extra margin, and, once it has stood still for `STALL_GRACE_S`, only of where
 the other is: the yielder's plan never holds it up, so the two never wait on each other.
 Both prefer to pass a peer coming at them on its left (keep right), so a head-on meeting
 resolves to one side, and the yielder makes the room.
@@ -85,10 +85,10 @@ _W_RIGHT = 0.3
 _W_STALL = 1.5  # standing still: turn (fast) towards a way out rather than wait
 _W_ESCAPE = 1.5  # standing still near a hazard: turn to face away from it
 _W_UNSTICK = 3.0  # stalled: the cost of standing still once the stall is urgent
-_STALL_GRACE_S = 1.0  # stalled this long (s) before the planner starts pushing the robot on
-_STALL_RAMP_S = 1.5  # ... and this long again until the push is at full weight
+STALL_GRACE_S = 1.0  # stalled this long (s) before the planner starts pushing the robot on
+STALL_RAMP_S = 1.5  # ... and this long again until the push is at full weight
 _ESCAPE_RANGE = 2.0  # hazards within this many `separation` (or body) beyond their need push
-_CLEAR_BUFFER = 1.5  # soft clearance reaches this many `margin + radius` beyond the hard one
+CLEAR_BUFFER = 1.5  # soft clearance reaches this many `margin + radius` beyond the hard one
 _APPROACH_RANGE = 4.0  # keep right when a peer is coming within this many separations
 
 
@@ -283,7 +283,7 @@ def plan_motion(
     desired: the controller's control ((v, omega) or (vx, vy)); plan: the controller's
     planned positions (H, 2), one per `limits.dt`; min_speed: the unicycle's least forward
     speed (< 0 allows reversing); stalled: how long (s) the robot has not moved while
-    commanded (the caller's count). A stalled robot is pushed on: after `_STALL_GRACE_S`
+    commanded (the caller's count). A stalled robot is pushed on: after `STALL_GRACE_S`
     standing still costs more and more, following the plan less, and a yielder's extra
     margin shrinks to nothing, so it backs away or sidesteps instead of waiting on a peer
     that may itself be waiting. Standing still near a hazard, it turns to face away from it.
@@ -305,7 +305,7 @@ def plan_motion(
         raise ValueError(f"plan must have shape (H, 2), got {planned.shape}")
     v_now = np.asarray(velocity, dtype=np.float64)
     unicycle = s.shape == (3,)
-    urgency = min(max((stalled - _STALL_GRACE_S) / _STALL_RAMP_S, 0.0), 1.0)
+    urgency = min(max((stalled - STALL_GRACE_S) / STALL_RAMP_S, 0.0), 1.0)
     if unicycle:
         controls = _unicycle_candidates(u, limits, min_speed)
         forward = float(v_now @ np.array([math.cos(s[2]), math.sin(s[2])]))
@@ -323,7 +323,7 @@ def plan_motion(
     here = s[None, 0:2]
 
     body = limits.radius + limits.margin
-    soft_room = _CLEAR_BUFFER * max(body, 1e-9)
+    soft_room = CLEAR_BUFFER * max(body, 1e-9)
     # Each hazard: clearances (C, Q, S'), its clearance now (Q,), the clearance it needs (Q,).
     hazards: list[tuple[FloatArray, FloatArray, FloatArray]] = [
         (
@@ -407,13 +407,13 @@ def plan_motion(
     if close:
         # The yielder keeps clear of where the peer says it goes, where its velocity takes it
         # (a path can be half a second old) and where it is. The one with the right of way
-        # keeps clear of where the peer is and, until it has stood for `_STALL_GRACE_S`,
+        # keeps clear of where the peer is and, until it has stood for `STALL_GRACE_S`,
         # of where the peer says it goes: the yielder makes the room (its extra margin), and
         # a robot with the right of way held up by a yielder's plan never waits on it.
         braking = braking_all([c[0] for c in close], times, limits.decel)
         held = held_all([c[0] for c in close], times)
         wanted = [
-            i for i, c in enumerate(close) if c[3] or stalled < _STALL_GRACE_S
+            i for i, c in enumerate(close) if c[3] or stalled < STALL_GRACE_S
         ]  # whose intended path counts
         along_path = along_paths([close[i][0] for i in wanted], times, held[wanted])
         planned_by = dict(zip(wanted, along_path, strict=True))
@@ -423,7 +423,7 @@ def plan_motion(
             if give_way:
                 guesses.append((planned_by[index], gap_now, required, False))
                 guesses.append((held[index], gap_now, required, False))
-            elif stalled < _STALL_GRACE_S:
+            elif stalled < STALL_GRACE_S:
                 guesses.append((planned_by[index], gap_now, required, False))
         # A guess that stays farther than every checked point can reach plus its hard and
         # soft clearance adds nothing to any rollout's penetration or closeness.

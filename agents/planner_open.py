@@ -27,18 +27,22 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.local_planner import LocalPlan, PeerMotion, PlannerLimits, World, yields_to
+from agents.local_planner import (
+    CLEAR_BUFFER,
+    STALL_GRACE_S,
+    STALL_RAMP_S,
+    LocalPlan,
+    PeerMotion,
+    PlannerLimits,
+    World,
+    yields_to,
+)
 from agents.peer_motion import along_paths
 from agents.planner_geometry import wall_clearance
 
 FloatArray = NDArray[np.float64]
 
 __all__ = ["plan_in_the_open", "zone_boxes"]
-
-# Must match agents.local_planner (the test fails when they part).
-CLEAR_BUFFER = 1.5
-STALL_GRACE_S = 1.0
-STALL_RAMP_S = 1.5
 
 # Relative slack of every bound: the bounds' own rounding never decides a case.
 _SLACK = 1e-9
