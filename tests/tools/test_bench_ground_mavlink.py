@@ -69,6 +69,26 @@ def test_late_is_the_second_half_ratio_not_the_last_instant(tmp_path: Path) -> N
     assert 0.0 < abs(math.log(ratios["late"])) < 0.5 * abs(math.log(ratios["ticks"]))
 
 
+def test_diagnose_names_the_oracles_dip_and_close_pairs(tmp_path: Path) -> None:
+    # The oracle's own paths: both dips are the oracle's, the pairs alike. Then a run whose
+    # first two agents drive side by side 1 m apart: close at every tick, the oracle is not.
+    scenario = gm.rover_scenario(0, 3, 40.0)
+    metric = IndependentMetric()
+    starts = np.array([a.start for a in resolve_agents(scenario)])
+    speed = scenario.swarm.dynamics.speed
+    oracle = oracle_smc(metric, gm.TARGET, starts, scenario.duration, scenario.dt, speed)
+    rows = tmp_path / "trajectories.csv"
+    _write(rows, oracle, scenario.dt)
+    why = gm.diagnose(scenario, rows, metric)
+    assert why["own_end_dip"] == pytest.approx(why["oracle_end_dip"], rel=1e-6)
+    assert why["close_pairs"] == pytest.approx(why["oracle_close_pairs"])
+    assert why["oracle_end_dip"] > 0.0
+    paired = [oracle[0], np.clip(oracle[0] + [0.04, 0.0], 0.0, 1.0), oracle[2]]
+    why = gm.diagnose(scenario, rows, metric, paired)
+    assert why["close_pairs"] == 1.0
+    assert why["oracle_close_pairs"] < 0.5
+
+
 def test_repeats_move_the_starts_a_hair_and_repeat_zero_is_the_seed() -> None:
     scenario = gm.rover_scenario(2, 3, 120.0)
     assert gm.jittered(scenario, 0, 0.01) is scenario

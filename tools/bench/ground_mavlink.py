@@ -116,6 +116,60 @@ def score(
     }
 
 
+CLOSE_PAIR_UNITS = 0.1
+"""Two rovers this close (units: 2.5 m on the 25 m field) cover much the same ground."""
+
+
+def diagnose(
+    scenario: Scenario,
+    trajectories: Path,
+    metric: IndependentMetric,
+    paths: list[np.ndarray] | None = None,
+) -> dict[str, float]:
+    """What a run's end-point ratio is made of (printed beside `score`, never part of it).
+
+    - `oracle_end_dip`, `own_end_dip`: E at the end over the geometric mean of E(t) over the
+      second half (each second), for the oracle and for the run. Far below 1: the run ended
+      at the bottom of a sweep. Seed 0's oracle ends at 0.17 of its own second-half level
+      (E 0.0014 at 120 s), so any law that is level with it over the second half scores
+      about 5x there: the end-point ratio is mostly the oracle's dip.
+    - `close_pairs`, `oracle_close_pairs`: the share of ticks at which some pair of agents is
+      within `CLOSE_PAIR_UNITS` (two rovers covering the same ground).
+    """
+    if paths is None:
+        paths = _paths(trajectories, scenario.dt)
+    length = min(len(p) for p in paths)
+    paths = [p[:length] for p in paths]
+    starts = np.array([p[0] for p in paths])
+    speed = scenario.swarm.dynamics.speed
+    oracle = oracle_smc(metric, TARGET, starts, scenario.duration, scenario.dt, speed)
+    ticks = round(1.0 / scenario.dt)
+
+    def end_dip(run: list[np.ndarray]) -> float:
+        total = min(len(p) for p in run)
+        steps = range(total // 2 + ticks, total + 1, ticks)
+        logs = [math.log(metric.error([p[:n] for p in run], TARGET)) for n in steps]
+        return math.exp(logs[-1] - sum(logs) / len(logs))
+
+    def close(run: list[np.ndarray]) -> float:
+        total = min(len(p) for p in run)
+        gaps = [
+            np.linalg.norm(a[:total] - b[:total], axis=1)
+            for i, a in enumerate(run)
+            for b in run[i + 1 :]
+        ]
+        if not gaps:
+            return 0.0
+        return float(np.mean(np.min(gaps, axis=0) < CLOSE_PAIR_UNITS))
+
+    return {
+        "oracle_end_dip": end_dip(oracle),
+        "own_end_dip": end_dip(paths),
+        "close_pairs": close(paths),
+        "oracle_close_pairs": close(oracle),
+    }
+
+
 def jittered(scenario: Scenario, repeat: int, jitter: float) -> Scenario:
     """`scenario` with every start moved by N(0, jitter^2) units per axis (repeat 0: as it
     is), the headings kept: the same seed, run again from a hair away."""
@@ -223,7 +277,9 @@ def run(
     write_outputs(record, folder, figures=False, extra=extra)
     # The replica is scored where its rovers were (as the daemons' states are), not where
     # their cores last had a fix.
-    ratios = score(scenario, folder / "trajectories.csv", IndependentMetric(), truth)
+    metric = IndependentMetric()
+    ratios = score(scenario, folder / "trajectories.csv", metric, truth)
+    why = diagnose(scenario, folder / "trajectories.csv", metric, truth)
     return {
         "seed": seed,
         "repeat": repeat,
@@ -233,6 +289,7 @@ def run(
         "agents": agents,
         "duration_s": duration,
         **{f"E_over_oracle_{k}": round(v, 3) for k, v in ratios.items()},
+        **{k: round(v, 3) for k, v in why.items()},
         **daemon_health(extra, duration / scenario.dt),
         "seconds": round(time.perf_counter() - started, 1),
         "machine": machine_load(),
