@@ -229,3 +229,43 @@ def test_a_starved_daemon_marks_its_run() -> None:
     report = gm.daemon_health(starved, 1200.0)
     assert report["starved"] is True and report["daemon_ticks"] == {"a1": 1200, "a2": 775}
     assert gm.daemon_health({"mode": "in-process"}, 1200.0) == {}
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--agents", "0"],
+        ["--agents", "100000"],
+        ["--seeds", "1,x"],
+        ["--seeds", "-1"],
+        ["--duration", "nan"],
+        ["--duration", "1e308"],
+        ["--repeats", "0"],
+        ["--jitter", "inf"],
+        ["--telemetry-hz", "0"],
+        ["--option", "horizon=1e308"],
+        ["--option", "horizon=16.5"],
+        ["--option", "R=nan"],
+        ["--option", "unknown=1"],
+        ["--option", "horizon"],
+    ],
+)
+def test_a_bad_option_is_a_usage_error_before_any_run(
+    argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Refused at parse time, in one line, with argparse's exit code 2: nothing is run.
+    with pytest.raises(SystemExit) as exit_info:
+        gm.main([*argv, "--out", str(tmp_path / "out")])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.strip().splitlines()[-1].startswith("python -m tools.bench.ground_mavlink: error:")
+    assert "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_good_options_are_read_as_the_daemon_reads_them() -> None:
+    assert gm.seed_list("0, 1,2") == [0, 1, 2]
+    assert gm.controller_options(["horizon=12", "R=0.5"]) == {
+        "horizon": 12.0,
+        "R": 0.5,
+    }

@@ -23,12 +23,14 @@ import json
 import math
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError as PydanticValidationError
 
 from agents.dynamics import Dynamics
+from swarmd.config import ControllerOptions
 from swarmd.vehicle.mavlink_config import MavlinkConfig
 from swarmd.workspace import Workspace
 from tools.bench.coverage import machine_load
@@ -323,23 +325,75 @@ def geometric_mean_ci(ratios: list[float], draws: int = 2000) -> tuple[float, fl
     return math.exp(float(logs.mean())), math.exp(float(low)), math.exp(float(high))
 
 
+def bounded(kind: type[int] | type[float], low: float, high: float) -> Callable[[str], float]:
+    """An argparse `type` that reads `kind` and refuses what is outside [low, high] (and NaN):
+    a bad value is a one-line usage error, not a traceback or an hour-long run."""
+
+    def read(text: str) -> float:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"not a{'n integer' if kind is int else ' number'}: {text!r}"
+            ) from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{text} is outside [{low:g}, {high:g}]")
+        return value
+
+    return read
+
+
+def seed_list(text: str) -> list[int]:
+    """`--seeds`: comma-separated seeds, each in [0, 2**31), at most 1000 of them."""
+    read = bounded(int, 0, 2**31 - 1)
+    seeds = [int(read(item.strip())) for item in text.split(",")]
+    if len(seeds) > 1000:
+        raise argparse.ArgumentTypeError(f"{len(seeds)} seeds: at most 1000")
+    return seeds
+
+
+def controller_options(items: list[str]) -> dict[str, float]:
+    """`--option KEY=VALUE` items, checked as the daemon's `controller_options` table is.
+
+    Raises:
+        ValueError: naming the item that is not KEY=NUMBER, or the key that is unknown or
+            out of its bound.
+    """
+    options: dict[str, float] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--option wants KEY=NUMBER, got {item!r}")
+        try:
+            options[key.strip()] = float(value)
+        except ValueError:
+            raise ValueError(f"--option wants KEY=NUMBER, got {item!r}") from None
+    try:
+        ControllerOptions.model_validate(options)
+    except PydanticValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(part) for part in first["loc"])
+        raise ValueError(f"--option {where}: {first['msg']}") from None
+    return options
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m tools.bench.ground_mavlink")
-    parser.add_argument("--seeds", default="0")
-    parser.add_argument("--agents", type=int, default=3)
-    parser.add_argument("--duration", type=float, default=120.0)
+    parser.add_argument("--seeds", type=seed_list, default=[0])
+    parser.add_argument("--agents", type=bounded(int, 1, 32), default=3)
+    parser.add_argument("--duration", type=bounded(float, 1.0, 3600.0), default=120.0)
     parser.add_argument(
         "--vehicle", choices=("mavlink", "sim", "inprocess", "replica"), default="mavlink"
     )
-    parser.add_argument("--repeats", type=int, default=1, help="runs per seed")
+    parser.add_argument("--repeats", type=bounded(int, 1, 100), default=1, help="runs per seed")
     parser.add_argument(
         "--jitter",
-        type=float,
+        type=bounded(float, 0.0, 0.25),
         default=0.01,
         help="in-process repeats: starts moved by this (units, std per axis; 0.01 = 0.5 m "
         "on the daemons' 50 m field)",
     )
-    parser.add_argument("--telemetry-hz", type=float, default=None)
+    parser.add_argument("--telemetry-hz", type=bounded(float, 0.5, 50.0), default=None)
     parser.add_argument(
         "--skid-steer",
         choices=("on", "off"),
@@ -355,19 +409,12 @@ def main(argv: list[str]) -> int:
     )
     parser.add_argument("--out", type=Path, default=Path("runs") / "ground-mavlink")
     args = parser.parse_args(argv)
-    if args.repeats < 1:
-        parser.error("--repeats must be >= 1")
-    options: dict[str, float] = {}
-    for item in args.option:
-        key, sep, value = item.partition("=")
-        try:
-            options[key.strip()] = float(value)
-        except ValueError:
-            parser.error(f"--option wants KEY=NUMBER, got {item!r}")
-        if not sep or not key.strip():
-            parser.error(f"--option wants KEY=NUMBER, got {item!r}")
+    try:
+        options = controller_options(args.option)
+    except ValueError as error:
+        parser.error(str(error))
     results = []
-    for seed in (int(s) for s in args.seeds.split(",")):
+    for seed in args.seeds:
         for repeat in range(args.repeats):
             result = run(
                 seed,
