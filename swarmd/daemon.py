@@ -233,6 +233,12 @@ class Daemon:
         self.recorder.record_result(item, effects)
         now = item.now
         for effect in effects:
+            if query is not None and isinstance(effect, Reply) and self.store.pending:
+                # A reply may name a record admitted since the last fsync (an anti-entropy
+                # answer lists the books): it leaves once that record is on disk, so no peer
+                # holds from us what a crash here would lose. Rare: a query in a tick that
+                # admitted something.
+                self.store.flush(now)
             self.carry_out(effect, now, query)
 
     def carry_out(self, effect: Effect, now: float, query: zenoh.Query | None) -> None:

@@ -23,6 +23,7 @@ from protocol import codec, keys
 from protocol.models import AgentState, Event
 from swarmd.config import parse_config
 from swarmd.daemon import Daemon
+from swarmd.inputs import Received
 from swarmd.loop_schedule import RECOMPOSE_SPACING
 from swarmd.store import read_records
 from tools.sim.fleet import free_ports
@@ -225,3 +226,25 @@ def test_a_flood_between_ticks_recomposes_phi_a_bounded_number_of_times_and_comm
     assert robot.store.fsyncs - fsyncs <= flushes
     assert robot.store.fsyncs - fsyncs < len(events) / 4
     assert robot.rejected_total == 0
+
+
+def test_a_query_is_answered_only_once_what_it_names_is_on_disk(
+    daemon: tuple[Daemon, zenoh.Session],
+) -> None:
+    # An event admitted in a tick's drain waits for the tick's one fsync; a peer's
+    # anti-entropy query answered in the same drain lists it. The answer must not leave
+    # before the record is durable.
+    robot, _ = daemon
+    now = time.monotonic()
+    event = an_event(1)
+    robot.feed(Received(keys.event_key(SWARM, event.id), codec.encode(event), now, "put"))
+    assert robot.store.pending == 1  # admitted, not yet synced
+
+    replies: list[tuple[str, int]] = []
+
+    class Query:
+        def reply(self, key: str, payload: bytes) -> None:
+            replies.append((key, robot.store.pending))
+
+    robot.feed(Received(keys.events_query(SWARM), b"", now, "query"), Query())  # type: ignore[arg-type]
+    assert replies == [(keys.event_key(SWARM, event.id), 0)]
