@@ -54,7 +54,9 @@ def status(pid):
     return d
 
 
-root = Path(tempfile.mkdtemp(prefix=f"probe{N}-", dir="/tmp/mem"))
+scratch = Path(os.environ.get("PROBE_DIR", "/tmp/mem"))  # H-zen ran it with /tmp/zen
+scratch.mkdir(parents=True, exist_ok=True)
+root = Path(tempfile.mkdtemp(prefix=f"probe{N}-", dir=scratch))
 print("code from", swarmd.__file__, "load", os.getloadavg(), flush=True)
 extra = json.loads(os.environ.get("PROBE_ZENOH", "{}"))
 if extra:

@@ -21,5 +21,6 @@ if "blas" in lean:
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
 print("LEAN", sorted(lean), flush=True)
 sys.argv = [sys.argv[0], *sys.argv[1:]]
-here = os.path.dirname(os.path.abspath(__file__))
+here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "h-mem-round4")
+sys.path.insert(0, here)  # stages.py imports smaps from there
 exec(compile(open(os.path.join(here, "stages.py")).read(), "stages.py", "exec"))
