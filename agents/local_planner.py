@@ -62,13 +62,18 @@ from agents.way_out import escape_direction
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "CLEAR_BUFFER",
+    "STALL_GRACE_S",
+    "STALL_RAMP_S",
     "LocalPlan",
     "PeerMotion",
     "PlannerLimits",
     "World",
+    "clip_controls",
     "plan_motion",
     "polygon_signed_distance",
     "predict_peer",
+    "unicycle_rollouts",
     "yields_to",
 ]
 
@@ -173,24 +178,30 @@ def _unicycle_grid(speed: float, turn_rate: float, min_speed: float) -> FloatArr
     return out
 
 
+def clip_controls(controls: FloatArray, limits: PlannerLimits, min_speed: float) -> None:
+    """Clip held controls (C, 2) (v, omega) to the vehicle's limits, in place: speed in
+    [min_speed, speed], turn within the turn rate, and with skid steer a turn takes speed
+    away (the motors' shared output: scale the speed, keep the turn)."""
+    controls[:, 0] = np.clip(controls[:, 0], min_speed, limits.speed)
+    controls[:, 1] = np.clip(controls[:, 1], -limits.turn_rate, limits.turn_rate)
+    if limits.skid_steer:
+        room = np.maximum(0.0, 1.0 - np.abs(controls[:, 1]) / limits.turn_rate)
+        controls[:, 0] = np.sign(controls[:, 0]) * np.minimum(
+            np.abs(controls[:, 0]), room * limits.speed
+        )
+
+
 def _unicycle_candidates(
     desired: FloatArray, limits: PlannerLimits, min_speed: float
 ) -> FloatArray:
     """(C, 2) held controls (v, omega): a grid, the controller's own, and standing still."""
     controls = _unicycle_grid(limits.speed, limits.turn_rate, min_speed).copy()
     controls[0] = desired[:2]
-    controls[:, 0] = np.clip(controls[:, 0], min_speed, limits.speed)
-    controls[:, 1] = np.clip(controls[:, 1], -limits.turn_rate, limits.turn_rate)
-    if limits.skid_steer:
-        # The motors' shared output: a turn takes speed away (scale the speed, keep the turn).
-        room = np.maximum(0.0, 1.0 - np.abs(controls[:, 1]) / limits.turn_rate)
-        controls[:, 0] = np.sign(controls[:, 0]) * np.minimum(
-            np.abs(controls[:, 0]), room * limits.speed
-        )
+    clip_controls(controls, limits, min_speed)
     return controls
 
 
-def _unicycle_rollouts(
+def unicycle_rollouts(
     state: FloatArray, speed_now: float, controls: FloatArray, limits: PlannerLimits
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Positions (C, S, 2), speeds (C, S) and headings (C, S) of held (v, omega) controls:
@@ -309,7 +320,7 @@ def plan_motion(
     if unicycle:
         controls = _unicycle_candidates(u, limits, min_speed)
         forward = float(v_now @ np.array([math.cos(s[2]), math.sin(s[2])]))
-        positions, speeds, headings = _unicycle_rollouts(s, forward, controls, limits)
+        positions, speeds, headings = unicycle_rollouts(s, forward, controls, limits)
     else:
         controls = _holonomic_candidates(u, limits)
         positions, speeds, headings = _holonomic_rollouts(s, v_now, controls, limits)

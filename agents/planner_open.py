@@ -35,6 +35,8 @@ from agents.local_planner import (
     PeerMotion,
     PlannerLimits,
     World,
+    clip_controls,
+    unicycle_rollouts,
     yields_to,
 )
 from agents.peer_motion import along_paths
@@ -48,38 +50,10 @@ __all__ = ["plan_in_the_open", "zone_boxes"]
 _SLACK = 1e-9
 
 
-def _controller_rollout(
-    state: FloatArray, speed_now: float, control: FloatArray, limits: PlannerLimits
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Positions (1, S, 2), speeds (1, S) and headings (1, S) of the one held (v, omega)
-    `control` (1, 2): the planner's unicycle rollout, the same operations."""
-    steps, dt = limits.steps, limits.dt
-    k = np.arange(1, steps + 1, dtype=np.float64)
-    target = control[:, 0:1]
-    gap = target - speed_now
-    slowing = np.abs(target) < abs(speed_now)
-    ramp = np.sign(gap) * np.minimum(np.abs(gap), limits.decel * k * dt)
-    speeds = np.where(slowing, speed_now + ramp, np.broadcast_to(target, ramp.shape))
-    previous = np.hstack([np.full((len(control), 1), speed_now), speeds[:, :-1]])
-    omega = control[:, 1:2]
-    headings = state[2] + omega * k * dt
-    mid = headings - 0.5 * omega * dt
-    travel = 0.5 * (previous + speeds) * dt
-    steps_xy = np.stack([travel * np.cos(mid), travel * np.sin(mid)], axis=-1)
-    positions = state[None, None, 0:2] + np.cumsum(steps_xy, axis=1)
-    return positions, speeds, headings
-
-
 def _own_control(desired: FloatArray, limits: PlannerLimits, min_speed: float) -> FloatArray:
     """(1, 2): the controller's control as the planner's first candidate (clipped, mixed)."""
     control = desired[None, :2].copy()
-    control[:, 0] = np.clip(control[:, 0], min_speed, limits.speed)
-    control[:, 1] = np.clip(control[:, 1], -limits.turn_rate, limits.turn_rate)
-    if limits.skid_steer:
-        room = np.maximum(0.0, 1.0 - np.abs(control[:, 1]) / limits.turn_rate)
-        control[:, 0] = np.sign(control[:, 0]) * np.minimum(
-            np.abs(control[:, 0]), room * limits.speed
-        )
+    clip_controls(control, limits, min_speed)
     return control
 
 
@@ -187,7 +161,7 @@ def plan_in_the_open(
     urgency = min(max((stalled - STALL_GRACE_S) / STALL_RAMP_S, 0.0), 1.0)
     control = _own_control(u, limits, min_speed)
     forward = float(v_now @ np.array([math.cos(s[2]), math.sin(s[2])]))
-    positions, speeds, headings = _controller_rollout(s, forward, control, limits)
+    positions, speeds, headings = unicycle_rollouts(s, forward, control, limits)
     brake = speeds[:, -1] ** 2 / (2.0 * limits.decel)
     rest = positions[:, -1] + brake[:, None] * np.stack(
         [np.cos(headings[:, -1]), np.sin(headings[:, -1])], axis=-1
