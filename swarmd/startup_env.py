@@ -17,6 +17,12 @@ and `probe.py`); each leaves what the daemon computes unchanged:
   dozen elements; OpenBLAS's worker threads (one per core) only wake up and spin. It is
   read when numpy loads OpenBLAS, so it is set only if numpy is not imported yet.
 
+- **importlib.metadata deferred** (`swarmd.deferred_metadata`): `mcap.writer` asks it for
+  one version and pydantic imports a function it does not call with plugins off; the real
+  module (email, zipfile, csv, importlib.resources: about 35 modules) loads only when
+  something asks more than a ``.dist-info`` version. ``SWARMD_KEEP_IMPORTLIB_METADATA=1``
+  imports the real one.
+
 An operator's own environment wins (the unit sets the same variables), and
 ``SWARMD_KEEP_OPENSSL_HASHLIB=1`` keeps `_hashlib`.
 """
@@ -28,7 +34,10 @@ import sys
 from collections.abc import MutableMapping
 from typing import Any
 
+from swarmd import deferred_metadata
+
 KEEP_HASHLIB_ENV = "SWARMD_KEEP_OPENSSL_HASHLIB"
+KEEP_METADATA_ENV = "SWARMD_KEEP_IMPORTLIB_METADATA"
 ENVIRONMENT = {
     "PYDANTIC_DISABLE_PLUGINS": ("__all__", "pydantic"),
     "OPENBLAS_NUM_THREADS": ("1", "numpy"),
@@ -41,7 +50,8 @@ def prepare_process(
     modules: MutableMapping[str, Any] | None = None,
 ) -> list[str]:
     """Settle the daemon's process before its imports (see the module's doc); return what
-    was changed, for the log (``NAME=value``, or ``_hashlib blocked``).
+    was changed, for the log (``NAME=value``, ``_hashlib blocked``, ``importlib.metadata
+    deferred``).
 
     `environ` and `modules` default to the process's own (``os.environ``, ``sys.modules``).
     """
@@ -57,4 +67,8 @@ def prepare_process(
         # built-in sha256/blake2b (the same digests).
         mods["_hashlib"] = None
         changed.append("_hashlib blocked")
+    if env.get(KEEP_METADATA_ENV) != "1" and deferred_metadata.install(
+        None if modules is None else mods
+    ):
+        changed.append("importlib.metadata deferred")
     return changed

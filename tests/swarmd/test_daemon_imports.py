@@ -1,6 +1,6 @@
 """A daemon that joins its swarm without what it does not need at start (typer,
-numpy.random, numpy.ma, numpy.polynomial), with its receive workers and malloc arenas as
-`swarmd.zenoh_runtime` sets them."""
+numpy.random, numpy.ma, numpy.polynomial, importlib.metadata's email and zipfile), with its
+receive workers and malloc arenas as `swarmd.zenoh_runtime` sets them."""
 
 from __future__ import annotations
 
@@ -16,7 +16,15 @@ from fleet_support import Fleet, Observer
 from swarmd import zenoh_runtime
 
 ROOT = Path(__file__).resolve().parents[2]
-NOT_AT_START = ("typer", "click", "numpy.random", "numpy.ma", "numpy.polynomial")
+NOT_AT_START = (
+    "typer",
+    "click",
+    "numpy.random",
+    "numpy.ma",
+    "numpy.polynomial",
+    "email",
+    "zipfile",
+)
 RX_THREADS = 5  # not the default, so the count shows the config reached Zenoh
 ARENA_SIZE = 64 << 20  # glibc's HEAP_MAX_SIZE on 64-bit: a thread arena's reservation
 
