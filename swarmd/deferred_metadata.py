@@ -4,8 +4,8 @@ Two of the daemon's libraries import `importlib.metadata` at start for one thing
 `mcap.writer` calls ``version("mcap")`` once to name itself in the files it writes, and
 `pydantic.plugin._loader` imports ``entry_points``, which it calls only when plugins are
 not disabled (the daemon disables them: `swarmd.startup_env`). The real module brings
-email, zipfile, csv, tempfile and importlib.resources with it (about 35 modules, 1.7-2.2 MB
-of private memory per daemon: notes/h-proc.md). The stand-in answers ``version`` for a
+email, zipfile, csv, tempfile and importlib.resources with it (33 modules, 2.1 MB of
+RSS per daemon at 16: notes/h-proc.md). The stand-in answers ``version`` for a
 distribution installed as a ``.dist-info`` directory on `sys.path` by reading its
 ``METADATA`` header, as the real module finds it; anything else (another function, an
 attribute, a name it cannot resolve that way) loads the real module and asks it.
@@ -17,6 +17,7 @@ the stand-in until the real module loads, then the real one.
 from __future__ import annotations
 
 import importlib
+import importlib.machinery
 import os
 import re
 import sys
@@ -74,8 +75,6 @@ def version_from_dist_info(name: str) -> str | None:
 
 
 def _path_finder() -> Any:
-    import importlib.machinery
-
     return importlib.machinery.PathFinder
 
 
@@ -142,8 +141,11 @@ def install(modules: MutableMapping[str, Any] | None = None) -> bool:
     if NAME in mods:
         return False
     stand_in = DeferredMetadata(NAME, __doc__)
-    # A package, as the real one: ``import importlib.metadata._meta`` finds its files.
+    # A package, as the real one: ``import importlib.metadata._meta`` finds its files, and
+    # `importlib.util.find_spec` finds a spec (a module without one makes it raise).
     stand_in.__path__ = [os.path.join(os.path.dirname(importlib.__file__), "metadata")]
+    stand_in.__spec__ = importlib.machinery.ModuleSpec(NAME, None, is_package=True)
+    stand_in.__spec__.submodule_search_locations = stand_in.__path__
     stand_in.version = version  # type: ignore[attr-defined]
     stand_in.entry_points = entry_points  # type: ignore[attr-defined]
     stand_in.PackageNotFoundError = PackageNotFoundError  # type: ignore[attr-defined]
