@@ -4,7 +4,6 @@ settings codec and the code version a log was written with. See `swarmd.recorder
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from dataclasses import fields
 from functools import cache
@@ -132,6 +131,8 @@ def code_version() -> dict[str, str]:
     git = ""
     root = Path(__file__).resolve().parents[2]
     if (root / ".git").exists():
+        import subprocess  # here: a robot's install has no .git, and no need of it (0.4 MB)
+
         try:
             done = subprocess.run(
                 ["git", "describe", "--always", "--dirty", "--tags"],
