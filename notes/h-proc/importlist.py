@@ -1,8 +1,12 @@
+# ruff: noqa
+# Measurement script of notes/h-proc.md (run with the venv python).
 # python importlist.py OUTDIR: 2 bench daemons; r01 under -X importtime, dumping sys.modules after 8 s running.
 import os, sys, subprocess, time
 from pathlib import Path
 from tools.bench.bus_fleet import BenchFleet
-out = Path(sys.argv[1]); out.mkdir(parents=True, exist_ok=True)
+
+out = Path(sys.argv[1])
+out.mkdir(parents=True, exist_ok=True)
 fleet = BenchFleet(out / "fleet", 2, rate_hz=10.0, state_publish_hz=10.0)
 fleet.daemons["r00"].start()
 wrapper = """
@@ -25,6 +29,17 @@ from swarmd.cli import main
 main(['run', '--config', sys.argv[1]])
 """
 with open(out / "importtime.txt", "w") as err:
-    p = subprocess.run([sys.executable, "-X", "importtime", "-c", wrapper, str(fleet.root / "r01.toml"), str(out / "modules.txt")], stderr=err)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-X",
+            "importtime",
+            "-c",
+            wrapper,
+            str(fleet.root / "r01.toml"),
+            str(out / "modules.txt"),
+        ],
+        stderr=err,
+    )
 fleet.stop()
 print("exit", p.returncode)
