@@ -158,9 +158,21 @@ def test_operator_region_and_late_joiner(
     )
 
 
-def test_kill_and_restart(swarm: tuple[Fleet, Observer]) -> None:
+def test_kill_and_restart(
+    swarm: tuple[Fleet, Observer], capsys: pytest.CaptureFixture[str]
+) -> None:
     fleet, observer = swarm
     victim = fleet.daemons["a4"]
+    if observer.fresh()["a4"].events_known == 0:
+        # Run alone (-k), no earlier test gave the swarm an event to restore: give it one.
+        code, _, err = run_swarmctl(
+            ["event", "ee", "--at", "0.3,0.7", "--id", "ee-kill", *connect_args(fleet)], capsys
+        )
+        assert code == 0, err
+        observer.wait_for(
+            lambda s: s["a4"].events_known >= 1, 20.0, "the victim to store an event", fleet
+        )
+    known = observer.fresh()["a4"].events_known
     victim.kill()
     took = observer.wait_for(
         lambda s: all("a4" not in s[a].peers for a in ("a1", "a2", "a3")),
@@ -188,7 +200,7 @@ def test_kill_and_restart(swarm: tuple[Fleet, Observer]) -> None:
         "the restarted daemon to rejoin",
         fleet,
     )
-    assert "restored 1 events" in victim.log_text() or "restored 1 event" in victim.log_text()
+    assert f"restored {known} event" in victim.log_text()
 
 
 def test_hostile_bytes_on_every_key(swarm: tuple[Fleet, Observer]) -> None:
