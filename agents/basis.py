@@ -42,6 +42,8 @@ class CosineBasis:
     norms: FloatArray = field(init=False, repr=False, compare=False)
     weights: FloatArray = field(init=False, repr=False, compare=False)
     wave: tuple[FloatArray, FloatArray] = field(init=False, repr=False, compare=False)
+    wave_rows: FloatArray = field(init=False, repr=False, compare=False)
+    """`wave` as one (2, K) array."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.k, int) or isinstance(self.k, bool) or self.k < 1:
@@ -61,6 +63,7 @@ class CosineBasis:
         object.__setattr__(self, "norms", norms)
         object.__setattr__(self, "weights", weights)
         object.__setattr__(self, "wave", wave)
+        object.__setattr__(self, "wave_rows", np.stack(wave))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -84,10 +87,11 @@ class CosineBasis:
         pts = check_points(points)
         # The cosines of `axis_terms` only, the same operations (so the same bits), without
         # the derivatives: a peer's c_k message evaluates its plan here (`SwarmSum`).
-        wx, wy = self.wave
-        cx = np.cos(pts[:, 0:1] * wx)
-        cy = np.cos(pts[:, 1:2] * wy)
-        return (cx[:, :, None] * cy[:, None, :]) / self.norms
+        # Both axes in one multiply and one cosine, (P, 2, K): the products of `axis_terms`,
+        # and np.cos works element by element, so the same bits in fewer numpy calls (a
+        # numpy call costs more than its work on these small arrays).
+        cosines = np.cos(pts[:, :, None] * self.wave_rows)
+        return (cosines[:, 0, :, None] * cosines[:, 1, None, :]) / self.norms
 
     def gradients(self, points: object) -> FloatArray:
         """grad F_k at each point: (P, 2) -> (P, K, K, 2)."""

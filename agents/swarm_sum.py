@@ -75,6 +75,13 @@ class SwarmSum:
         self._ring_weight = np.zeros(lookahead)
         self._tick = 0  # the tick the sum stands at
         self._parts: dict[str, SumPart] = {}
+        self._steps: dict[int, NDArray[np.int64]] = {}
+        """P -> the ticks 1, ..., P - 1 after a part's own, as `np.arange` gives them."""
+        # decay ** (E - j) at j, the factors a drop needs for parts up to E ticks old (the
+        # same powers, to the bit, as `decay ** exponents` computes them one message at a
+        # time, since np.power works element by element); a slice then is the factors.
+        self._oldest = 4 * lookahead
+        self._powers = self.decay ** np.arange(self._oldest, -1, -1, dtype=np.float64)
 
     def __contains__(self, peer: str) -> bool:
         return peer in self._parts
@@ -116,7 +123,14 @@ class SwarmSum:
             if count:
                 # Credited at their ticks, decaying since. (`np.dot` of the flattened
                 # increments is what `np.tensordot(factors, increments, axes=1)` computes.)
-                factors = self.decay ** (self._tick - ticks[:count]).astype(np.float64)
+                # Segment i was credited at tick part.tick + 1 + i: its factor is decay **
+                # (age - 1 - i), a slice of the table for a part not older than it holds.
+                age = self._tick - part.tick
+                if age <= self._oldest:
+                    first = self._oldest - age + 1
+                    factors = self._powers[first : first + count]
+                else:
+                    factors = self.decay ** (self._tick - ticks[:count]).astype(np.float64)
                 credited = np.dot(factors[None, :], increments[:count].reshape(count, -1))
                 self.integral -= credited.reshape(self.integral.shape)
                 self.weight -= self.dt * float(factors.sum())
@@ -154,21 +168,26 @@ class SwarmSum:
         # come back from either), so a finite sum is a finite array.
         if not math.isfinite(float(integral.sum())):
             raise ValueError("coefficients times weight must be finite")
-        points = None
+        part = SumPart(integral, float(weight), self._tick)
         if plan is not None:
             points = np.asarray(plan, dtype=np.float64)
             if points.ndim != 2 or points.shape[1] != 2:
                 raise ValueError(f"plan must have shape (L, 2), got {points.shape}")
-            if not np.isfinite(points).all():
+            kept = self.lookahead + 1
+            unchecked = points.shape[0] < 2 or points.shape[0] > kept
+            if unchecked and not np.isfinite(points).all():
                 raise ValueError("plan must be finite")
+            if points.shape[0] >= 2:
+                # The basis checks the points it evaluates (finite), so they are not
+                # checked twice.
+                part.points = points[:kept].copy()
+                part.segments = self._segments(part)
         # Checked in full: from here on nothing raises, so a refused part changes nothing.
         self.drop(peer)
-        part = SumPart(integral, float(weight), self._tick)
         self.integral += part.integral
         self.weight += part.weight
-        if points is not None and points.shape[0] >= 2:
-            part.points = points[: self.lookahead + 1].copy()
-            part.segments = ticks, increments = self._segments(part)
+        if part.segments is not None:
+            ticks, increments = part.segments
             self._ring_add(int(ticks[0]), increments, 1.0)
         self._parts[peer] = part
 
@@ -201,7 +220,11 @@ class SwarmSum:
         (P, K, K): the trapezoid integral of F_k over each segment."""
         values = self.basis.values(part.points)
         increments = 0.5 * self.dt * (values[:-1] + values[1:])
-        ticks = part.tick + np.arange(1, values.shape[0], dtype=np.int64)
+        count = values.shape[0]
+        steps = self._steps.get(count)
+        if steps is None:
+            steps = self._steps[count] = np.arange(1, count, dtype=np.int64)
+        ticks = part.tick + steps
         return ticks, increments
 
     def ahead(self, ticks: int) -> tuple[FloatArray, float]:

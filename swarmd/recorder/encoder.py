@@ -65,6 +65,11 @@ class RecordEncoder:
     def emit(self, topic: str, data: bytes, seq: int) -> None:
         raise NotImplementedError
 
+    def emit_received(self, seq: int, item: Received) -> None:
+        """`emit` of input `seq`, a Received, as `encode_input` writes it (a subclass may
+        encode it later, with others)."""
+        self.emit(TOPIC_RECEIVED, encode_received(seq, item, self._packer), seq)
+
     def after_result(self) -> None:
         pass
 
@@ -95,7 +100,7 @@ class RecordEncoder:
             # writes its input only (the same bytes as below, fewer steps).
             try:
                 if self.wants(TOPIC_RECEIVED):
-                    self.emit(TOPIC_RECEIVED, encode_received(seq, item, self._packer), seq)
+                    self.emit_received(seq, item)
                 self.after_result()
             except Exception as err:
                 self.fail(err)

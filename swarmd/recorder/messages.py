@@ -14,16 +14,81 @@ chunking off, `add` hands every message to `Writer.add_message`.
 
 from __future__ import annotations
 
+import functools
+import itertools
 import struct
+import threading
 from collections.abc import Callable
 from typing import Any
 
 MESSAGE_OPCODE = 0x05
 """MCAP's Message record opcode."""
+MESSAGE_INDEX_OPCODE = 0x07
+"""MCAP's Message Index record opcode."""
 _HEADER = struct.Struct("<BQHIQQ")
 """opcode, record length, channel id, sequence, log time, publish time."""
 _FIXED = 22
 """A Message record's bytes before its data: channel 2, sequence 4, log and publish time 8 + 8."""
+
+
+@functools.cache
+def packed_index_type(base: type[Any]) -> type[Any]:
+    """`mcap.records.MessageIndex` whose `write` packs its entries in one `struct.pack`
+    (the library writes two 8-byte values per message, one call each, when a chunk ends):
+    the same bytes."""
+
+    class PackedMessageIndex(base):
+        def write(self, stream: Any) -> None:
+            records = self.records
+            stream.start_record(MESSAGE_INDEX_OPCODE)
+            stream.write(
+                struct.pack(
+                    f"<HI{2 * len(records)}Q",
+                    self.channel_id,
+                    16 * len(records),
+                    *itertools.chain.from_iterable(records),
+                )
+            )
+            stream.finish_record()
+
+    return PackedMessageIndex
+
+
+class ReusedZstd:
+    """Stands in for the `zstandard` module in `mcap.writer`, which compresses each chunk
+    with `zstandard.compress`: a new compressor (and its context's memory) per chunk. This
+    one keeps a compressor per thread (a compressor is not shared between threads) and
+    gives the same bytes (`ZstdCompressor(level).compress` is what `compress` calls)."""
+
+    def __init__(self, module: Any) -> None:
+        self.module = module
+        self._local = threading.local()
+
+    def compress(self, data: bytes, level: int = 3) -> bytes:
+        compressors = getattr(self._local, "compressors", None)
+        if compressors is None:
+            compressors = self._local.compressors = {}
+        compressor = compressors.get(level)
+        if compressor is None:
+            compressor = compressors[level] = self.module.ZstdCompressor(level=level)
+        data = compressor.compress(data)
+        return data
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.module, name)
+
+
+def reuse_zstd_compressor() -> None:
+    """Let `mcap.writer` compress its chunks through `ReusedZstd` (once per process)."""
+    try:
+        import mcap.writer as mcap_writer
+    except ImportError:  # pragma: no cover - mcap is a dependency of the recorder
+        return
+    module = getattr(mcap_writer, "zstandard", None)
+    if module is None or isinstance(module, ReusedZstd):
+        return
+    if callable(getattr(module, "compress", None)) and hasattr(module, "ZstdCompressor"):
+        mcap_writer.zstandard = ReusedZstd(module)  # type: ignore[assignment]
 
 
 class ChunkAppender:
@@ -32,6 +97,7 @@ class ChunkAppender:
     def __init__(self, writer: Any) -> None:
         self.writer = writer
         self.fast = False
+        reuse_zstd_compressor()
         self._statistics: Any = None
         self._chunk: Any = None
         self._buffer: Any = None
@@ -65,7 +131,7 @@ class ChunkAppender:
             self._statistics = statistics
             self._chunk = chunk
             self._maybe_finalize = maybe_finalize
-            self._index_type = MessageIndex
+            self._index_type = packed_index_type(MessageIndex)
 
     def add(
         self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int

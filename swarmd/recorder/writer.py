@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING
 
 from swarmd.core import AgentCore
+from swarmd.inputs import Received
 from swarmd.recorder.encoder import RecordEncoder
 from swarmd.recorder.format import (
     CHUNK_SIZE,
@@ -23,7 +24,12 @@ from swarmd.recorder.format import (
     settings_from_dict,
     settings_to_dict,
 )
-from swarmd.recorder.inputs import BATCHED_TOPICS, encode_batch
+from swarmd.recorder.inputs import (
+    BATCHED_TOPICS,
+    TOPIC_RECEIVED_BATCH,
+    encode_batch,
+    encode_received,
+)
 from swarmd.recorder.messages import ChunkAppender
 from swarmd.recorder.repair import recover_unfinished
 from swarmd.recorder.snapshot import SNAPSHOT, SNAPSHOT_MEDIA_TYPE, snapshot
@@ -104,8 +110,9 @@ class McapRecorder(RecordEncoder):
         self._append: ChunkAppender | None = None
         """Adds messages to the writer's open chunk (`swarmd.recorder.messages`)."""
         self._channels: dict[str, int] = {}
-        self._batch: list[tuple[int, int, bytes]] = []
-        """Received records not yet written: (log time, sequence, record)."""
+        self._batch: list[tuple[int, int, bytes | Received]] = []
+        """Received records not yet written: (log time, input number, record), the record
+        as its bytes or as the input itself, encoded when the batch is written."""
         self._batch_topic = ""
         self._last_flush = time.monotonic()
         self._segment_started = time.monotonic()
@@ -165,7 +172,7 @@ class McapRecorder(RecordEncoder):
             if self._batch and batch_topic != self._batch_topic:
                 self._write_batch()
             self._batch_topic = batch_topic
-            self._batch.append((now, seq & 0xFFFFFFFF, data))
+            self._batch.append((now, seq, data))
             if len(self._batch) >= BATCH_MAX:
                 self._write_batch()
             return
@@ -174,17 +181,36 @@ class McapRecorder(RecordEncoder):
         assert self._append is not None
         self._append.add(self._channels[topic], now, data, now, seq & 0xFFFFFFFF)
 
+    def emit_received(self, seq: int, item: Received) -> None:
+        # The common case, most of a tick's calls: held as it is, encoded with the batch.
+        batch = self._batch
+        if batch and self._batch_topic != TOPIC_RECEIVED_BATCH:
+            self._write_batch()
+        self._batch_topic = TOPIC_RECEIVED_BATCH
+        batch.append((self.clock(), seq, item))
+        if len(batch) >= BATCH_MAX:
+            self._write_batch()
+
     def _write_batch(self) -> None:
         """Writes the held records as one message (log time and sequence of the first)."""
         batch, self._batch = self._batch, []
         if not batch or self._append is None:
             return
+        packer = self._packer
+        records = [
+            (
+                now,
+                seq & 0xFFFFFFFF,
+                record if isinstance(record, bytes) else encode_received(seq, record, packer),
+            )
+            for now, seq, record in batch
+        ]
         self._append.add(
             self._channels[self._batch_topic],
-            batch[0][0],
-            encode_batch(batch),
-            batch[-1][0],
-            batch[0][1],
+            records[0][0],
+            encode_batch(records),
+            records[-1][0],
+            records[0][1],
         )
 
     def after_result(self) -> None:

@@ -167,3 +167,9 @@ def test_values_are_the_bits_of_the_axis_terms_outer_product() -> None:
     cx, cy, _, _ = basis.axis_terms(points)
     assert np.array_equal(basis.values(points), (cx[:, :, None] * cy[:, None, :]) / basis.norms)
     assert np.array_equal(basis.values(points[0]), basis.values(points[:1]))
+    # Every count of points (the vector loops' tails), as a c_k's plan has 2 to 33.
+    rng = np.random.default_rng(4)
+    for count in range(1, 41):
+        some = rng.uniform(-1.0, 2.0, (count, 2))
+        cx, cy, _, _ = basis.axis_terms(some)
+        assert np.array_equal(basis.values(some), (cx[:, :, None] * cy[:, None, :]) / basis.norms)

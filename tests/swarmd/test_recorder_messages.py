@@ -5,11 +5,13 @@ from __future__ import annotations
 import io
 import random
 
+import mcap.writer
 import pytest
+import zstandard
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from swarmd.recorder.messages import ChunkAppender
+from swarmd.recorder.messages import ChunkAppender, ReusedZstd
 
 
 def _write(fast: bool, compression: CompressionType, chunk_size: int) -> bytes:
@@ -21,8 +23,9 @@ def _write(fast: bool, compression: CompressionType, chunk_size: int) -> bytes:
         writer.register_channel(topic=f"/t{i}", message_encoding="json", schema_id=schema)
         for i in range(3)
     ]
-    append = ChunkAppender(writer)
-    assert append.fast  # the private state it needs is there (else this test means nothing)
+    if fast:
+        append = ChunkAppender(writer)
+        assert append.fast  # the private state it needs is there (else this test means nothing)
     rng = random.Random(5)
     time = 1_000_000_000
     for n in range(700):
@@ -47,9 +50,15 @@ def _write(fast: bool, compression: CompressionType, chunk_size: int) -> bytes:
 
 @pytest.mark.parametrize("compression", [CompressionType.NONE, CompressionType.ZSTD])
 @pytest.mark.parametrize("chunk_size", [2048, 64 * 1024])
-def test_the_file_is_the_same_byte_for_byte(compression: CompressionType, chunk_size: int) -> None:
+def test_the_file_is_the_same_byte_for_byte(
+    compression: CompressionType, chunk_size: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
     fast = _write(True, compression, chunk_size)
+    # The reference is the library alone: its own zstd call and message index writes.
+    assert isinstance(mcap.writer.zstandard, ReusedZstd)
+    monkeypatch.setattr(mcap.writer, "zstandard", zstandard)
     assert fast == _write(False, compression, chunk_size)
+    assert mcap.writer.zstandard is zstandard
     reader = make_reader(io.BytesIO(fast))
     summary = reader.get_summary()
     assert summary is not None and summary.statistics is not None
