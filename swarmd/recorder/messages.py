@@ -54,17 +54,27 @@ def packed_index_type(base: type[Any]) -> type[Any]:
     return PackedMessageIndex
 
 
+ZSTD_LEVEL = 1
+"""The zstd level chunks are compressed at (`mcap` itself uses the library's default, 3):
+on the recorder's chunks level 1 takes about half the CPU for a ratio within 2 % (188 vs
+104 us a 48 KB chunk, ratio 2.46 vs 2.43; notes/h-rx/round6.md). Any level reads back."""
+
+
 class ReusedZstd:
     """Stands in for the `zstandard` module in `mcap.writer`, which compresses each chunk
-    with `zstandard.compress`: a new compressor (and its context's memory) per chunk. This
-    one keeps a compressor per thread (a compressor is not shared between threads) and
-    gives the same bytes (`ZstdCompressor(level).compress` is what `compress` calls)."""
+    with `zstandard.compress(data)`: a new compressor (and its context's memory) per chunk,
+    at level 3. This one keeps a compressor per thread (a compressor is not shared between
+    threads) at `level` (a call that names its level gets that level): the bytes of
+    ``ZstdCompressor(level=level).compress(data)``, which is what `zstandard.compress`
+    calls."""
 
-    def __init__(self, module: Any) -> None:
+    def __init__(self, module: Any, level: int = ZSTD_LEVEL) -> None:
         self.module = module
+        self.level = level
         self._local = threading.local()
 
-    def compress(self, data: bytes, level: int = 3) -> bytes:
+    def compress(self, data: bytes, level: int | None = None) -> bytes:
+        level = self.level if level is None else level
         compressors = getattr(self._local, "compressors", None)
         if compressors is None:
             compressors = self._local.compressors = {}
@@ -79,7 +89,8 @@ class ReusedZstd:
 
 
 def reuse_zstd_compressor() -> None:
-    """Let `mcap.writer` compress its chunks through `ReusedZstd` (once per process)."""
+    """Let `mcap.writer` compress its chunks through `ReusedZstd` (once per process: every
+    MCAP file this process writes is then compressed at `ZSTD_LEVEL`)."""
     try:
         import mcap.writer as mcap_writer
     except ImportError:  # pragma: no cover - mcap is a dependency of the recorder

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import random
+from types import SimpleNamespace
 
 import mcap.writer
 import pytest
@@ -11,7 +12,7 @@ import zstandard
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from swarmd.recorder.messages import ChunkAppender, ReusedZstd
+from swarmd.recorder.messages import ZSTD_LEVEL, ChunkAppender, ReusedZstd
 
 
 def _write(fast: bool, compression: CompressionType, chunk_size: int) -> bytes:
@@ -54,11 +55,15 @@ def test_the_file_is_the_same_byte_for_byte(
     compression: CompressionType, chunk_size: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     fast = _write(True, compression, chunk_size)
-    # The reference is the library alone: its own zstd call and message index writes.
+    # The reference is the library alone: its own message index writes and a new
+    # compressor per chunk (at the recorder's level: `zstandard.compress` is at level 3).
     assert isinstance(mcap.writer.zstandard, ReusedZstd)
-    monkeypatch.setattr(mcap.writer, "zstandard", zstandard)
+    fresh = SimpleNamespace(
+        compress=lambda data: zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress(data)
+    )
+    monkeypatch.setattr(mcap.writer, "zstandard", fresh)
     assert fast == _write(False, compression, chunk_size)
-    assert mcap.writer.zstandard is zstandard
+    assert mcap.writer.zstandard is fresh
     reader = make_reader(io.BytesIO(fast))
     summary = reader.get_summary()
     assert summary is not None and summary.statistics is not None
