@@ -1,8 +1,10 @@
-"""In-process replay bench: feed a captured input list (`capture.py`) through a fresh a1 core
-and a `McapRecorder`, as the daemon's loop does, and print thread CPU per tick per function
-(inclusive, outermost call only; the minimum over REPEATS runs) and the core's metric.
+"""In-process replay bench: feed a captured input list (`capture.py`) or every input of a
+recorded run (a log folder, e.g. a daemon of a 16-daemon fleet) through a fresh core (a1's,
+or the one the recording's header rebuilds) and a `McapRecorder`, as the daemon's loop does,
+and print thread CPU per tick per function (inclusive, outermost call only; the minimum over
+REPEATS runs) and the core's metric.
 
-    cd /tmp && PYTHONSAFEPATH=1 PYTHONPATH=<tree> python <copy>/replaybench.py IN.pkl [REPEATS]
+    cd /tmp && PYTHONSAFEPATH=1 PYTHONPATH=<tree> python <copy>/replaybench.py IN.pkl|LOGDIR [REPEATS]
 
 Run it from /tmp with PYTHONPATH set to the base or the branch, alternating.
 """
@@ -97,7 +99,7 @@ def install() -> None:
                         setattr(other, attr, timed)
 
 
-def run(inputs: list[Any], agents: int, duration: float) -> tuple[int, float, int]:
+def run(inputs: list[Any], agents: int, duration: float, log: Any = None) -> tuple[int, float, int]:
     from protocol import codec
     from swarmd.effects import Publish
     from swarmd.inputs import Tick
@@ -105,8 +107,11 @@ def run(inputs: list[Any], agents: int, duration: float) -> tuple[int, float, in
     from tools.sim.inprocess import InProcessSwarm
     from tools.sim.scenario import load_scenario
 
-    scenario = load_scenario("ee-dd").model_copy(update={"duration": duration})
-    core = InProcessSwarm(scenario.with_agents(agents)).cores["a1"]
+    if log is not None:
+        core = log.build_core()
+    else:
+        scenario = load_scenario("ee-dd").model_copy(update={"duration": duration})
+        core = InProcessSwarm(scenario.with_agents(agents)).cores["a1"]
     ticks = 0
     with tempfile.TemporaryDirectory() as folder:
         recorder = McapRecorder(Path(folder), core, segment_s=1e9, keep=1000)
@@ -128,16 +133,27 @@ def run(inputs: list[Any], agents: int, duration: float) -> tuple[int, float, in
     return ticks, core.last_metric, spent
 
 
+def load_log(folder: str) -> dict[str, Any]:
+    from swarmd.recorder import group_runs
+
+    segments = group_runs([Path(folder)])[0]
+    inputs = [e.decode_input()[1] for s in segments for e in s.entries() if e.is_input]
+    return {"log": segments[0], "inputs": inputs}
+
+
 def main() -> None:
-    with open(sys.argv[1], "rb") as f:
-        data = pickle.load(f)
+    if Path(sys.argv[1]).is_dir():
+        data = load_log(sys.argv[1])
+    else:
+        with open(sys.argv[1], "rb") as f:
+            data = pickle.load(f)
     repeats = int(sys.argv[2]) if len(sys.argv) > 2 else 5
     install()
     best: dict[str, float] = {}
     best_total = float("inf")
     metric = None
     for _ in range(repeats):
-        ticks, metric, spent = run(data["inputs"], data["agents"], data["duration"])
+        ticks, metric, spent = run(data["inputs"], data.get("agents", 0), data.get("duration", 0.0), data.get("log"))
         best_total = min(best_total, spent / ticks / 1e3)
         for name, ns in totals.items():
             best[name] = min(best.get(name, float("inf")), ns / ticks / 1e3)
