@@ -4,7 +4,9 @@ or the one the recording's header rebuilds) and a `McapRecorder`, as the daemon'
 and print thread CPU per tick per function (inclusive, outermost call only; the minimum over
 REPEATS runs) and the core's metric.
 
-    cd /tmp && PYTHONSAFEPATH=1 PYTHONPATH=<tree> python <copy>/replaybench.py IN.pkl|LOGDIR [REPEATS]
+    cd /tmp && PYTHONSAFEPATH=1 PYTHONPATH=<tree> python <copy>/replaybench.py IN [REPEATS]
+
+IN: a `capture.py` pickle or a log folder.
 
 Run it from /tmp with PYTHONPATH set to the base or the branch, alternating.
 """
@@ -153,7 +155,9 @@ def main() -> None:
     best_total = float("inf")
     metric = None
     for _ in range(repeats):
-        ticks, metric, spent = run(data["inputs"], data.get("agents", 0), data.get("duration", 0.0), data.get("log"))
+        ticks, metric, spent = run(
+            data["inputs"], data.get("agents", 0), data.get("duration", 0.0), data.get("log")
+        )
         best_total = min(best_total, spent / ticks / 1e3)
         for name, ns in totals.items():
             best[name] = min(best.get(name, float("inf")), ns / ticks / 1e3)

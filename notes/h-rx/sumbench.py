@@ -1,48 +1,99 @@
-"""Capture every SwarmSum call of a replay (pickled), or replay them: thread CPU of
-receive+drop per receive (min of N) and a hash of the sum after every call (same bits?).
+"""Every `SwarmSum` call of a replay, captured and played again: thread CPU of receive + drop
+per receive (the minimum over REPEATS) and a hash of the sum after every call, so two trees
+can be compared for speed and for the same bits.
 
-    python sumbench.py cap OUT.pkl LOGDIR     # with the base tree on PYTHONPATH
-    python sumbench.py run OUT.pkl [REPEATS]  # base and branch, alternating
+    cd /tmp && PYTHONSAFEPATH=1 PYTHONPATH=<base> python <copy>/sumbench.py cap OUT.pkl LOGDIR
+    cd /tmp && PYTHONSAFEPATH=1 PYTHONPATH=<tree> python <copy>/sumbench.py run OUT.pkl [REPEATS]
 """
-import sys, pickle, time, hashlib
-sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
+
+from __future__ import annotations
+
+import hashlib
+import pickle
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from agents.basis import CosineBasis
 from agents.swarm_sum import SwarmSum
-mode, path = sys.argv[1], sys.argv[2]
-if mode == "cap":
-    import replaybench as rb
-    data = rb.load_log(sys.argv[3])
-    calls = []
-    orig_init = SwarmSum.__init__
-    def init(self, basis, dt, memory, lookahead=32):
-        calls.append(("init", (basis, dt, memory, lookahead)))
-        orig_init(self, basis, dt, memory, lookahead)
+
+Call = tuple[str, tuple[Any, ...]]
+
+
+def capture(out: str, folder: str) -> None:
+    from replaybench import load_log
+
+    data = load_log(folder)
+    calls: list[Call] = []
+    original_init = SwarmSum.__init__
+
+    def init(
+        self: SwarmSum, basis: CosineBasis, dt: float, memory: Any, lookahead: int = 32
+    ) -> None:
+        calls.append(("init", (basis.k, basis.lengths, dt, memory, lookahead)))
+        original_init(self, basis, dt, memory, lookahead)
+
+    def wrapped(name: str) -> Any:
+        original = getattr(SwarmSum, name)
+
+        def call(self: SwarmSum, *args: Any) -> Any:
+            copies = tuple(np.array(a, copy=True) if isinstance(a, np.ndarray) else a for a in args)
+            calls.append((name, copies))
+            return original(self, *args)
+
+        return call
+
     for name in ("receive", "drop", "advance", "ahead", "clear"):
-        orig = getattr(SwarmSum, name)
-        def wrap(self, *a, _o=orig, _n=name):
-            calls.append((_n, tuple(np.array(x, copy=True) if isinstance(x, np.ndarray) else x for x in a)))
-            return _o(self, *a)
-        setattr(SwarmSum, name, wrap)
-    SwarmSum.__init__ = init
+        setattr(SwarmSum, name, wrapped(name))
+    SwarmSum.__init__ = init  # type: ignore[method-assign]
     core = data["log"].build_core()
-    for i in data["inputs"]: core.feed(i)
-    pickle.dump(calls, open(path, "wb"))
-    print(len(calls), "calls", sum(1 for c in calls if c[0] == "init"), "inits")
-else:
-    calls = pickle.load(open(path, "rb"))
-    reps = int(sys.argv[3]) if len(sys.argv) > 3 else 7
-    best = float("inf"); digest = None
-    for _ in range(reps):
-        h = hashlib.sha256(); s = None; spent = 0; n = 0
-        tt = time.thread_time_ns
-        for name, a in calls:
-            if name == "init":
-                from agents.basis import CosineBasis; b0 = a[0]; s = SwarmSum(CosineBasis(b0.k, b0.lengths), *a[1:]); continue
-            t = tt()
-            r = getattr(s, name)(*a)
-            d = tt() - t
-            if name in ("receive", "drop"): spent += d; n += name == "receive"
-            if name == "ahead": h.update(r[0].tobytes()); h.update(np.float64(r[1]).tobytes())
-            if name in ("receive", "advance"): h.update(s.integral.tobytes()); h.update(np.float64(s.weight).tobytes())
-        best = min(best, spent / n / 1e3); digest = h.hexdigest()[:16]
-    print(f"receive+drop {best:.1f} us per receive ({n}), state hash {digest}")
+    for item in data["inputs"]:
+        core.feed(item)
+    with open(out, "wb") as f:
+        pickle.dump(calls, f)
+    print(len(calls), "calls")
+
+
+def play(calls: list[Call]) -> tuple[float, str]:
+    digest = hashlib.sha256()
+    total = SwarmSum(CosineBasis(), 0.1, None)
+    spent = receives = 0
+    clock = time.thread_time_ns
+    for name, args in calls:
+        if name == "init":
+            k, lengths, dt, memory, lookahead = args
+            total = SwarmSum(CosineBasis(k, lengths), dt, memory, lookahead)
+            continue
+        start = clock()
+        result = getattr(total, name)(*args)
+        took = clock() - start
+        if name in ("receive", "drop"):
+            spent += took
+            receives += name == "receive"
+        if name == "ahead":
+            digest.update(result[0].tobytes() + np.float64(result[1]).tobytes())
+        if name in ("receive", "advance"):
+            digest.update(total.integral.tobytes() + np.float64(total.weight).tobytes())
+    return spent / max(receives, 1) / 1e3, digest.hexdigest()[:16]
+
+
+def main() -> None:
+    if sys.argv[1] == "cap":
+        capture(sys.argv[2], sys.argv[3])
+        return
+    with open(sys.argv[2], "rb") as f:
+        calls = pickle.load(f)
+    repeats = int(sys.argv[3]) if len(sys.argv) > 3 else 7
+    results = [play(calls) for _ in range(repeats)]
+    count = sum(1 for name, _ in calls if name == "receive")
+    print(f"receive+drop {min(r[0] for r in results):.1f} us per receive ({count}), state hash")
+    print(f"  {results[-1][1]}")
+
+
+if __name__ == "__main__":
+    main()

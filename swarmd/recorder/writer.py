@@ -183,10 +183,10 @@ class McapRecorder(RecordEncoder):
 
     def emit_received(self, seq: int, item: Received) -> None:
         # The common case, most of a tick's calls: held as it is, encoded with the batch.
-        batch = self._batch
-        if batch and self._batch_topic != TOPIC_RECEIVED_BATCH:
+        if self._batch and self._batch_topic != TOPIC_RECEIVED_BATCH:
             self._write_batch()
         self._batch_topic = TOPIC_RECEIVED_BATCH
+        batch = self._batch
         batch.append((self.clock(), seq, item))
         if len(batch) >= BATCH_MAX:
             self._write_batch()

@@ -627,3 +627,29 @@ def test_rejections_are_rate_limited(tmp_path: Path) -> None:
         if e.topic == "/swarmd/rejection"
     ]
     assert 5 <= len(rejections) <= 10
+
+
+def test_received_inputs_held_for_their_batch_are_recorded_as_fed(tmp_path: Path) -> None:
+    # Most received inputs return nothing and are encoded only when their batch is written
+    # (`McapRecorder.emit_received`); others go the long way. Either way every record reads
+    # back as the input fed, in order, also past a full batch and across ticks.
+    from swarmd.effects import Log
+    from swarmd.inputs import Received
+    from swarmd.recorder.inputs import encode_input
+    from swarmd.recorder.writer import BATCH_MAX
+
+    scenario = load_scenario("ee-dd").model_copy(update={"duration": 1.0}).with_agents(2)
+    core = InProcessSwarm(scenario).cores["a1"]
+    recorder = McapRecorder(tmp_path, core, flush_interval=1e9)
+    fed: list[Received] = []
+    for n in range(BATCH_MAX + 40):
+        item = Received(f"swarm/sim/agent/a{n % 7}/state", bytes([n % 256]) * (n % 5), n * 0.01)
+        recorder.record_input(item)
+        recorder.record_result(item, [Log("info", "noted")] if n % 17 == 0 else [])
+        fed.append(item)
+    recorder.close()
+    assert recorder.failed is None
+    (path,) = recorder.files_written
+    entries = [e for e in LogFile.open(path).entries() if e.topic == "/swarmd/in/received"]
+    assert [e.decode_input() for e in entries] == list(enumerate(fed))
+    assert [e.data for e in entries] == [encode_input(seq, item) for seq, item in enumerate(fed)]
