@@ -44,7 +44,8 @@ log = logging.getLogger("swarmd.recorder")
 FLUSH_INTERVAL_S = 1.0
 COMPRESSIONS = ("zstd", "lz4", "none")
 COMPRESSION = "zstd"
-"""Chunk compression (`swarmctl bench recorder --compression` compares them)."""
+"""Chunk compression (`swarmctl bench recorder --compression` compares them); zstd at
+`messages.ZSTD_LEVEL`, through one compressor per thread (`messages.ReusedZstd`)."""
 BATCH_MAX = 256
 """Received records held for one batch message at most (a tick's are normally far fewer)."""
 BATCH_OF = {inner: batch for batch, inner in BATCHED_TOPICS.items()}
