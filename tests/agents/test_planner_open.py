@@ -8,10 +8,14 @@ behaviour changes in what the shortcut covers, this fails.
 
 from __future__ import annotations
 
+import gzip
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+from planner_reference import reference_plan_motion
 
 from agents.local_planner import LocalPlan, PeerMotion, PlannerLimits, World, plan_motion
 from agents.planner_open import plan_in_the_open, zone_boxes
@@ -132,3 +136,79 @@ def test_the_shortcut_needs_no_boxes_and_declines_what_it_does_not_cover() -> No
         assert (with_boxes is None) == (without is None)
         if with_boxes is not None and without is not None:
             assert _same(with_boxes, without)
+
+
+# -- the faster plan_motion against round 5's (a frozen copy: tests/planner_reference.py) ----
+
+_BUS_CALLS = Path(__file__).with_name("planner_bus_calls.json.gz")
+"""Planner calls captured on the bus bench (16 daemons) and on a ground run with zones
+(notes/h-tick/planner_fixture.py): the arguments only; the reference gives the answers."""
+
+
+def _holonomic(args: tuple) -> tuple:
+    agent, state, velocity, desired, *rest = args
+    return (agent, state[:2], velocity, np.array([desired[0], desired[1] * 0.02]), *rest)
+
+
+def _bus_calls() -> list[tuple]:
+    with gzip.open(_BUS_CALLS, "rt") as file:
+        rows = json.load(file)
+    calls = []
+    for row in rows:
+        peers = tuple(
+            PeerMotion(
+                agent=p["agent"],
+                position=tuple(p["position"]),
+                velocity=tuple(p["velocity"]),
+                age=p["age"],
+                path=None if p["path"] is None else np.array(p["path"]),
+                path_dt=p["path_dt"],
+                path_age=p["path_age"],
+            )
+            for p in row["peers"]
+        )
+        zones = tuple(np.array(z) for z in row["zones"])
+        world = World(tuple(row["lengths"]), zones, peers)
+        calls.append(
+            (
+                row["agent"],
+                np.array(row["state"]),
+                tuple(row["velocity"]),
+                np.array(row["desired"]),
+                np.array(row["plan"]),
+                world,
+                PlannerLimits(**row["limits"]),
+                row["min_speed"],
+                row["stalled"],
+            )
+        )
+    return calls
+
+
+@pytest.mark.parametrize("crowd", [0.5, 2.0, 5.0])
+def test_plan_motion_answers_what_round_5_answered(crowd: float) -> None:
+    rng = np.random.default_rng(100 + int(crowd * 10))
+    kinds: dict[str, int] = {"clear": 0, "moved": 0, "unlawful": 0, "holonomic": 0}
+    for index in range(1500):
+        args, _ = _random_world(rng, crowd)
+        if index % 5 == 4:
+            args = _holonomic(args)
+            kinds["holonomic"] += 1
+        new, old = plan_motion(*args), reference_plan_motion(*args)
+        assert _same(new, old), (args, new, old)
+        kinds["moved"] += new.intervened
+        kinds["clear"] += not new.intervened
+        kinds["unlawful"] += new.penetration > 0.0
+    # Every branch of the choice is taken (a test that can fail).
+    assert min(kinds.values()) > 0, kinds
+
+
+def test_plan_motion_answers_what_round_5_answered_on_the_bus() -> None:
+    calls = _bus_calls()
+    zoned = moved = 0
+    for args in calls:
+        new, old = plan_motion(*args), reference_plan_motion(*args)
+        assert _same(new, old), (args, new, old)
+        zoned += bool(args[5].zones)
+        moved += new.intervened
+    assert len(calls) > 300 and zoned > 100 and moved > 100
