@@ -43,13 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.peer_motion import (
-    PeerMotion,
-    along_paths,
-    braking_all,
-    held_all,
-    predict_peer,
-)
+from agents.peer_motion import PeerMotion, guesses_all, predict_peer
 from agents.planner_geometry import (
     box_gap,
     clearance_to,
@@ -57,6 +51,7 @@ from agents.planner_geometry import (
     wall_clearance,
     zone_probes,
 )
+from agents.planner_hazards import HazardTable
 from agents.way_out import escape_direction
 
 FloatArray = NDArray[np.float64]
@@ -73,6 +68,7 @@ __all__ = [
     "plan_motion",
     "polygon_signed_distance",
     "predict_peer",
+    "same_control",
     "unicycle_rollouts",
     "yields_to",
 ]
@@ -176,6 +172,23 @@ def _unicycle_grid(speed: float, turn_rate: float, min_speed: float) -> FloatArr
     out = np.array([(0.0, 0.0), *grid], dtype=np.float64)
     out.flags.writeable = False
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def _step_times(steps: int, dt: float) -> FloatArray:
+    """(S,) the rollout's times (s): `dt * k` for k = 1..S (read-only, shared)."""
+    out = dt * np.arange(1, steps + 1, dtype=np.float64)
+    out.flags.writeable = False
+    return out
+
+
+def same_control(a: FloatArray, b: FloatArray) -> bool:
+    """`np.allclose(a, b)` of two (2,) arrays: for finite values the same test in the same
+    float64 arithmetic (|a - b| <= atol + rtol |b|), without numpy's calls."""
+    x, y = a.tolist(), b.tolist()
+    if not all(map(math.isfinite, x + y)):
+        return bool(np.allclose(a, b))
+    return all(abs(p - q) <= 1e-08 + 1e-05 * abs(q) for p, q in zip(x, y, strict=True))
 
 
 def clip_controls(controls: FloatArray, limits: PlannerLimits, min_speed: float) -> None:
@@ -335,14 +348,12 @@ def plan_motion(
 
     body = limits.radius + limits.margin
     soft_room = CLEAR_BUFFER * max(body, 1e-9)
-    # Each hazard: clearances (C, Q, S'), its clearance now (Q,), the clearance it needs (Q,).
-    hazards: list[tuple[FloatArray, FloatArray, FloatArray]] = [
-        (
-            wall_clearance(checked, world.lengths)[:, None, :],
-            wall_clearance(here, world.lengths),
-            np.array([body]),
-        )
-    ]
+    # Each hazard's clearances (C, Q, S'), its clearance now (Q,), the clearance it needs
+    # (Q,): edges, zones near, where the peers would stop, where they say they go; one
+    # column each in one table (`HazardTable`), filled in below.
+    columns: list[FloatArray] = [wall_clearance(checked, world.lengths)[:, None, :]]
+    now_parts: list[FloatArray] = [wall_clearance(here, world.lengths)]
+    groups = [(0, 1)]
     reach = limits.speed * limits.horizon + float(np.max(brake, initial=0.0))
     near = [zone for zone in world.zones if box_gap(s[0:2], zone) <= reach + body + soft_room]
     zone_escapes: list[tuple[float, FloatArray]] = []
@@ -356,28 +367,24 @@ def plan_motion(
                 [probes[1, index] - probes[2, index], probes[3, index] - probes[4, index]]
             )
             zone_escapes.append((float(probes[0, index]), gradient))
-        hazards.append(
-            (
-                signed[:-5].reshape(count, steps + 1, len(near)).transpose(0, 2, 1),
-                probes[0].copy(),
-                np.full(len(near), body),
-            )
-        )
+        columns.append(signed[:-5].reshape(count, steps + 1, len(near)).transpose(0, 2, 1))
+        now_parts.append(probes[0])
+        groups.append((1, 1 + len(near)))
+    statics = 1 + len(near)  # edges and zones first; the peers' columns (if any) after them
 
-    times = limits.dt * np.arange(1, steps + 1, dtype=np.float64)
+    times = _step_times(steps, limits.dt)
     # How far from here any checked point lies: bounds which peers' guesses can matter.
     from_here = checked - here[None, :, :]
     spread = float(np.sqrt(np.max(np.einsum("csj,csj->cs", from_here, from_here))))
     yielded: list[str] = []
     pushers: list[tuple[FloatArray, float]] = []
-    futures: list[FloatArray] = []
     gaps: list[float] = []
     needs: list[float] = []
-    firm: list[bool] = []  # the guess is where the peer would stop (not where it says it goes)
     approach = 0.0
     escape_reach = _ESCAPE_RANGE * max(limits.separation, body, 1e-9)
     approach_range = _APPROACH_RANGE * max(limits.separation, 1e-9)
     x0, y0 = float(s[0]), float(s[1])
+    vx_now, vy_now = (float(v) for v in v_now)
     # First the cheap filters (plain floats), then every guess of the peers that pass, at once.
     close: list[tuple[PeerMotion, float, float, bool]] = []  # peer, gap now, need, yields
     for peer in world.peers:
@@ -408,106 +415,91 @@ def plan_motion(
                 # Out of reach of every rollout, of the way out and of the keep-right rule.
                 continue
         close.append((peer, gap_now, required, give_way))
-        where = np.array([px, py])
-        pushers.append((where, required))
+        pushers.append((np.array([px, py]), required))
         if gap_now < approach_range:
             # Coming at us, within range: prefer turning right (negative omega).
-            closing = float((where - s[0:2]) @ (np.asarray(peer.velocity) - v_now))
+            closing = (px - x0) * (peer.velocity[0] - vx_now) + (py - y0) * (
+                peer.velocity[1] - vy_now
+            )
             if closing < 0.0:
                 approach = 1.0
+    firm_count = 0
     if close:
         # The yielder keeps clear of where the peer says it goes, where its velocity takes it
         # (a path can be half a second old) and where it is. The one with the right of way
         # keeps clear of where the peer is and, until it has stood for `STALL_GRACE_S`,
         # of where the peer says it goes: the yielder makes the room (its extra margin), and
         # a robot with the right of way held up by a yielder's plan never waits on it.
-        braking = braking_all([c[0] for c in close], times, limits.decel)
-        held = held_all([c[0] for c in close], times)
-        wanted = [
-            i for i, c in enumerate(close) if c[3] or stalled < STALL_GRACE_S
-        ]  # whose intended path counts
-        along_path = along_paths([close[i][0] for i in wanted], times, held[wanted])
-        planned_by = dict(zip(wanted, along_path, strict=True))
-        guesses: list[tuple[FloatArray, float, float, bool]] = []  # guess, gap, need, firm
-        for index, (_, gap_now, required, give_way) in enumerate(close):
-            guesses.append((braking[index], gap_now, required, True))
+        # Every guess is a row of one pool: braking, velocity held, along the path.
+        pool = np.concatenate(guesses_all([c[0] for c in close], times, limits.decel))
+        peers_close = len(close)
+        rows: list[int] = []
+        firm: list[bool] = []  # the guess is where the peer would stop (not where it says)
+        for index, (_, _, _, give_way) in enumerate(close):
+            rows.append(index)
+            firm.append(True)
             if give_way:
-                guesses.append((planned_by[index], gap_now, required, False))
-                guesses.append((held[index], gap_now, required, False))
+                rows += [2 * peers_close + index, peers_close + index]
+                firm += [False, False]
             elif stalled < STALL_GRACE_S:
-                guesses.append((planned_by[index], gap_now, required, False))
+                rows.append(2 * peers_close + index)
+                firm.append(False)
         # A guess that stays farther than every checked point can reach plus its hard and
         # soft clearance adds nothing to any rollout's penetration or closeness.
-        offsets = np.stack([g[0] for g in guesses]) - s[None, None, 0:2]
-        nearest = np.einsum("gij,gij->gi", offsets, offsets).min(axis=1)
-        for index, (guess, gap_now, required, is_firm) in enumerate(guesses):
+        offsets = pool[rows] - s[None, None, 0:2]
+        nearest = np.einsum("gij,gij->gi", offsets, offsets).min(axis=1).tolist()
+        kept: tuple[list[int], list[int]] = ([], [])  # the rows where peers stop, the others
+        for guess, is_firm in enumerate(firm):
+            _, gap_now, required, _ = close[rows[guess] % peers_close]
             bound = spread + required + soft_room
-            if gap_now >= bound and float(nearest[index]) >= bound**2:
+            if gap_now >= bound and nearest[guess] >= bound**2:
                 continue
-            futures.append(guess)
+            kept[0 if is_firm else 1].append(guess)
+        order = kept[0] + kept[1]
+        for guess in order:
+            _, gap_now, required, _ = close[rows[guess] % peers_close]
             gaps.append(gap_now)
             needs.append(required)
-            firm.append(is_firm)
-    statics = len(hazards)  # edges and zones first; the peers' hazard (if any) after them
-    if futures:
-        # Every rollout point against the peer then, and where the rollout would come to rest
-        # against where the peer is at the horizon: a robot that cannot stop short of a peer
-        # by the next tick has no lawful move left then.
-        # Where the peers would stop first, where they say they go after: when nothing is
-        # lawful, a robot breaks a peer's plan before it breaks the room to stop.
-        for tier in (True, False):
-            chosen = [i for i, f in enumerate(firm) if f is tier]
-            if not chosen:
-                continue
-            tier_futures = np.stack([futures[i] for i in chosen])  # (P, S, 2)
-            ahead_of = np.concatenate([tier_futures, tier_futures[:, -1:]], axis=1)
+        if order:
+            # Every rollout point against the peer then, and where the rollout would come
+            # to rest against where the peer is at the horizon: a robot that cannot stop
+            # short of a peer by the next tick has no lawful move left then.
+            futures = pool[[rows[g] for g in order]]  # (P, S, 2)
+            ahead_of = np.concatenate([futures, futures[:, -1:]], axis=1)
             delta = checked[:, None, :, :] - ahead_of[None, :, :, :]  # (C, P, S + 1, 2)
-            apart = np.sqrt(np.einsum("cpsj,cpsj->cps", delta, delta))
-            hazards.append(
-                (apart, np.array([gaps[i] for i in chosen]), np.array([needs[i] for i in chosen]))
-            )
-    promised = statics + (1 if any(firm) else 0)  # index of the plans' hazard, if any
+            columns.append(np.sqrt(np.einsum("cpsj,cpsj->cps", delta, delta)))
+            now_parts.append(np.array(gaps))
+            firm_count = len(kept[0])
+            # Where the peers would stop first, where they say they go after: when nothing
+            # is lawful, a robot breaks a peer's plan before it breaks the room to stop.
+            for low, high in ((0, firm_count), (firm_count, len(order))):
+                if high > low:
+                    groups.append((statics + low, statics + high))
+    table = HazardTable(
+        clearance=np.concatenate(columns, axis=1) if len(columns) > 1 else columns[0],
+        now=np.concatenate(now_parts) if len(now_parts) > 1 else now_parts[0],
+        needed=np.array([body] * statics + needs),
+        groups=tuple(groups),
+        statics=statics,
+        firm=statics + firm_count,
+    )
 
     # Fast path: the controller's own control clear of every hazard with room to spare (no
     # soft term, so no hard one either) is driven as is; the other candidates' sums would
     # not change that (the choice below), so they are not made.
-    current = 0.0
-    clear = True
-    for clearance, clearance_now, needed in hazards:
-        current = max(current, float(np.maximum(0.0, needed - clearance_now).max()))
-        clear = clear and bool(np.all(1.0 - (clearance[0] - needed[:, None]) / soft_room <= 0.0))
-    if clear:
+    if table.clear(soft_room):
         chosen = controls[0].copy()
         return LocalPlan(
             control=chosen,
             path=positions[0].copy(),
-            intervened=not np.allclose(chosen, u),
-            penetration=current,
+            intervened=not same_control(chosen, u),
+            penetration=table.current(),
             yielded=tuple(sorted(yielded)),
         )
 
-    penetration = np.zeros(count)
-    fixed = np.zeros(count)  # penetration of the static hazards alone
-    current = 0.0
-    closeness = np.zeros(count)
-    firm_pen = np.zeros(count)  # ... and of those with where the peers would stop
-    for index, (clearance, clearance_now, needed) in enumerate(hazards):
-        if index == statics:
-            fixed = penetration.copy()
-        if index == promised:
-            firm_pen = penetration.copy()
-        now_pen = np.maximum(0.0, needed - clearance_now)  # (Q,)
-        worst = np.max(np.maximum(0.0, needed[None, :, None] - clearance), axis=2)  # (C, Q)
-        current = max(current, float(np.max(now_pen)))
-        # Not worse than now: only what exceeds the current penetration counts.
-        excess = np.maximum(0.0, worst - now_pen[None, :] - 1e-12)
-        penetration = np.maximum(penetration, np.max(excess, axis=1))
-        soft = np.clip(1.0 - (clearance - needed[None, :, None]) / soft_room, 0.0, 1.0)
-        closeness += np.sum(np.max(soft, axis=2) ** 2, axis=1)
-    if statics == len(hazards):
-        fixed = penetration.copy()
-    if promised >= len(hazards):
-        firm_pen = penetration.copy()
+    sums = table.penetrations(soft_room)
+    penetration, fixed, firm_pen = sums.penetration, sums.fixed, sums.firm
+    closeness, current = sums.closeness, sums.current
 
     # -- cost: follow the plan (less and less while stalled) ------------------------------
     escape = escape_direction(
@@ -589,7 +581,7 @@ def plan_motion(
     return LocalPlan(
         control=chosen,
         path=positions[best].copy(),
-        intervened=best != 0 or not np.allclose(chosen, u),
+        intervened=best != 0 or not same_control(chosen, u),
         penetration=float(current + penetration[best]),
         yielded=tuple(sorted(yielded)),
     )

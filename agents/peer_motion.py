@@ -21,6 +21,7 @@ __all__ = [
     "along_paths",
     "braking",
     "braking_all",
+    "guesses_all",
     "held",
     "held_all",
     "predict_peer",
@@ -140,3 +141,41 @@ def braking_all(peers: list[PeerMotion], t: FloatArray, decel: float) -> FloatAr
     travelled = speed[:, None] * ts - 0.5 * decel * ts * ts
     ahead = now[:, None, :] + travelled[:, :, None] * (velocity / safe[:, None])[:, None, :]
     return np.asarray(np.where(moving[:, None, None], ahead, now[:, None, :]))
+
+
+def guesses_all(
+    peers: list[PeerMotion], t: FloatArray, decel: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """`braking_all`, `held_all` and `along_paths` (stacked) of every peer: three (P, S, 2),
+    the same numbers element by element, from one table of the peers' numbers (the planner's
+    every tick: fewer numpy calls)."""
+    rows = np.array(
+        [(*p.position, *p.velocity, p.age, p.path_age) for p in peers], dtype=np.float64
+    )
+    here, velocity, ages, path_ages = rows[:, 0:2], rows[:, 2:4], rows[:, 4], rows[:, 5]
+    held = here[:, None, :] + (t[None, :, None] + ages[:, None, None]) * velocity[:, None, :]
+    now = here + ages[:, None] * velocity
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    moving = speed > 0.0
+    safe = np.where(moving, speed, 1.0)
+    ts = np.minimum(t[None, :], (speed / decel)[:, None])
+    travelled = speed[:, None] * ts - 0.5 * decel * ts * ts
+    ahead = now[:, None, :] + travelled[:, :, None] * (velocity / safe[:, None])[:, None, :]
+    braking = np.where(moving[:, None, None], ahead, now[:, None, :])
+    along = held.copy()
+    groups: dict[tuple[int, float], list[int]] = {}
+    for index, peer in enumerate(peers):
+        if peer.path is not None and len(peer.path) >= 2:
+            groups.setdefault((len(peer.path), peer.path_dt), []).append(index)
+    for (points, path_dt), members in groups.items():
+        paths = np.stack([np.asarray(peers[i].path, dtype=np.float64) for i in members])
+        steps = (t[None, :] + path_ages[members, None]) / path_dt
+        span = points - 1
+        clipped = np.clip(steps, 0.0, span)
+        low = np.minimum(np.floor(clipped).astype(np.int64), span - 1)
+        frac = (clipped - low)[:, :, None]
+        rows_index = np.arange(len(members))[:, None]
+        between = paths[rows_index, low] * (1.0 - frac) + paths[rows_index, low + 1] * frac
+        covers = steps[:, 0] <= span
+        along[np.asarray(members)[covers]] = between[covers]
+    return braking, held, along
