@@ -49,9 +49,10 @@ from agents.planner_geometry import (
     clearance_to,
     polygon_signed_distance,
     wall_clearance,
+    wall_clearance_xy,
     zone_probes,
 )
-from agents.planner_hazards import HazardTable
+from agents.planner_hazards import HazardTable, first_clear
 from agents.way_out import escape_direction
 
 FloatArray = NDArray[np.float64]
@@ -214,28 +215,47 @@ def _unicycle_candidates(
     return controls
 
 
-def unicycle_rollouts(
-    state: FloatArray, speed_now: float, controls: FloatArray, limits: PlannerLimits
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Positions (C, S, 2), speeds (C, S) and headings (C, S) of held (v, omega) controls:
-    a higher speed at once, a lower one at the braking limit."""
-    steps, dt = limits.steps, limits.dt
+@functools.lru_cache(maxsize=16)
+def _ramp_limit(steps: int, dt: float, decel: float) -> tuple[FloatArray, FloatArray]:
+    """(S,) step counts k = 1..S and how much the speed may drop by each (read-only)."""
     k = np.arange(1, steps + 1, dtype=np.float64)
+    drop = decel * k * dt
+    k.flags.writeable = drop.flags.writeable = False
+    return k, drop
+
+
+def rollouts_xy(
+    state: FloatArray, speed_now: float, controls: FloatArray, limits: PlannerLimits
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """`unicycle_rollouts` with the positions as x (C, S) and y (C, S): the same numbers."""
+    steps, dt = limits.steps, limits.dt
+    k, drop = _ramp_limit(steps, dt, limits.decel)
     target = controls[:, 0:1]
     gap = target - speed_now
     # Slowing down takes the braking limit; speeding up is taken as instant: the rollout
     # never travels less far than the vehicle might, whatever its acceleration.
     slowing = np.abs(target) < abs(speed_now)
-    ramp = np.sign(gap) * np.minimum(np.abs(gap), limits.decel * k * dt)
-    speeds = np.where(slowing, speed_now + ramp, np.broadcast_to(target, ramp.shape))
-    previous = np.hstack([np.full((len(controls), 1), speed_now), speeds[:, :-1]])
+    ramp = np.sign(gap) * np.minimum(np.abs(gap), drop)
+    speeds = np.where(slowing, speed_now + ramp, target)
+    previous = np.empty_like(speeds)
+    previous[:, 0] = speed_now
+    previous[:, 1:] = speeds[:, :-1]
     omega = controls[:, 1:2]
     headings = state[2] + omega * k * dt
     mid = headings - 0.5 * omega * dt
     travel = 0.5 * (previous + speeds) * dt
-    steps_xy = np.stack([travel * np.cos(mid), travel * np.sin(mid)], axis=-1)
-    positions = state[None, None, 0:2] + np.cumsum(steps_xy, axis=1)
-    return positions, speeds, headings
+    xs = state[0] + np.cumsum(travel * np.cos(mid), axis=1)
+    ys = state[1] + np.cumsum(travel * np.sin(mid), axis=1)
+    return xs, ys, speeds, headings
+
+
+def unicycle_rollouts(
+    state: FloatArray, speed_now: float, controls: FloatArray, limits: PlannerLimits
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Positions (C, S, 2), speeds (C, S) and headings (C, S) of held (v, omega) controls:
+    a higher speed at once, a lower one at the braking limit."""
+    xs, ys, speeds, headings = rollouts_xy(state, speed_now, controls, limits)
+    return np.stack([xs, ys], axis=-1), speeds, headings
 
 
 def _holonomic_candidates(desired: FloatArray, limits: PlannerLimits) -> FloatArray:
@@ -333,33 +353,40 @@ def plan_motion(
     if unicycle:
         controls = _unicycle_candidates(u, limits, min_speed)
         forward = float(v_now @ np.array([math.cos(s[2]), math.sin(s[2])]))
-        positions, speeds, headings = unicycle_rollouts(s, forward, controls, limits)
+        xs, ys, speeds, headings = rollouts_xy(s, forward, controls, limits)
     else:
         controls = _holonomic_candidates(u, limits)
-        positions, speeds, headings = _holonomic_rollouts(s, v_now, controls, limits)
+        moved, speeds, headings = _holonomic_rollouts(s, v_now, controls, limits)
+        xs, ys = moved[..., 0], moved[..., 1]
     count, steps = speeds.shape
-    # Where each rollout would come to rest if it braked at its end.
+    # Where each rollout would come to rest if it braked at its end; the points checked
+    # (C, S + 1) as x and y apart (the same numbers, fewer and faster numpy calls).
     brake = speeds[:, -1] ** 2 / (2.0 * limits.decel)
-    rest = positions[:, -1] + brake[:, None] * np.stack(
-        [np.cos(headings[:, -1]), np.sin(headings[:, -1])], axis=-1
-    ) * np.sign(speeds[:, -1:])
-    checked = np.concatenate([positions, rest[:, None, :]], axis=1)  # (C, S + 1, 2)
-    here = s[None, 0:2]
+    sign = np.sign(speeds[:, -1])
+    cx = np.empty((count, steps + 1))
+    cy = np.empty((count, steps + 1))
+    cx[:, :steps] = xs
+    cy[:, :steps] = ys
+    cx[:, steps] = xs[:, -1] + brake * np.cos(headings[:, -1]) * sign
+    cy[:, steps] = ys[:, -1] + brake * np.sin(headings[:, -1]) * sign
+    x0, y0 = float(s[0]), float(s[1])
 
     body = limits.radius + limits.margin
     soft_room = CLEAR_BUFFER * max(body, 1e-9)
-    # Each hazard's clearances (C, Q, S'), its clearance now (Q,), the clearance it needs
-    # (Q,): edges, zones near, where the peers would stop, where they say they go; one
-    # column each in one table (`HazardTable`), filled in below.
-    columns: list[FloatArray] = [wall_clearance(checked, world.lengths)[:, None, :]]
-    now_parts: list[FloatArray] = [wall_clearance(here, world.lengths)]
+    # Each hazard's least clearance along each rollout (C, Q), its clearance now (Q,), the
+    # clearance it needs (Q,): edges, zones near, where the peers would stop, where they say
+    # they go; columns of one table (`HazardTable`). Every test and sum below is monotone
+    # in a clearance, so the least one along the rollout decides it, exactly.
+    columns: list[FloatArray] = [np.min(wall_clearance_xy(cx, cy, world.lengths), axis=1)[:, None]]
+    now_parts: list[FloatArray] = [wall_clearance(s[None, 0:2], world.lengths)]
     groups = [(0, 1)]
     reach = limits.speed * limits.horizon + float(np.max(brake, initial=0.0))
     near = [zone for zone in world.zones if box_gap(s[0:2], zone) <= reach + body + soft_room]
     zone_escapes: list[tuple[float, FloatArray]] = []
     if near:
         # One call per zone: the rollouts' points, then here and the gradient's probes.
-        flat = np.vstack([checked.reshape(-1, 2), zone_probes(s[0:2], world.lengths)])
+        checked = np.stack([cx.reshape(-1), cy.reshape(-1)], axis=1)
+        flat = np.vstack([checked, zone_probes(s[0:2], world.lengths)])
         signed = np.stack([clearance_to(flat, z, body + soft_room) for z in near], axis=1)
         probes = signed[-5:]  # (5, Z)
         for index in range(len(near)):
@@ -367,15 +394,15 @@ def plan_motion(
                 [probes[1, index] - probes[2, index], probes[3, index] - probes[4, index]]
             )
             zone_escapes.append((float(probes[0, index]), gradient))
-        columns.append(signed[:-5].reshape(count, steps + 1, len(near)).transpose(0, 2, 1))
+        columns.append(np.min(signed[:-5].reshape(count, steps + 1, len(near)), axis=1))
         now_parts.append(probes[0])
         groups.append((1, 1 + len(near)))
     statics = 1 + len(near)  # edges and zones first; the peers' columns (if any) after them
 
     times = _step_times(steps, limits.dt)
     # How far from here any checked point lies: bounds which peers' guesses can matter.
-    from_here = checked - here[None, :, :]
-    spread = float(np.sqrt(np.max(np.einsum("csj,csj->cs", from_here, from_here))))
+    fx, fy = cx - s[0], cy - s[1]
+    spread = math.sqrt(float(np.max(fx * fx + fy * fy)))
     yielded: list[str] = []
     pushers: list[tuple[FloatArray, float]] = []
     gaps: list[float] = []
@@ -383,7 +410,6 @@ def plan_motion(
     approach = 0.0
     escape_reach = _ESCAPE_RANGE * max(limits.separation, body, 1e-9)
     approach_range = _APPROACH_RANGE * max(limits.separation, 1e-9)
-    x0, y0 = float(s[0]), float(s[1])
     vx_now, vy_now = (float(v) for v in v_now)
     # First the cheap filters (plain floats), then every guess of the peers that pass, at once.
     close: list[tuple[PeerMotion, float, float, bool]] = []  # peer, gap now, need, yields
@@ -424,6 +450,8 @@ def plan_motion(
             if closing < 0.0:
                 approach = 1.0
     firm_count = 0
+    ahead_x: FloatArray | None = None  # the peers' guesses kept (P, S + 1), if any
+    ahead_y: FloatArray | None = None
     if close:
         # The yielder keeps clear of where the peer says it goes, where its velocity takes it
         # (a path can be half a second old) and where it is. The one with the right of way
@@ -431,7 +459,7 @@ def plan_motion(
         # of where the peer says it goes: the yielder makes the room (its extra margin), and
         # a robot with the right of way held up by a yielder's plan never waits on it.
         # Every guess is a row of one pool: braking, velocity held, along the path.
-        pool = np.concatenate(guesses_all([c[0] for c in close], times, limits.decel))
+        pool_x, pool_y = guesses_all([c[0] for c in close], times, limits.decel)
         peers_close = len(close)
         rows: list[int] = []
         firm: list[bool] = []  # the guess is where the peer would stop (not where it says)
@@ -446,8 +474,8 @@ def plan_motion(
                 firm.append(False)
         # A guess that stays farther than every checked point can reach plus its hard and
         # soft clearance adds nothing to any rollout's penetration or closeness.
-        offsets = pool[rows] - s[None, None, 0:2]
-        nearest = np.einsum("gij,gij->gi", offsets, offsets).min(axis=1).tolist()
+        ox, oy = pool_x[rows] - s[0], pool_y[rows] - s[1]
+        nearest = (ox * ox + oy * oy).min(axis=1).tolist()
         kept: tuple[list[int], list[int]] = ([], [])  # the rows where peers stop, the others
         for guess, is_firm in enumerate(firm):
             _, gap_now, required, _ = close[rows[guess] % peers_close]
@@ -464,10 +492,9 @@ def plan_motion(
             # Every rollout point against the peer then, and where the rollout would come
             # to rest against where the peer is at the horizon: a robot that cannot stop
             # short of a peer by the next tick has no lawful move left then.
-            futures = pool[[rows[g] for g in order]]  # (P, S, 2)
-            ahead_of = np.concatenate([futures, futures[:, -1:]], axis=1)
-            delta = checked[:, None, :, :] - ahead_of[None, :, :, :]  # (C, P, S + 1, 2)
-            columns.append(np.sqrt(np.einsum("cpsj,cpsj->cps", delta, delta)))
+            picked = [rows[g] for g in order]
+            ahead_x = pool_x[picked][:, [*range(steps), steps - 1]]  # (P, S + 1)
+            ahead_y = pool_y[picked][:, [*range(steps), steps - 1]]
             now_parts.append(np.array(gaps))
             firm_count = len(kept[0])
             # Where the peers would stop first, where they say they go after: when nothing
@@ -475,28 +502,39 @@ def plan_motion(
             for low, high in ((0, firm_count), (firm_count, len(order))):
                 if high > low:
                     groups.append((statics + low, statics + high))
+    needed = np.array([body] * statics + needs)
+    now = np.concatenate(now_parts) if len(now_parts) > 1 else now_parts[0]
+
+    # Fast path: the controller's own control clear of every hazard with room to spare (no
+    # soft term, so no hard one either) is driven as is; the other candidates' sums would
+    # not change that (the choice below), so they are not made (nor their clearances).
+    first = [column[0] for column in columns]
+    if ahead_x is not None and ahead_y is not None:
+        dx, dy = cx[0][None, :] - ahead_x, cy[0][None, :] - ahead_y
+        first.append(np.sqrt(np.min(dx * dx + dy * dy, axis=1)))
+    if first_clear(np.concatenate(first) if len(first) > 1 else first[0], needed, soft_room):
+        chosen = controls[0].copy()
+        return LocalPlan(
+            control=chosen,
+            path=np.stack([xs[0], ys[0]], axis=-1),
+            intervened=not same_control(chosen, u),
+            penetration=max(0.0, float(np.max(needed - now))),
+            yielded=tuple(sorted(yielded)),
+        )
+
+    if ahead_x is not None and ahead_y is not None:
+        dx = cx[:, None, :] - ahead_x[None, :, :]  # (C, P, S + 1)
+        dy = cy[:, None, :] - ahead_y[None, :, :]
+        columns.append(np.sqrt(np.min(dx * dx + dy * dy, axis=2)))
     table = HazardTable(
-        clearance=np.concatenate(columns, axis=1) if len(columns) > 1 else columns[0],
-        now=np.concatenate(now_parts) if len(now_parts) > 1 else now_parts[0],
-        needed=np.array([body] * statics + needs),
+        closest=np.concatenate(columns, axis=1) if len(columns) > 1 else columns[0],
+        now=now,
+        needed=needed,
         groups=tuple(groups),
         statics=statics,
         firm=statics + firm_count,
     )
-
-    # Fast path: the controller's own control clear of every hazard with room to spare (no
-    # soft term, so no hard one either) is driven as is; the other candidates' sums would
-    # not change that (the choice below), so they are not made.
-    if table.clear(soft_room):
-        chosen = controls[0].copy()
-        return LocalPlan(
-            control=chosen,
-            path=positions[0].copy(),
-            intervened=not same_control(chosen, u),
-            penetration=table.current(),
-            yielded=tuple(sorted(yielded)),
-        )
-
+    positions = np.stack([xs, ys], axis=-1)  # (C, S, 2)
     sums = table.penetrations(soft_room)
     penetration, fixed, firm_pen = sums.penetration, sums.fixed, sums.firm
     closeness, current = sums.closeness, sums.current

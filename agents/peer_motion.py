@@ -145,37 +145,47 @@ def braking_all(peers: list[PeerMotion], t: FloatArray, decel: float) -> FloatAr
 
 def guesses_all(
     peers: list[PeerMotion], t: FloatArray, decel: float
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """`braking_all`, `held_all` and `along_paths` (stacked) of every peer: three (P, S, 2),
-    the same numbers element by element, from one table of the peers' numbers (the planner's
-    every tick: fewer numpy calls)."""
+) -> tuple[FloatArray, FloatArray]:
+    """`braking_all`, `held_all` and `along_paths` of every peer, the same numbers element
+    by element, as x (3 P, S) and y (3 P, S): rows 0..P-1 braking, P..2P-1 the velocity
+    held, 2P..3P-1 along the path; from one table of the peers' numbers (the planner's
+    every tick: fewer and faster numpy calls)."""
     rows = np.array(
         [(*p.position, *p.velocity, p.age, p.path_age) for p in peers], dtype=np.float64
     )
-    here, velocity, ages, path_ages = rows[:, 0:2], rows[:, 2:4], rows[:, 4], rows[:, 5]
-    held = here[:, None, :] + (t[None, :, None] + ages[:, None, None]) * velocity[:, None, :]
-    now = here + ages[:, None] * velocity
-    speed = np.hypot(velocity[:, 0], velocity[:, 1])
-    moving = speed > 0.0
-    safe = np.where(moving, speed, 1.0)
+    count, steps = len(peers), len(t)
+    ages, path_ages = rows[:, 4:5], rows[:, 5]
+    xs = np.empty((3 * count, steps))
+    ys = np.empty((3 * count, steps))
+    speed = np.hypot(rows[:, 2], rows[:, 3])
+    moving = (speed > 0.0)[:, None]
+    safe = np.where(moving[:, 0], speed, 1.0)
     ts = np.minimum(t[None, :], (speed / decel)[:, None])
     travelled = speed[:, None] * ts - 0.5 * decel * ts * ts
-    ahead = now[:, None, :] + travelled[:, :, None] * (velocity / safe[:, None])[:, None, :]
-    braking = np.where(moving[:, None, None], ahead, now[:, None, :])
-    along = held.copy()
+    since = t[None, :] + ages
+    for out, axis in ((xs, 0), (ys, 1)):
+        here, velocity = rows[:, axis : axis + 1], rows[:, axis + 2 : axis + 3]
+        now = here + ages * velocity
+        ahead = now + travelled * (velocity / safe[:, None])
+        out[:count] = np.where(moving, ahead, now)
+        out[count : 2 * count] = here + since * velocity
+        out[2 * count :] = out[count : 2 * count]
     groups: dict[tuple[int, float], list[int]] = {}
     for index, peer in enumerate(peers):
         if peer.path is not None and len(peer.path) >= 2:
             groups.setdefault((len(peer.path), peer.path_dt), []).append(index)
     for (points, path_dt), members in groups.items():
         paths = np.stack([np.asarray(peers[i].path, dtype=np.float64) for i in members])
-        steps = (t[None, :] + path_ages[members, None]) / path_dt
+        along = (t[None, :] + path_ages[members, None]) / path_dt
         span = points - 1
-        clipped = np.clip(steps, 0.0, span)
+        clipped = np.clip(along, 0.0, span)
         low = np.minimum(np.floor(clipped).astype(np.int64), span - 1)
-        frac = (clipped - low)[:, :, None]
+        frac = clipped - low
         rows_index = np.arange(len(members))[:, None]
-        between = paths[rows_index, low] * (1.0 - frac) + paths[rows_index, low + 1] * frac
-        covers = steps[:, 0] <= span
-        along[np.asarray(members)[covers]] = between[covers]
-    return braking, held, along
+        covers = along[:, 0] <= span
+        target = 2 * count + np.asarray(members)[covers]
+        for out, axis in ((xs, 0), (ys, 1)):
+            path = paths[:, :, axis]
+            between = path[rows_index, low] * (1.0 - frac) + path[rows_index, low + 1] * frac
+            out[target] = between[covers]
+    return xs, ys

@@ -11,7 +11,14 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["box_gap", "clearance_to", "polygon_signed_distance", "wall_clearance", "zone_probes"]
+__all__ = [
+    "box_gap",
+    "clearance_to",
+    "polygon_signed_distance",
+    "wall_clearance",
+    "wall_clearance_xy",
+    "zone_probes",
+]
 
 
 def polygon_signed_distance(points: FloatArray, polygon: FloatArray) -> FloatArray:
@@ -67,6 +74,11 @@ def clearance_to(points: FloatArray, polygon: FloatArray, beyond: float) -> Floa
 
 def wall_clearance(points: FloatArray, lengths: tuple[float, float]) -> FloatArray:
     x, y = points[..., 0], points[..., 1]
+    return np.asarray(np.minimum(np.minimum(x, lengths[0] - x), np.minimum(y, lengths[1] - y)))
+
+
+def wall_clearance_xy(x: FloatArray, y: FloatArray, lengths: tuple[float, float]) -> FloatArray:
+    """`wall_clearance` of points given as x and y arrays of one shape: that shape."""
     return np.asarray(np.minimum(np.minimum(x, lengths[0] - x), np.minimum(y, lengths[1] - y)))
 
 

@@ -1,12 +1,16 @@
-"""The local planner's hazards as one table: every candidate's clearance to every hazard.
+"""The local planner's hazards as one table: every candidate's least clearance to each.
 
 `plan_motion` checks each rollout point against the field's edges, the zones near and the
-peers' guesses. Here they are columns of one array (C, Q, S + 1), their clearance now (Q,)
+peers' guesses. Here each hazard is a column of one array (C, Q): the least clearance
+along each candidate's rollout (and its rest point), with the hazards' clearance now (Q,)
 and the clearance they need (Q,), in the planner's order: edges, zones, where the peers
-would stop, where they say they go. The sums are taken over all columns at once, per
-group where a sum's order matters (the soft closeness adds each group's sum in turn, as
-the planner did hazard by hazard): the same numbers, a fraction of the numpy calls.
-Pure numpy; lengths in the planner's unit.
+would stop, where they say they go. Every test and sum the planner makes of a clearance
+is monotone in it (the hard term `max(0, need - c)`, the soft one
+`clip(1 - (c - need) / room, 0, 1)`, each taken at its worst along the rollout), and
+float rounding keeps monotone maps monotone, so the least clearance gives the worst
+term exactly: the same numbers as point by point, from an array S + 1 times smaller.
+The soft closeness adds each hazard group's sum in turn, as the planner did hazard by
+hazard (a float sum's order matters). Pure numpy; lengths in the planner's unit.
 """
 
 from __future__ import annotations
@@ -18,7 +22,13 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["HazardTable", "Penetrations"]
+__all__ = ["HazardTable", "Penetrations", "first_clear"]
+
+
+def first_clear(first: FloatArray, needed: FloatArray, soft_room: float) -> bool:
+    """Whether one candidate's least clearances (Q,) keep every hazard's need (Q,) plus
+    `soft_room`: no soft term, so no hard one either."""
+    return bool(np.all(1.0 - (first - needed) / soft_room <= 0.0))
 
 
 @dataclass(frozen=True)
@@ -37,37 +47,27 @@ class Penetrations:
 
 @dataclass(frozen=True)
 class HazardTable:
-    """clearance (C, Q, S + 1); now (Q,); needed (Q,); `groups`: the column bounds of each
-    hazard as the planner summed them (edges, zones, peers stopping, peers' plans; empty
-    ones left out), `statics`: the columns of edges and zones, `firm`: those and where the
-    peers stop."""
+    """closest (C, Q): each candidate's least clearance to each hazard; now (Q,); needed
+    (Q,); `groups`: the column bounds of each hazard as the planner summed them (edges,
+    zones, peers stopping, peers' plans; empty ones left out), `statics`: the columns of
+    edges and zones, `firm`: those and where the peers stop."""
 
-    clearance: FloatArray
+    closest: FloatArray
     now: FloatArray
     needed: FloatArray
     groups: tuple[tuple[int, int], ...]
     statics: int
     firm: int
 
-    def current(self) -> float:
-        """The worst clearance broken now (0 when none is)."""
-        return max(0.0, float(np.max(self.needed - self.now)))
-
-    def clear(self, soft_room: float) -> bool:
-        """Whether the first candidate keeps every hazard's clearance plus `soft_room`."""
-        margin = 1.0 - (self.clearance[0] - self.needed[:, None]) / soft_room
-        return bool(np.all(margin <= 0.0))
-
     def penetrations(self, soft_room: float) -> Penetrations:
         """Every candidate's sums (see `Penetrations`)."""
-        clearance, needed = self.clearance, self.needed
-        now_pen = np.maximum(0.0, needed - self.now)  # (Q,)
-        worst = np.max(np.maximum(0.0, needed[None, :, None] - clearance), axis=2)  # (C, Q)
+        closest, needed = self.closest, self.needed[None, :]
+        now_pen = np.maximum(0.0, self.needed - self.now)  # (Q,)
+        worst = np.maximum(0.0, needed - closest)  # (C, Q)
         # Not worse than now: only what exceeds the current penetration counts.
         excess = np.maximum(0.0, worst - now_pen[None, :] - 1e-12)
-        soft = np.clip(1.0 - (clearance - needed[None, :, None]) / soft_room, 0.0, 1.0)
-        squares = np.max(soft, axis=2) ** 2  # (C, Q)
-        closeness = np.zeros(len(clearance))
+        squares = np.clip(1.0 - (closest - needed) / soft_room, 0.0, 1.0) ** 2  # (C, Q)
+        closeness = np.zeros(len(closest))
         for low, high in self.groups:
             closeness += np.sum(squares[:, low:high], axis=1)
         return Penetrations(
