@@ -380,7 +380,7 @@ def plan_motion(
     columns: list[FloatArray] = [np.min(wall_clearance_xy(cx, cy, world.lengths), axis=1)[:, None]]
     now_parts: list[FloatArray] = [wall_clearance(s[None, 0:2], world.lengths)]
     groups = [(0, 1)]
-    reach = limits.speed * limits.horizon + float(np.max(brake, initial=0.0))
+    reach = limits.speed * limits.horizon + max(0.0, float(brake.max()))
     near = [zone for zone in world.zones if box_gap(s[0:2], zone) <= reach + body + soft_room]
     zone_escapes: list[tuple[float, FloatArray]] = []
     if near:
@@ -525,7 +525,10 @@ def plan_motion(
     if ahead_x is not None and ahead_y is not None:
         dx = cx[:, None, :] - ahead_x[None, :, :]  # (C, P, S + 1)
         dy = cy[:, None, :] - ahead_y[None, :, :]
-        columns.append(np.sqrt(np.min(dx * dx + dy * dy, axis=2)))
+        dx *= dx
+        dy *= dy
+        dx += dy
+        columns.append(np.sqrt(np.min(dx, axis=2)))
     table = HazardTable(
         closest=np.concatenate(columns, axis=1) if len(columns) > 1 else columns[0],
         now=now,

@@ -143,49 +143,42 @@ def braking_all(peers: list[PeerMotion], t: FloatArray, decel: float) -> FloatAr
     return np.asarray(np.where(moving[:, None, None], ahead, now[:, None, :]))
 
 
-def guesses_all(
-    peers: list[PeerMotion], t: FloatArray, decel: float
-) -> tuple[FloatArray, FloatArray]:
+def guesses_all(peers: list[PeerMotion], t: FloatArray, decel: float) -> FloatArray:
     """`braking_all`, `held_all` and `along_paths` of every peer, the same numbers element
-    by element, as x (3 P, S) and y (3 P, S): rows 0..P-1 braking, P..2P-1 the velocity
-    held, 2P..3P-1 along the path; from one table of the peers' numbers (the planner's
-    every tick: fewer and faster numpy calls)."""
+    by element, as (2, 3 P, S): x then y; rows 0..P-1 braking, P..2P-1 the velocity held,
+    2P..3P-1 along the path. From one table of the peers' numbers, both axes at once (the
+    planner's every tick: fewer and faster numpy calls)."""
     rows = np.array(
         [(*p.position, *p.velocity, p.age, p.path_age) for p in peers], dtype=np.float64
-    )
+    ).T  # (6, P)
     count, steps = len(peers), len(t)
-    ages, path_ages = rows[:, 4:5], rows[:, 5]
-    xs = np.empty((3 * count, steps))
-    ys = np.empty((3 * count, steps))
-    speed = np.hypot(rows[:, 2], rows[:, 3])
-    moving = (speed > 0.0)[:, None]
-    safe = np.where(moving[:, 0], speed, 1.0)
+    here, velocity = rows[0:2, :, None], rows[2:4, :, None]  # (2, P, 1)
+    ages, path_ages = rows[4][:, None], rows[5]
+    out = np.empty((2, 3 * count, steps))
+    speed = np.hypot(rows[2], rows[3])
+    moving = speed > 0.0
+    safe = np.where(moving, speed, 1.0)[:, None]
     ts = np.minimum(t[None, :], (speed / decel)[:, None])
-    travelled = speed[:, None] * ts - 0.5 * decel * ts * ts
-    since = t[None, :] + ages
-    for out, axis in ((xs, 0), (ys, 1)):
-        here, velocity = rows[:, axis : axis + 1], rows[:, axis + 2 : axis + 3]
-        now = here + ages * velocity
-        ahead = now + travelled * (velocity / safe[:, None])
-        out[:count] = np.where(moving, ahead, now)
-        out[count : 2 * count] = here + since * velocity
-        out[2 * count :] = out[count : 2 * count]
+    travelled = speed[:, None] * ts - 0.5 * decel * ts * ts  # (P, S)
+    now = here + ages * velocity
+    out[:, :count] = np.where(moving[:, None], now + travelled * (velocity / safe), now)
+    held = out[:, count : 2 * count]
+    np.add(here, (t[None, :] + ages) * velocity, out=held)
+    out[:, 2 * count :] = held
     groups: dict[tuple[int, float], list[int]] = {}
     for index, peer in enumerate(peers):
         if peer.path is not None and len(peer.path) >= 2:
             groups.setdefault((len(peer.path), peer.path_dt), []).append(index)
     for (points, path_dt), members in groups.items():
         paths = np.stack([np.asarray(peers[i].path, dtype=np.float64) for i in members])
-        along = (t[None, :] + path_ages[members, None]) / path_dt
+        paths = paths.transpose(2, 0, 1)  # (2, M, L)
+        along = (t[None, :] + path_ages[members][:, None]) / path_dt
         span = points - 1
         clipped = np.clip(along, 0.0, span)
         low = np.minimum(np.floor(clipped).astype(np.int64), span - 1)
         frac = clipped - low
         rows_index = np.arange(len(members))[:, None]
         covers = along[:, 0] <= span
-        target = 2 * count + np.asarray(members)[covers]
-        for out, axis in ((xs, 0), (ys, 1)):
-            path = paths[:, :, axis]
-            between = path[rows_index, low] * (1.0 - frac) + path[rows_index, low + 1] * frac
-            out[target] = between[covers]
-    return xs, ys
+        between = paths[:, rows_index, low] * (1.0 - frac) + paths[:, rows_index, low + 1] * frac
+        out[:, 2 * count + np.asarray(members)[covers]] = between[:, covers]
+    return out
