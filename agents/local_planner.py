@@ -224,10 +224,11 @@ def _ramp_limit(steps: int, dt: float, decel: float) -> tuple[FloatArray, FloatA
     return k, drop
 
 
-def rollouts_xy(
+def rollout_points(
     state: FloatArray, speed_now: float, controls: FloatArray, limits: PlannerLimits
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """`unicycle_rollouts` with the positions as x (C, S) and y (C, S): the same numbers."""
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """`unicycle_rollouts` with the positions as points (2, C, S + 1): x then y, the last
+    step left for the caller (the rest point); the same numbers."""
     steps, dt = limits.steps, limits.dt
     k, drop = _ramp_limit(steps, dt, limits.decel)
     target = controls[:, 0:1]
@@ -244,9 +245,14 @@ def rollouts_xy(
     headings = state[2] + omega * k * dt
     mid = headings - 0.5 * omega * dt
     travel = 0.5 * (previous + speeds) * dt
-    xs = state[0] + np.cumsum(travel * np.cos(mid), axis=1)
-    ys = state[1] + np.cumsum(travel * np.sin(mid), axis=1)
-    return xs, ys, speeds, headings
+    points = np.empty((2, len(controls), steps + 1))
+    trig = np.empty((2, len(controls), steps))
+    np.cos(mid, out=trig[0])
+    np.sin(mid, out=trig[1])
+    trig *= travel
+    np.cumsum(trig, axis=2, out=points[:, :, :steps])
+    points[:, :, :steps] += state[0:2, None, None]
+    return points, speeds, headings
 
 
 def unicycle_rollouts(
@@ -254,8 +260,8 @@ def unicycle_rollouts(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Positions (C, S, 2), speeds (C, S) and headings (C, S) of held (v, omega) controls:
     a higher speed at once, a lower one at the braking limit."""
-    xs, ys, speeds, headings = rollouts_xy(state, speed_now, controls, limits)
-    return np.stack([xs, ys], axis=-1), speeds, headings
+    points, speeds, headings = rollout_points(state, speed_now, controls, limits)
+    return np.stack([points[0, :, :-1], points[1, :, :-1]], axis=-1), speeds, headings
 
 
 def _holonomic_candidates(desired: FloatArray, limits: PlannerLimits) -> FloatArray:
@@ -353,22 +359,23 @@ def plan_motion(
     if unicycle:
         controls = _unicycle_candidates(u, limits, min_speed)
         forward = float(v_now @ np.array([math.cos(s[2]), math.sin(s[2])]))
-        xs, ys, speeds, headings = rollouts_xy(s, forward, controls, limits)
+        points, speeds, headings = rollout_points(s, forward, controls, limits)
     else:
         controls = _holonomic_candidates(u, limits)
         moved, speeds, headings = _holonomic_rollouts(s, v_now, controls, limits)
-        xs, ys = moved[..., 0], moved[..., 1]
+        points = np.empty((2, len(controls), limits.steps + 1))
+        points[:, :, :-1] = moved.transpose(2, 0, 1)
     count, steps = speeds.shape
-    # Where each rollout would come to rest if it braked at its end; the points checked
-    # (C, S + 1) as x and y apart (the same numbers, fewer and faster numpy calls).
+    # Where each rollout would come to rest if it braked at its end: the checked points
+    # (2, C, S + 1), x then y (the same numbers, fewer and faster numpy calls).
     brake = speeds[:, -1] ** 2 / (2.0 * limits.decel)
-    sign = np.sign(speeds[:, -1])
-    cx = np.empty((count, steps + 1))
-    cy = np.empty((count, steps + 1))
-    cx[:, :steps] = xs
-    cy[:, :steps] = ys
-    cx[:, steps] = xs[:, -1] + brake * np.cos(headings[:, -1]) * sign
-    cy[:, steps] = ys[:, -1] + brake * np.sin(headings[:, -1]) * sign
+    toward = np.empty((2, count))
+    np.cos(headings[:, -1], out=toward[0])
+    np.sin(headings[:, -1], out=toward[1])
+    toward *= brake
+    toward *= np.sign(speeds[:, -1])
+    np.add(points[:, :, steps - 1], toward, out=points[:, :, steps])
+    cx, cy = points[0], points[1]
     x0, y0 = float(s[0]), float(s[1])
 
     body = limits.radius + limits.margin
@@ -401,8 +408,9 @@ def plan_motion(
 
     times = _step_times(steps, limits.dt)
     # How far from here any checked point lies: bounds which peers' guesses can matter.
-    fx, fy = cx - s[0], cy - s[1]
-    spread = math.sqrt(float(np.max(fx * fx + fy * fy)))
+    offsets = points - s[0:2, None, None]
+    offsets *= offsets
+    spread = math.sqrt(float(np.max(np.add(offsets[0], offsets[1], out=offsets[0]))))
     yielded: list[str] = []
     pushers: list[tuple[FloatArray, float]] = []
     gaps: list[float] = []
@@ -450,8 +458,7 @@ def plan_motion(
             if closing < 0.0:
                 approach = 1.0
     firm_count = 0
-    ahead_x: FloatArray | None = None  # the peers' guesses kept (P, S + 1), if any
-    ahead_y: FloatArray | None = None
+    ahead: FloatArray | None = None  # the peers' guesses kept (2, P, S + 1), if any
     if close:
         # The yielder keeps clear of where the peer says it goes, where its velocity takes it
         # (a path can be half a second old) and where it is. The one with the right of way
@@ -459,7 +466,7 @@ def plan_motion(
         # of where the peer says it goes: the yielder makes the room (its extra margin), and
         # a robot with the right of way held up by a yielder's plan never waits on it.
         # Every guess is a row of one pool: braking, velocity held, along the path.
-        pool_x, pool_y = guesses_all([c[0] for c in close], times, limits.decel)
+        pool = guesses_all([c[0] for c in close], times, limits.decel)  # (2, 3 P, S)
         peers_close = len(close)
         rows: list[int] = []
         firm: list[bool] = []  # the guess is where the peer would stop (not where it says)
@@ -474,8 +481,9 @@ def plan_motion(
                 firm.append(False)
         # A guess that stays farther than every checked point can reach plus its hard and
         # soft clearance adds nothing to any rollout's penetration or closeness.
-        ox, oy = pool_x[rows] - s[0], pool_y[rows] - s[1]
-        nearest = (ox * ox + oy * oy).min(axis=1).tolist()
+        off = pool[:, rows] - s[0:2, None, None]
+        off *= off
+        nearest = np.add(off[0], off[1], out=off[0]).min(axis=1).tolist()
         kept: tuple[list[int], list[int]] = ([], [])  # the rows where peers stop, the others
         for guess, is_firm in enumerate(firm):
             _, gap_now, required, _ = close[rows[guess] % peers_close]
@@ -493,8 +501,7 @@ def plan_motion(
             # to rest against where the peer is at the horizon: a robot that cannot stop
             # short of a peer by the next tick has no lawful move left then.
             picked = [rows[g] for g in order]
-            ahead_x = pool_x[picked][:, [*range(steps), steps - 1]]  # (P, S + 1)
-            ahead_y = pool_y[picked][:, [*range(steps), steps - 1]]
+            ahead = pool[:, picked][:, :, [*range(steps), steps - 1]]  # (2, P, S + 1)
             now_parts.append(np.array(gaps))
             firm_count = len(kept[0])
             # Where the peers would stop first, where they say they go after: when nothing
@@ -509,26 +516,24 @@ def plan_motion(
     # soft term, so no hard one either) is driven as is; the other candidates' sums would
     # not change that (the choice below), so they are not made (nor their clearances).
     first = [column[0] for column in columns]
-    if ahead_x is not None and ahead_y is not None:
-        dx, dy = cx[0][None, :] - ahead_x, cy[0][None, :] - ahead_y
-        first.append(np.sqrt(np.min(dx * dx + dy * dy, axis=1)))
+    if ahead is not None:
+        apart = points[:, 0, None, :] - ahead  # (2, P, S + 1)
+        apart *= apart
+        first.append(np.sqrt(np.min(np.add(apart[0], apart[1], out=apart[0]), axis=1)))
     if first_clear(np.concatenate(first) if len(first) > 1 else first[0], needed, soft_room):
         chosen = controls[0].copy()
         return LocalPlan(
             control=chosen,
-            path=np.stack([xs[0], ys[0]], axis=-1),
+            path=np.stack([cx[0, :steps], cy[0, :steps]], axis=-1),
             intervened=not same_control(chosen, u),
             penetration=max(0.0, float(np.max(needed - now))),
             yielded=tuple(sorted(yielded)),
         )
 
-    if ahead_x is not None and ahead_y is not None:
-        dx = cx[:, None, :] - ahead_x[None, :, :]  # (C, P, S + 1)
-        dy = cy[:, None, :] - ahead_y[None, :, :]
-        dx *= dx
-        dy *= dy
-        dx += dy
-        columns.append(np.sqrt(np.min(dx, axis=2)))
+    if ahead is not None:
+        apart = points[:, :, None, :] - ahead[:, None, :, :]  # (2, C, P, S + 1)
+        apart *= apart
+        columns.append(np.sqrt(np.min(np.add(apart[0], apart[1], out=apart[0]), axis=2)))
     table = HazardTable(
         closest=np.concatenate(columns, axis=1) if len(columns) > 1 else columns[0],
         now=now,
@@ -537,7 +542,7 @@ def plan_motion(
         statics=statics,
         firm=statics + firm_count,
     )
-    positions = np.stack([xs, ys], axis=-1)  # (C, S, 2)
+    positions = np.stack([cx[:, :steps], cy[:, :steps]], axis=-1)  # (C, S, 2)
     sums = table.penetrations(soft_room)
     penetration, fixed, firm_pen = sums.penetration, sums.fixed, sums.firm
     closeness, current = sums.closeness, sums.current
