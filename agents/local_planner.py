@@ -192,6 +192,16 @@ def same_control(a: FloatArray, b: FloatArray) -> bool:
     return all(abs(p - q) <= 1e-08 + 1e-05 * abs(q) for p, q in zip(x, y, strict=True))
 
 
+def _wall_clearance_here(here: FloatArray, lengths: tuple[float, float]) -> FloatArray:
+    """`wall_clearance` of one point (1,): in plain floats when no two distances tie and
+    none is zero (then the least is the same bits), else numpy's."""
+    x, y = float(here[0]), float(here[1])
+    gaps = (x, lengths[0] - x, y, lengths[1] - y)
+    if all(g > 0.0 for g in gaps) and len(set(gaps)) == 4:
+        return np.array([min(gaps)])
+    return wall_clearance(here[None, 0:2], lengths)
+
+
 def clip_controls(controls: FloatArray, limits: PlannerLimits, min_speed: float) -> None:
     """Clip held controls (C, 2) (v, omega) to the vehicle's limits, in place: speed in
     [min_speed, speed], turn within the turn rate, and with skid steer a turn takes speed
@@ -205,13 +215,39 @@ def clip_controls(controls: FloatArray, limits: PlannerLimits, min_speed: float)
         )
 
 
+@functools.lru_cache(maxsize=16)
+def _clipped_grid(limits: PlannerLimits, min_speed: float) -> FloatArray:
+    """`_unicycle_grid` clipped to the limits (read-only; row 0 is the caller's)."""
+    controls = _unicycle_grid(limits.speed, limits.turn_rate, min_speed).copy()
+    clip_controls(controls, limits, min_speed)
+    controls.flags.writeable = False
+    return controls
+
+
+def _clip(value: float, low: float, high: float) -> float:
+    """`np.clip` of one float between finite bounds, the same bits (NaN stays NaN, a
+    value equal to a bound is kept: -0.0 stays -0.0)."""
+    if value != value:
+        return value
+    value = low if value < low else value
+    return high if value > high else value
+
+
 def _unicycle_candidates(
     desired: FloatArray, limits: PlannerLimits, min_speed: float
 ) -> FloatArray:
     """(C, 2) held controls (v, omega): a grid, the controller's own, and standing still."""
-    controls = _unicycle_grid(limits.speed, limits.turn_rate, min_speed).copy()
-    controls[0] = desired[:2]
-    clip_controls(controls, limits, min_speed)
+    controls = _clipped_grid(limits, min_speed).copy()
+    if limits.skid_steer or not math.isfinite(min_speed):
+        own = desired[None, :2].copy()
+        clip_controls(own, limits, min_speed)
+        controls[0] = own[0]
+    else:
+        v, omega = float(desired[0]), float(desired[1])
+        controls[0] = (
+            _clip(v, min_speed, limits.speed),
+            _clip(omega, -limits.turn_rate, limits.turn_rate),
+        )
     return controls
 
 
@@ -385,7 +421,7 @@ def plan_motion(
     # they go; columns of one table (`HazardTable`). Every test and sum below is monotone
     # in a clearance, so the least one along the rollout decides it, exactly.
     columns: list[FloatArray] = [np.min(wall_clearance_xy(cx, cy, world.lengths), axis=1)[:, None]]
-    now_parts: list[FloatArray] = [wall_clearance(s[None, 0:2], world.lengths)]
+    now_parts: list[FloatArray] = [_wall_clearance_here(s, world.lengths)]
     groups = [(0, 1)]
     reach = limits.speed * limits.horizon + max(0.0, float(brake.max()))
     near = [zone for zone in world.zones if box_gap(s[0:2], zone) <= reach + body + soft_room]
@@ -520,11 +556,11 @@ def plan_motion(
         apart = points[:, 0, None, :] - ahead  # (2, P, S + 1)
         apart *= apart
         first.append(np.sqrt(np.min(np.add(apart[0], apart[1], out=apart[0]), axis=1)))
-    if first_clear(np.concatenate(first) if len(first) > 1 else first[0], needed, soft_room):
+    if first_clear(first, needed.tolist(), soft_room):
         chosen = controls[0].copy()
         return LocalPlan(
             control=chosen,
-            path=np.stack([cx[0, :steps], cy[0, :steps]], axis=-1),
+            path=points[:, 0, :steps].T.copy(),
             intervened=not same_control(chosen, u),
             penetration=max(0.0, float(np.max(needed - now))),
             yielded=tuple(sorted(yielded)),
@@ -542,7 +578,7 @@ def plan_motion(
         statics=statics,
         firm=statics + firm_count,
     )
-    positions = np.stack([cx[:, :steps], cy[:, :steps]], axis=-1)  # (C, S, 2)
+    positions = points[:, :, :steps].transpose(1, 2, 0).copy()  # (C, S, 2)
     sums = table.penetrations(soft_room)
     penetration, fixed, firm_pen = sums.penetration, sums.fixed, sums.firm
     closeness, current = sums.closeness, sums.current

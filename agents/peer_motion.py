@@ -170,15 +170,20 @@ def guesses_all(peers: list[PeerMotion], t: FloatArray, decel: float) -> FloatAr
         if peer.path is not None and len(peer.path) >= 2:
             groups.setdefault((len(peer.path), peer.path_dt), []).append(index)
     for (points, path_dt), members in groups.items():
-        paths = np.stack([np.asarray(peers[i].path, dtype=np.float64) for i in members])
+        everyone = len(members) == count  # the common case: no index arrays needed
+        paths = np.array([peers[i].path for i in members], dtype=np.float64)
         paths = paths.transpose(2, 0, 1)  # (2, M, L)
-        along = (t[None, :] + path_ages[members][:, None]) / path_dt
+        ages_of = path_ages if everyone else path_ages[members]
+        along = (t[None, :] + ages_of[:, None]) / path_dt
         span = points - 1
         clipped = np.clip(along, 0.0, span)
         low = np.minimum(np.floor(clipped).astype(np.int64), span - 1)
         frac = clipped - low
         rows_index = np.arange(len(members))[:, None]
-        covers = along[:, 0] <= span
         between = paths[:, rows_index, low] * (1.0 - frac) + paths[:, rows_index, low + 1] * frac
-        out[:, 2 * count + np.asarray(members)[covers]] = between[:, covers]
+        covers = along[:, 0] <= span
+        if everyone and bool(covers.all()):
+            out[:, 2 * count :] = between
+        else:
+            out[:, 2 * count + np.asarray(members)[covers]] = between[:, covers]
     return out

@@ -25,10 +25,12 @@ FloatArray = NDArray[np.float64]
 __all__ = ["HazardTable", "Penetrations", "first_clear"]
 
 
-def first_clear(first: FloatArray, needed: FloatArray, soft_room: float) -> bool:
-    """Whether one candidate's least clearances (Q,) keep every hazard's need (Q,) plus
-    `soft_room`: no soft term, so no hard one either."""
-    return bool(np.all(1.0 - (first - needed) / soft_room <= 0.0))
+def first_clear(first: list[FloatArray], needed: list[float], soft_room: float) -> bool:
+    """Whether one candidate's least clearances (each hazard's (Q_h,), Q in all) keep every
+    hazard's need (Q,) plus `soft_room`: no soft term, so no hard one either. In plain
+    floats (a few dozen numbers: numpy's calls would cost more), the same arithmetic."""
+    least = [c for column in first for c in column.tolist()]
+    return all(1.0 - (c - n) / soft_room <= 0.0 for c, n in zip(least, needed, strict=True))
 
 
 @dataclass(frozen=True)
