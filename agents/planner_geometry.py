@@ -16,6 +16,7 @@ __all__ = [
     "clearance_to",
     "polygon_signed_distance",
     "wall_clearance",
+    "wall_clearance_at",
     "wall_clearance_xy",
     "zone_probes",
 ]
@@ -75,6 +76,16 @@ def clearance_to(points: FloatArray, polygon: FloatArray, beyond: float) -> Floa
 def wall_clearance(points: FloatArray, lengths: tuple[float, float]) -> FloatArray:
     x, y = points[..., 0], points[..., 1]
     return np.asarray(np.minimum(np.minimum(x, lengths[0] - x), np.minimum(y, lengths[1] - y)))
+
+
+def wall_clearance_at(here: FloatArray, lengths: tuple[float, float]) -> FloatArray:
+    """`wall_clearance` of one point (1,): in plain floats when no two distances tie and
+    none is zero (then the least is the same bits), else numpy's."""
+    x, y = float(here[0]), float(here[1])
+    gaps = (x, lengths[0] - x, y, lengths[1] - y)
+    if all(g > 0.0 for g in gaps) and len(set(gaps)) == 4:
+        return np.array([min(gaps)])
+    return wall_clearance(here[None, 0:2], lengths)
 
 
 def wall_clearance_xy(x: FloatArray, y: FloatArray, lengths: tuple[float, float]) -> FloatArray:
