@@ -262,23 +262,27 @@ def plan_motion(
     vx_now, vy_now = (float(v) for v in v_now)
     # First the cheap filters (plain floats), then every guess of the peers that pass, at once.
     close: list[tuple[PeerMotion, float, float, bool]] = []  # peer, gap now, need, yields
+    horizon, separation, twice_reach = limits.horizon, limits.separation, 2.0 * reach
+    base_need = limits.separation + limits.margin
+    yield_need = limits.yield_margin * (1.0 - urgency)
     for peer in world.peers:
         # Where the peer is now: its last state moved on by its velocity for the state's age.
-        px = peer.position[0] + peer.age * peer.velocity[0]
-        py = peer.position[1] + peer.age * peer.velocity[1]
+        (x, y), (vx, vy), age = peer.position, peer.velocity, peer.age
+        px = x + age * vx
+        py = y + age * vy
         gap_now = math.hypot(px - x0, py - y0)
-        peer_speed = math.hypot(*peer.velocity)
-        if gap_now > 2.0 * reach + peer_speed * (limits.horizon + peer.age) + limits.separation:
+        peer_speed = math.hypot(vx, vy)
+        if gap_now > twice_reach + peer_speed * (horizon + age) + separation:
             continue
         give_way = yields_to(agent, peer.agent)
-        required = limits.separation + limits.margin
+        required = base_need
         if give_way:
-            required += limits.yield_margin * (1.0 - urgency)
+            required += yield_need
             yielded.append(peer.agent)
         if gap_now - required >= escape_reach and gap_now >= approach_range:
             # How far any guess of this peer can be from where it is now: its velocity
             # held, or any point of its path (the farthest vertex bounds every point).
-            peer_reach = peer_speed * (limits.horizon + peer.age)
+            peer_reach = peer_speed * (horizon + age)
             far = gap_now - peer_reach >= spread + required + soft_room
             if far and peer.path is not None and len(peer.path) >= 2:
                 off = peer.path - np.array([px, py])
@@ -293,9 +297,7 @@ def plan_motion(
         pushers.append((np.array([px, py]), required))
         if gap_now < approach_range:
             # Coming at us, within range: prefer turning right (negative omega).
-            closing = (px - x0) * (peer.velocity[0] - vx_now) + (py - y0) * (
-                peer.velocity[1] - vy_now
-            )
+            closing = (px - x0) * (vx - vx_now) + (py - y0) * (vy - vy_now)
             if closing < 0.0:
                 approach = 1.0
     firm_count = 0
