@@ -144,9 +144,14 @@ class PlanCall:
 
 
 class LocalPlanning:
-    """The planner as the core calls it once a tick (after the controller, before Drive)."""
+    """The planner as the core calls it once a tick (after the controller, before Drive).
 
-    def __init__(self, settings: CoreSettings) -> None:
+    `shortcut`: try `plan_in_the_open` first after a clear tick. Off by default: since
+    `plan_motion` itself got cheaper (round 6, notes/h-plan-round6.md) the shortcut costs
+    more than it saves (replay r03, `LocalPlanning.plan` 747-809 us per tick with it,
+    707-763 without). Either way the same plans, bit for bit."""
+
+    def __init__(self, settings: CoreSettings, shortcut: bool = False) -> None:
         self.settings = settings
         self.enabled = settings.local_planner and settings.dynamics.name in PLANNED_MODELS
         self.limits = planner_limits(settings)
@@ -159,7 +164,8 @@ class LocalPlanning:
         bench ground --explain`); None (the default) keeps nothing."""
         self._stall_radius = STALL_RADIUS_M * settings.workspace.scale
         self._anchor: tuple[float, float, float] | None = None  # x, y (units), since (s)
-        self._try_open = True
+        self._shortcut = shortcut
+        self._try_open = shortcut
         """Whether to try `plan_in_the_open` first: after a tick it answered or the planner
         did not change the controller's control (clear ticks come in runs). Only the cost
         depends on it: the shortcut answers what `plan_motion` would, or not at all."""
@@ -218,7 +224,7 @@ class LocalPlanning:
         self._try_open = local is not None
         if local is None:
             local = plan_motion(*args)
-            self._try_open = not local.intervened
+            self._try_open = self._shortcut and not local.intervened
         if self.trace is not None:
             self.trace.append(
                 PlanCall(now, here.copy(), np.array(control, dtype=np.float64), stalled, local)

@@ -50,15 +50,16 @@ def test_the_shortcut_changes_only_the_cost() -> None:
     # plans bit for bit, and the shortcut answered on most of the open ticks.
     import swarmd.local_planning as local_planning
 
-    both = [LocalPlanning(settings(dynamics=make_dynamics("unicycle", speed=0.075)))]
+    both = [LocalPlanning(settings(dynamics=make_dynamics("unicycle", speed=0.075)), True)]
     both.append(LocalPlanning(both[0].settings))
-    answered = 0
+    answered = asked = 0
     original = local_planning.plan_in_the_open
 
     def counted(*args, **kwargs):  # type: ignore[no-untyped-def]
-        nonlocal answered
+        nonlocal answered, asked
         out = original(*args, **kwargs)
         answered += out is not None
+        asked += 1
         return out
 
     rng = np.random.default_rng(3)
@@ -72,7 +73,6 @@ def test_the_shortcut_changes_only_the_cost() -> None:
         plan = state[:2] + np.cumsum(np.full((20, 2), 0.005), axis=0)
         zones = (zone,) if tick > 60 else ()
         velocity = (0.05 * np.cos(state[2]), 0.05 * np.sin(state[2]))
-        both[1]._try_open = False
         local_planning.plan_in_the_open = counted
         try:
             fast = both[0].plan(state, velocity, control, plan, zones, now)
@@ -90,3 +90,11 @@ def test_the_shortcut_changes_only_the_cost() -> None:
         state = np.array([*fast.path[0], state[2] + 0.1 * float(fast.control[1])])
     assert both[0].interventions == both[1].interventions > 0
     assert answered >= 30
+    # Off by default: the plain planner never asks the shortcut.
+    local_planning.plan_in_the_open = counted
+    try:
+        asked = 0
+        both[1].plan(state, velocity, control, plan, (), 13.0)
+    finally:
+        local_planning.plan_in_the_open = original
+    assert asked == 0
