@@ -75,8 +75,9 @@ class PlannerLimits:
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"planner {name} must be a finite number >= 0, got {value!r}")
 
-    @property
+    @functools.cached_property
     def steps(self) -> int:
+        """Rollout steps: the horizon in steps, at least one (computed once)."""
         return max(1, round(self.horizon / self.dt))
 
 
@@ -182,8 +183,7 @@ def rollout_points(
     np.cos(mid, out=trig[0])
     np.sin(mid, out=trig[1])
     trig *= travel
-    np.cumsum(trig, axis=2, out=points[:, :, :steps])
-    points[:, :, :steps] += state[0:2, None, None]
+    np.add(np.cumsum(trig, axis=2), state[0:2, None, None], out=points[:, :, :steps])
     return points, speeds, headings
 
 
