@@ -10,11 +10,12 @@ import sys
 import time
 
 sys.path.insert(0, "tests")
-from planner_reference import reference_plan_motion  # noqa: E402
+from planner_reference import reference_plan_motion
 
-from agents.local_planner import plan_motion  # noqa: E402
+from agents.local_planner import plan_motion
 
-calls = [a for a, _ in pickle.load(open(sys.argv[1], "rb"))]
+with open(sys.argv[1], "rb") as file:
+    calls = [a for a, _ in pickle.load(file)]
 repeats = int(sys.argv[2]) if len(sys.argv) > 2 else 5
 clear = [not reference_plan_motion(*a).intervened for a in calls]
 print(f"{len(calls)} calls, {sum(clear)} kept the controller's control; load {os.getloadavg()}")
@@ -22,7 +23,7 @@ best: dict[tuple[str, bool], float] = {}
 for _ in range(repeats):
     for name, fn in (("old", reference_plan_motion), ("new", plan_motion)):
         total = {True: 0, False: 0}
-        for args, kind in zip(calls, clear):
+        for args, kind in zip(calls, clear, strict=True):
             t0 = time.thread_time_ns()
             fn(*args)
             total[kind] += time.thread_time_ns() - t0
@@ -33,6 +34,8 @@ for _ in range(repeats):
         all_ = (total[True] + total[False]) / 1000 / len(calls)
         best[(name, "all")] = min(best.get((name, "all"), 1e18), all_)
 for name in ("old", "new"):
-    print(f"{name}: all {best[(name, 'all')]:7.1f} us/call, kept {best[(name, True)]:7.1f},"
-          f" changed {best[(name, False)]:7.1f}")
+    print(
+        f"{name}: all {best[(name, 'all')]:7.1f} us/call, kept {best[(name, True)]:7.1f},"
+        f" changed {best[(name, False)]:7.1f}"
+    )
 print(f"new/old {best[('new', 'all')] / best[('old', 'all')]:.3f}; load {os.getloadavg()}")
