@@ -405,8 +405,10 @@ def plan_motion(
     if planned.size:
         n = min(len(planned), steps)
         scale = max(limits.speed * limits.dt * n, 1e-12)
-        error = positions[:, :n] - planned[None, :n]
-        track = np.mean(np.sum(error * error, axis=-1), axis=1) / scale**2
+        # x and y apart (the same numbers: a sum of two terms has one order).
+        error = points[:, :, :n] - planned[:n].T[:, None, :]  # (2, C, n)
+        error *= error
+        track = np.mean(np.add(error[0], error[1], out=error[0]), axis=1) / scale**2
         cost += _W_TRACK * (1.0 - 0.75 * urgency) * track
     if unicycle:
         still = np.abs(controls[:, 0]) < 1e-9
