@@ -36,27 +36,33 @@ counter-clockwise from the x axis.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.peer_motion import (
-    PeerMotion,
-    along_paths,
-    braking_all,
-    held_all,
-    predict_peer,
+from agents.peer_motion import PeerMotion, guesses_all, predict_peer
+from agents.planner_candidates import (
+    SPEED_FRACTIONS,
+    PlannerLimits,
+    clip_controls,
+    holonomic_candidates,
+    holonomic_rollouts,
+    rollout_points,
+    step_times,
+    unicycle_candidates,
+    unicycle_rollouts,
 )
 from agents.planner_geometry import (
     box_gap,
     clearance_to,
     polygon_signed_distance,
-    wall_clearance,
+    wall_clearance_at,
+    wall_clearance_xy,
     zone_probes,
 )
+from agents.planner_hazards import HazardTable, first_clear
 from agents.way_out import escape_direction
 
 FloatArray = NDArray[np.float64]
@@ -73,14 +79,11 @@ __all__ = [
     "plan_motion",
     "polygon_signed_distance",
     "predict_peer",
+    "same_control",
     "unicycle_rollouts",
     "yields_to",
 ]
 
-# Candidate grid: speeds as fractions of the top speed, turn rates as fractions of the limit.
-_SPEED_FRACTIONS = (1.0, 0.75, 0.5, 0.25, 0.0)
-_TURN_FRACTIONS = (-1.0, -0.6, -0.3, -0.1, 0.0, 0.1, 0.3, 0.6, 1.0)
-_DIRECTIONS = 16  # holonomic candidates: headings around the circle
 # Cost weights (dimensionless; each term is normalised to about 0..1).
 _W_TRACK = 4.0
 _W_COMMAND = 1.0
@@ -95,48 +98,6 @@ STALL_RAMP_S = 1.5  # ... and this long again until the push is at full weight
 _ESCAPE_RANGE = 2.0  # hazards within this many `separation` (or body) beyond their need push
 CLEAR_BUFFER = 1.5  # soft clearance reaches this many `margin + radius` beyond the hard one
 _APPROACH_RANGE = 4.0  # keep right when a peer is coming within this many separations
-
-
-@dataclass(frozen=True)
-class PlannerLimits:
-    """What the vehicle can do and how much room it needs (lengths in the planner's unit).
-
-    speed: top speed (unit/s); turn_rate: rad/s (unicycle); decel: braking, unit/s^2 (the
-    rollouts take speeding up as instant, the conservative side for any acceleration);
-    radius: the robot's body; separation: least distance between two robots' centres;
-    margin: slack added to every hard clearance; yield_margin: extra room a yielder keeps
-    from a peer with the right of way; skid_steer: forward speed and turn share the motors
-    (|v|/speed + |omega|/turn_rate <= 1, and the robot may turn in place); horizon: rollout
-    length (s); dt: rollout step (s).
-
-    Raises ValueError for a non-positive speed, turn rate, deceleration,
-    horizon or step, or a negative radius, separation or margin.
-    """
-
-    speed: float
-    turn_rate: float = 3.0
-    decel: float = 1e9
-    radius: float = 0.0
-    separation: float = 0.0
-    margin: float = 0.0
-    yield_margin: float = 0.0
-    skid_steer: bool = False
-    horizon: float = 2.0
-    dt: float = 0.1
-
-    def __post_init__(self) -> None:
-        for name in ("speed", "turn_rate", "decel", "horizon", "dt"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"planner {name} must be a positive finite number, got {value!r}")
-        for name in ("radius", "separation", "margin", "yield_margin"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"planner {name} must be a finite number >= 0, got {value!r}")
-
-    @property
-    def steps(self) -> int:
-        return max(1, round(self.horizon / self.dt))
 
 
 @dataclass(frozen=True)
@@ -166,94 +127,13 @@ def yields_to(agent: str, other: str) -> bool:
     return other < agent
 
 
-@functools.lru_cache(maxsize=16)
-def _unicycle_grid(speed: float, turn_rate: float, min_speed: float) -> FloatArray:
-    """(1 + G, 2): a free first row (the controller's own control), then the grid."""
-    speeds = [f * speed for f in _SPEED_FRACTIONS]
-    if min_speed < 0.0:
-        speeds.append(max(min_speed, -0.5 * speed))
-    grid = [(v, f * turn_rate) for v in speeds for f in _TURN_FRACTIONS]
-    out = np.array([(0.0, 0.0), *grid], dtype=np.float64)
-    out.flags.writeable = False
-    return out
-
-
-def clip_controls(controls: FloatArray, limits: PlannerLimits, min_speed: float) -> None:
-    """Clip held controls (C, 2) (v, omega) to the vehicle's limits, in place: speed in
-    [min_speed, speed], turn within the turn rate, and with skid steer a turn takes speed
-    away (the motors' shared output: scale the speed, keep the turn)."""
-    controls[:, 0] = np.clip(controls[:, 0], min_speed, limits.speed)
-    controls[:, 1] = np.clip(controls[:, 1], -limits.turn_rate, limits.turn_rate)
-    if limits.skid_steer:
-        room = np.maximum(0.0, 1.0 - np.abs(controls[:, 1]) / limits.turn_rate)
-        controls[:, 0] = np.sign(controls[:, 0]) * np.minimum(
-            np.abs(controls[:, 0]), room * limits.speed
-        )
-
-
-def _unicycle_candidates(
-    desired: FloatArray, limits: PlannerLimits, min_speed: float
-) -> FloatArray:
-    """(C, 2) held controls (v, omega): a grid, the controller's own, and standing still."""
-    controls = _unicycle_grid(limits.speed, limits.turn_rate, min_speed).copy()
-    controls[0] = desired[:2]
-    clip_controls(controls, limits, min_speed)
-    return controls
-
-
-def unicycle_rollouts(
-    state: FloatArray, speed_now: float, controls: FloatArray, limits: PlannerLimits
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Positions (C, S, 2), speeds (C, S) and headings (C, S) of held (v, omega) controls:
-    a higher speed at once, a lower one at the braking limit."""
-    steps, dt = limits.steps, limits.dt
-    k = np.arange(1, steps + 1, dtype=np.float64)
-    target = controls[:, 0:1]
-    gap = target - speed_now
-    # Slowing down takes the braking limit; speeding up is taken as instant: the rollout
-    # never travels less far than the vehicle might, whatever its acceleration.
-    slowing = np.abs(target) < abs(speed_now)
-    ramp = np.sign(gap) * np.minimum(np.abs(gap), limits.decel * k * dt)
-    speeds = np.where(slowing, speed_now + ramp, np.broadcast_to(target, ramp.shape))
-    previous = np.hstack([np.full((len(controls), 1), speed_now), speeds[:, :-1]])
-    omega = controls[:, 1:2]
-    headings = state[2] + omega * k * dt
-    mid = headings - 0.5 * omega * dt
-    travel = 0.5 * (previous + speeds) * dt
-    steps_xy = np.stack([travel * np.cos(mid), travel * np.sin(mid)], axis=-1)
-    positions = state[None, None, 0:2] + np.cumsum(steps_xy, axis=1)
-    return positions, speeds, headings
-
-
-def _holonomic_candidates(desired: FloatArray, limits: PlannerLimits) -> FloatArray:
-    """(C, 2) held velocities: the controller's own, a fan of directions and speeds, zero."""
-    angles = 2.0 * math.pi * np.arange(_DIRECTIONS) / _DIRECTIONS
-    rows = [tuple(desired[:2])]
-    for fraction in _SPEED_FRACTIONS[:-1]:
-        s = fraction * limits.speed
-        rows += [(s * math.cos(a), s * math.sin(a)) for a in angles]
-    rows.append((0.0, 0.0))
-    controls = np.array(rows, dtype=np.float64)
-    norms = np.linalg.norm(controls, axis=1, keepdims=True)
-    return np.asarray(controls * np.minimum(1.0, limits.speed / np.maximum(norms, 1e-300)))
-
-
-def _holonomic_rollouts(
-    state: FloatArray, velocity_now: FloatArray, controls: FloatArray, limits: PlannerLimits
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    steps, dt = limits.steps, limits.dt
-    k = np.arange(1, steps + 1, dtype=np.float64)[None, :, None]
-    # The velocity changes at once (a holonomic robot steers by its velocity; the braking
-    # limit enters at the rollout's end, in the point where it would come to rest).
-    velocities = np.broadcast_to(controls[:, None, :], (len(controls), steps, 2))
-    del k
-    previous = np.concatenate(
-        [np.broadcast_to(velocity_now, (len(controls), 1, 2)), velocities[:, :-1]], axis=1
-    )
-    positions = state[None, None, 0:2] + np.cumsum(0.5 * (previous + velocities) * dt, axis=1)
-    speeds = np.linalg.norm(velocities, axis=-1)
-    headings = np.arctan2(velocities[..., 1], velocities[..., 0])
-    return positions, speeds, headings
+def same_control(a: FloatArray, b: FloatArray) -> bool:
+    """`np.allclose(a, b)` of two (2,) arrays: for finite values the same test in the same
+    float64 arithmetic (|a - b| <= atol + rtol |b|), without numpy's calls."""
+    x, y = a.tolist(), b.tolist()
+    if not all(map(math.isfinite, x + y)):
+        return bool(np.allclose(a, b))
+    return all(abs(p - q) <= 1e-08 + 1e-05 * abs(q) for p, q in zip(x, y, strict=True))
 
 
 def _facing_cost(
@@ -318,37 +198,43 @@ def plan_motion(
     unicycle = s.shape == (3,)
     urgency = min(max((stalled - STALL_GRACE_S) / STALL_RAMP_S, 0.0), 1.0)
     if unicycle:
-        controls = _unicycle_candidates(u, limits, min_speed)
+        controls = unicycle_candidates(u, limits, min_speed)
         forward = float(v_now @ np.array([math.cos(s[2]), math.sin(s[2])]))
-        positions, speeds, headings = unicycle_rollouts(s, forward, controls, limits)
+        points, speeds, headings = rollout_points(s, forward, controls, limits)
     else:
-        controls = _holonomic_candidates(u, limits)
-        positions, speeds, headings = _holonomic_rollouts(s, v_now, controls, limits)
+        controls = holonomic_candidates(u, limits)
+        moved, speeds, headings = holonomic_rollouts(s, v_now, controls, limits)
+        points = np.empty((2, len(controls), limits.steps + 1))
+        points[:, :, :-1] = moved.transpose(2, 0, 1)
     count, steps = speeds.shape
-    # Where each rollout would come to rest if it braked at its end.
+    # Where each rollout would come to rest if it braked at its end: the checked points
+    # (2, C, S + 1), x then y (the same numbers, fewer and faster numpy calls).
     brake = speeds[:, -1] ** 2 / (2.0 * limits.decel)
-    rest = positions[:, -1] + brake[:, None] * np.stack(
-        [np.cos(headings[:, -1]), np.sin(headings[:, -1])], axis=-1
-    ) * np.sign(speeds[:, -1:])
-    checked = np.concatenate([positions, rest[:, None, :]], axis=1)  # (C, S + 1, 2)
-    here = s[None, 0:2]
+    toward = np.empty((2, count))
+    np.cos(headings[:, -1], out=toward[0])
+    np.sin(headings[:, -1], out=toward[1])
+    toward *= brake
+    toward *= np.sign(speeds[:, -1])
+    np.add(points[:, :, steps - 1], toward, out=points[:, :, steps])
+    cx, cy = points[0], points[1]
+    x0, y0 = float(s[0]), float(s[1])
 
     body = limits.radius + limits.margin
     soft_room = CLEAR_BUFFER * max(body, 1e-9)
-    # Each hazard: clearances (C, Q, S'), its clearance now (Q,), the clearance it needs (Q,).
-    hazards: list[tuple[FloatArray, FloatArray, FloatArray]] = [
-        (
-            wall_clearance(checked, world.lengths)[:, None, :],
-            wall_clearance(here, world.lengths),
-            np.array([body]),
-        )
-    ]
-    reach = limits.speed * limits.horizon + float(np.max(brake, initial=0.0))
+    # Each hazard's least clearance along each rollout (C, Q), its clearance now (Q,), the
+    # clearance it needs (Q,): edges, zones near, where the peers would stop, where they say
+    # they go; columns of one table (`HazardTable`). Every test and sum below is monotone
+    # in a clearance, so the least one along the rollout decides it, exactly.
+    columns: list[FloatArray] = [np.min(wall_clearance_xy(cx, cy, world.lengths), axis=1)[:, None]]
+    now_parts: list[FloatArray] = [wall_clearance_at(s, world.lengths)]
+    groups = [(0, 1)]
+    reach = limits.speed * limits.horizon + max(0.0, float(brake.max()))
     near = [zone for zone in world.zones if box_gap(s[0:2], zone) <= reach + body + soft_room]
     zone_escapes: list[tuple[float, FloatArray]] = []
     if near:
         # One call per zone: the rollouts' points, then here and the gradient's probes.
-        flat = np.vstack([checked.reshape(-1, 2), zone_probes(s[0:2], world.lengths)])
+        checked = np.stack([cx.reshape(-1), cy.reshape(-1)], axis=1)
+        flat = np.vstack([checked, zone_probes(s[0:2], world.lengths)])
         signed = np.stack([clearance_to(flat, z, body + soft_room) for z in near], axis=1)
         probes = signed[-5:]  # (5, Z)
         for index in range(len(near)):
@@ -356,47 +242,47 @@ def plan_motion(
                 [probes[1, index] - probes[2, index], probes[3, index] - probes[4, index]]
             )
             zone_escapes.append((float(probes[0, index]), gradient))
-        hazards.append(
-            (
-                signed[:-5].reshape(count, steps + 1, len(near)).transpose(0, 2, 1),
-                probes[0].copy(),
-                np.full(len(near), body),
-            )
-        )
+        columns.append(np.min(signed[:-5].reshape(count, steps + 1, len(near)), axis=1))
+        now_parts.append(probes[0])
+        groups.append((1, 1 + len(near)))
+    statics = 1 + len(near)  # edges and zones first; the peers' columns (if any) after them
 
-    times = limits.dt * np.arange(1, steps + 1, dtype=np.float64)
+    times = step_times(steps, limits.dt)
     # How far from here any checked point lies: bounds which peers' guesses can matter.
-    from_here = checked - here[None, :, :]
-    spread = float(np.sqrt(np.max(np.einsum("csj,csj->cs", from_here, from_here))))
+    offsets = points - s[0:2, None, None]
+    offsets *= offsets
+    spread = math.sqrt(float(np.max(np.add(offsets[0], offsets[1], out=offsets[0]))))
     yielded: list[str] = []
     pushers: list[tuple[FloatArray, float]] = []
-    futures: list[FloatArray] = []
     gaps: list[float] = []
     needs: list[float] = []
-    firm: list[bool] = []  # the guess is where the peer would stop (not where it says it goes)
     approach = 0.0
     escape_reach = _ESCAPE_RANGE * max(limits.separation, body, 1e-9)
     approach_range = _APPROACH_RANGE * max(limits.separation, 1e-9)
-    x0, y0 = float(s[0]), float(s[1])
+    vx_now, vy_now = (float(v) for v in v_now)
     # First the cheap filters (plain floats), then every guess of the peers that pass, at once.
     close: list[tuple[PeerMotion, float, float, bool]] = []  # peer, gap now, need, yields
+    horizon, separation, twice_reach = limits.horizon, limits.separation, 2.0 * reach
+    base_need = limits.separation + limits.margin
+    yield_need = limits.yield_margin * (1.0 - urgency)
     for peer in world.peers:
         # Where the peer is now: its last state moved on by its velocity for the state's age.
-        px = peer.position[0] + peer.age * peer.velocity[0]
-        py = peer.position[1] + peer.age * peer.velocity[1]
+        (x, y), (vx, vy), age = peer.position, peer.velocity, peer.age
+        px = x + age * vx
+        py = y + age * vy
         gap_now = math.hypot(px - x0, py - y0)
-        peer_speed = math.hypot(*peer.velocity)
-        if gap_now > 2.0 * reach + peer_speed * (limits.horizon + peer.age) + limits.separation:
+        peer_speed = math.hypot(vx, vy)
+        if gap_now > twice_reach + peer_speed * (horizon + age) + separation:
             continue
         give_way = yields_to(agent, peer.agent)
-        required = limits.separation + limits.margin
+        required = base_need
         if give_way:
-            required += limits.yield_margin * (1.0 - urgency)
+            required += yield_need
             yielded.append(peer.agent)
         if gap_now - required >= escape_reach and gap_now >= approach_range:
             # How far any guess of this peer can be from where it is now: its velocity
             # held, or any point of its path (the farthest vertex bounds every point).
-            peer_reach = peer_speed * (limits.horizon + peer.age)
+            peer_reach = peer_speed * (horizon + age)
             far = gap_now - peer_reach >= spread + required + soft_room
             if far and peer.path is not None and len(peer.path) >= 2:
                 off = peer.path - np.array([px, py])
@@ -408,106 +294,101 @@ def plan_motion(
                 # Out of reach of every rollout, of the way out and of the keep-right rule.
                 continue
         close.append((peer, gap_now, required, give_way))
-        where = np.array([px, py])
-        pushers.append((where, required))
+        pushers.append((np.array([px, py]), required))
         if gap_now < approach_range:
             # Coming at us, within range: prefer turning right (negative omega).
-            closing = float((where - s[0:2]) @ (np.asarray(peer.velocity) - v_now))
+            closing = (px - x0) * (vx - vx_now) + (py - y0) * (vy - vy_now)
             if closing < 0.0:
                 approach = 1.0
+    firm_count = 0
+    ahead: FloatArray | None = None  # the peers' guesses kept (2, P, S + 1), if any
     if close:
         # The yielder keeps clear of where the peer says it goes, where its velocity takes it
         # (a path can be half a second old) and where it is. The one with the right of way
         # keeps clear of where the peer is and, until it has stood for `STALL_GRACE_S`,
         # of where the peer says it goes: the yielder makes the room (its extra margin), and
         # a robot with the right of way held up by a yielder's plan never waits on it.
-        braking = braking_all([c[0] for c in close], times, limits.decel)
-        held = held_all([c[0] for c in close], times)
-        wanted = [
-            i for i, c in enumerate(close) if c[3] or stalled < STALL_GRACE_S
-        ]  # whose intended path counts
-        along_path = along_paths([close[i][0] for i in wanted], times, held[wanted])
-        planned_by = dict(zip(wanted, along_path, strict=True))
-        guesses: list[tuple[FloatArray, float, float, bool]] = []  # guess, gap, need, firm
-        for index, (_, gap_now, required, give_way) in enumerate(close):
-            guesses.append((braking[index], gap_now, required, True))
+        # Every guess is a row of one pool: braking, velocity held, along the path.
+        pool = guesses_all([c[0] for c in close], times, limits.decel)  # (2, 3 P, S)
+        peers_close = len(close)
+        rows: list[int] = []
+        firm: list[bool] = []  # the guess is where the peer would stop (not where it says)
+        for index, (_, _, _, give_way) in enumerate(close):
+            rows.append(index)
+            firm.append(True)
             if give_way:
-                guesses.append((planned_by[index], gap_now, required, False))
-                guesses.append((held[index], gap_now, required, False))
+                rows += [2 * peers_close + index, peers_close + index]
+                firm += [False, False]
             elif stalled < STALL_GRACE_S:
-                guesses.append((planned_by[index], gap_now, required, False))
+                rows.append(2 * peers_close + index)
+                firm.append(False)
         # A guess that stays farther than every checked point can reach plus its hard and
         # soft clearance adds nothing to any rollout's penetration or closeness.
-        offsets = np.stack([g[0] for g in guesses]) - s[None, None, 0:2]
-        nearest = np.einsum("gij,gij->gi", offsets, offsets).min(axis=1)
-        for index, (guess, gap_now, required, is_firm) in enumerate(guesses):
+        off = pool[:, rows] - s[0:2, None, None]
+        off *= off
+        nearest = np.add(off[0], off[1], out=off[0]).min(axis=1).tolist()
+        kept: tuple[list[int], list[int]] = ([], [])  # the rows where peers stop, the others
+        for guess, is_firm in enumerate(firm):
+            _, gap_now, required, _ = close[rows[guess] % peers_close]
             bound = spread + required + soft_room
-            if gap_now >= bound and float(nearest[index]) >= bound**2:
+            if gap_now >= bound and nearest[guess] >= bound**2:
                 continue
-            futures.append(guess)
+            kept[0 if is_firm else 1].append(guess)
+        order = kept[0] + kept[1]
+        for guess in order:
+            _, gap_now, required, _ = close[rows[guess] % peers_close]
             gaps.append(gap_now)
             needs.append(required)
-            firm.append(is_firm)
-    statics = len(hazards)  # edges and zones first; the peers' hazard (if any) after them
-    if futures:
-        # Every rollout point against the peer then, and where the rollout would come to rest
-        # against where the peer is at the horizon: a robot that cannot stop short of a peer
-        # by the next tick has no lawful move left then.
-        # Where the peers would stop first, where they say they go after: when nothing is
-        # lawful, a robot breaks a peer's plan before it breaks the room to stop.
-        for tier in (True, False):
-            chosen = [i for i, f in enumerate(firm) if f is tier]
-            if not chosen:
-                continue
-            tier_futures = np.stack([futures[i] for i in chosen])  # (P, S, 2)
-            ahead_of = np.concatenate([tier_futures, tier_futures[:, -1:]], axis=1)
-            delta = checked[:, None, :, :] - ahead_of[None, :, :, :]  # (C, P, S + 1, 2)
-            apart = np.sqrt(np.einsum("cpsj,cpsj->cps", delta, delta))
-            hazards.append(
-                (apart, np.array([gaps[i] for i in chosen]), np.array([needs[i] for i in chosen]))
-            )
-    promised = statics + (1 if any(firm) else 0)  # index of the plans' hazard, if any
+        if order:
+            # Every rollout point against the peer then, and where the rollout would come
+            # to rest against where the peer is at the horizon: a robot that cannot stop
+            # short of a peer by the next tick has no lawful move left then.
+            picked = [rows[g] for g in order]
+            ahead = pool[:, picked][:, :, [*range(steps), steps - 1]]  # (2, P, S + 1)
+            now_parts.append(np.array(gaps))
+            firm_count = len(kept[0])
+            # Where the peers would stop first, where they say they go after: when nothing
+            # is lawful, a robot breaks a peer's plan before it breaks the room to stop.
+            for low, high in ((0, firm_count), (firm_count, len(order))):
+                if high > low:
+                    groups.append((statics + low, statics + high))
+    needed = np.array([body] * statics + needs)
+    now = np.concatenate(now_parts) if len(now_parts) > 1 else now_parts[0]
 
     # Fast path: the controller's own control clear of every hazard with room to spare (no
     # soft term, so no hard one either) is driven as is; the other candidates' sums would
-    # not change that (the choice below), so they are not made.
-    current = 0.0
-    clear = True
-    for clearance, clearance_now, needed in hazards:
-        current = max(current, float(np.maximum(0.0, needed - clearance_now).max()))
-        clear = clear and bool(np.all(1.0 - (clearance[0] - needed[:, None]) / soft_room <= 0.0))
-    if clear:
+    # not change that (the choice below), so they are not made (nor their clearances).
+    first = [column[0] for column in columns]
+    if ahead is not None:
+        apart = points[:, 0, None, :] - ahead  # (2, P, S + 1)
+        apart *= apart
+        first.append(np.sqrt(np.min(np.add(apart[0], apart[1], out=apart[0]), axis=1)))
+    if first_clear(first, needed.tolist(), soft_room):
         chosen = controls[0].copy()
         return LocalPlan(
             control=chosen,
-            path=positions[0].copy(),
-            intervened=not np.allclose(chosen, u),
-            penetration=current,
+            path=points[:, 0, :steps].T.copy(),
+            intervened=not same_control(chosen, u),
+            penetration=max(0.0, float(np.max(needed - now))),
             yielded=tuple(sorted(yielded)),
         )
 
-    penetration = np.zeros(count)
-    fixed = np.zeros(count)  # penetration of the static hazards alone
-    current = 0.0
-    closeness = np.zeros(count)
-    firm_pen = np.zeros(count)  # ... and of those with where the peers would stop
-    for index, (clearance, clearance_now, needed) in enumerate(hazards):
-        if index == statics:
-            fixed = penetration.copy()
-        if index == promised:
-            firm_pen = penetration.copy()
-        now_pen = np.maximum(0.0, needed - clearance_now)  # (Q,)
-        worst = np.max(np.maximum(0.0, needed[None, :, None] - clearance), axis=2)  # (C, Q)
-        current = max(current, float(np.max(now_pen)))
-        # Not worse than now: only what exceeds the current penetration counts.
-        excess = np.maximum(0.0, worst - now_pen[None, :] - 1e-12)
-        penetration = np.maximum(penetration, np.max(excess, axis=1))
-        soft = np.clip(1.0 - (clearance - needed[None, :, None]) / soft_room, 0.0, 1.0)
-        closeness += np.sum(np.max(soft, axis=2) ** 2, axis=1)
-    if statics == len(hazards):
-        fixed = penetration.copy()
-    if promised >= len(hazards):
-        firm_pen = penetration.copy()
+    if ahead is not None:
+        apart = points[:, :, None, :] - ahead[:, None, :, :]  # (2, C, P, S + 1)
+        apart *= apart
+        columns.append(np.sqrt(np.min(np.add(apart[0], apart[1], out=apart[0]), axis=2)))
+    table = HazardTable(
+        closest=np.concatenate(columns, axis=1) if len(columns) > 1 else columns[0],
+        now=now,
+        needed=needed,
+        groups=tuple(groups),
+        statics=statics,
+        firm=statics + firm_count,
+    )
+    positions = points[:, :, :steps].transpose(1, 2, 0).copy()  # (C, S, 2)
+    sums = table.penetrations(soft_room)
+    penetration, fixed, firm_pen = sums.penetration, sums.fixed, sums.firm
+    closeness, current = sums.closeness, sums.current
 
     # -- cost: follow the plan (less and less while stalled) ------------------------------
     escape = escape_direction(
@@ -524,8 +405,10 @@ def plan_motion(
     if planned.size:
         n = min(len(planned), steps)
         scale = max(limits.speed * limits.dt * n, 1e-12)
-        error = positions[:, :n] - planned[None, :n]
-        track = np.mean(np.sum(error * error, axis=-1), axis=1) / scale**2
+        # x and y apart (the same numbers: a sum of two terms has one order).
+        error = points[:, :, :n] - planned[:n].T[:, None, :]  # (2, C, n)
+        error *= error
+        track = np.mean(np.add(error[0], error[1], out=error[0]), axis=1) / scale**2
         cost += _W_TRACK * (1.0 - 0.75 * urgency) * track
     if unicycle:
         still = np.abs(controls[:, 0]) < 1e-9
@@ -578,7 +461,7 @@ def plan_motion(
         # braking from the speed it shared, and speeding up breaks that for all of them (two
         # robots sped up into each other: seed 8, 97.4 s, notes/h-jam-round4.md). A crawl
         # (the grid's least speed) stays free: a robot standing still can creep out.
-        crawl = _SPEED_FRACTIONS[-2] * limits.speed
+        crawl = SPEED_FRACTIONS[-2] * limits.speed
         if unicycle:
             faster = np.abs(controls[:, 0]) > max(abs(forward), crawl) + 1e-9
         else:
@@ -589,7 +472,7 @@ def plan_motion(
     return LocalPlan(
         control=chosen,
         path=positions[best].copy(),
-        intervened=best != 0 or not np.allclose(chosen, u),
+        intervened=best != 0 or not same_control(chosen, u),
         penetration=float(current + penetration[best]),
         yielded=tuple(sorted(yielded)),
     )
