@@ -26,7 +26,7 @@ import json
 import logging
 import queue
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -153,6 +153,9 @@ class Outbox:
         self._wake: queue.SimpleQueue[None] = queue.SimpleQueue()
         self._closing = False
         self._held = False
+        self.gate: Callable[[list[tuple[str, bytes, Any]]], bool] | None = None
+        """Given a batch's puts at its end: True if it keeps them, to `release` them later
+        (the daemon's store writer holds them until what they report is durable)."""
         self._thread = threading.Thread(target=self._run, name="swarmd-outbox", daemon=True)
         self._thread.start()
 
@@ -187,11 +190,35 @@ class Outbox:
             yield
         finally:
             self._held = False
-            holding = self._holding
-            while holding:
-                self._queue.append(holding.popleft())
-            if self._queue:
-                self._wake.put(None)
+            self._end_batch()
+
+    def _end_batch(self) -> None:
+        holding = self._holding
+        if holding and self.gate is not None:
+            puts = list(holding)
+            holding.clear()
+            if self.gate(puts):
+                return
+            holding.extend(puts)
+        while holding:
+            self._queue.append(holding.popleft())
+        if self._queue:
+            self._wake.put(None)
+
+    def release(self, puts: list[tuple[str, bytes, Any]]) -> None:
+        """Send puts a `gate` kept, in their order (from any thread)."""
+        if self._closing:
+            return
+        items = self._queue
+        for put in puts:
+            while len(items) >= self.limit:
+                try:
+                    items.popleft()
+                except IndexError:
+                    break
+                self.dropped += 1
+            items.append(put)
+        self._wake.put(None)
 
     def pending(self) -> int:
         return len(self._queue) + len(self._holding)

@@ -46,6 +46,7 @@ from swarmd.percentile import percentile
 from swarmd.recorder import NullRecorder, Recorder
 from swarmd.signing import UNSIGNED_WARNING
 from swarmd.store import LoadReport, Store
+from swarmd.store_writer import StoreWriter
 from swarmd.vehicle.base import Vehicle
 from swarmd.workspace import Workspace
 
@@ -169,6 +170,8 @@ class Daemon:
             clock_offset=time.time() - time.monotonic(),
         )
         self.core = AgentCore(self.settings)
+        # The group commits run on a thread of their own; what reports them waits for them.
+        self.writer = StoreWriter(self.store, self._release_held)
         self._restoring = False
         self._fenced_zones = -1  # the core's zones_revision the vehicle's fence was given
         self._loaded = loaded
@@ -241,10 +244,16 @@ class Daemon:
                 self.store.flush(now)
             self.carry_out(effect, now, query)
 
+    def _release_held(self, puts: list[Any]) -> None:
+        """The writer's sync is done: the puts that waited for it leave (its thread)."""
+        if self.bus is not None:
+            self.bus.outbox.release(puts)
+
     def carry_out(self, effect: Effect, now: float, query: zenoh.Query | None) -> None:
         match effect:
             case Persist(record, wire):
-                # Queued: one fsync per tick for all of them (`tick`), retried until it lands.
+                # Queued: one fsync per drain for all of them, on the writer's thread
+                # (`tick`, `take_urgent`), retried until it lands.
                 if self._restoring:
                     pass  # what the store itself handed back is already stored
                 elif isinstance(record, Event):
@@ -425,6 +434,7 @@ class Daemon:
             return
         self.session = session
         self.bus = SwarmBus(session, self.config.swarm, self.config.agent)
+        self.bus.outbox.gate = self.writer.hold
         self.bus.ask_peers()
         if self._offline_logged:
             log.info("router reachable: rejoined the swarm")
@@ -436,9 +446,10 @@ class Daemon:
         bus = self.bus
         # The tick's puts leave together when it ends, except what the drain published (an
         # event's state with its new phi, relays): that leaves once the drain's records are
-        # durable (after the fsync: a state reports what the store holds), not after the
-        # control step. A drain that admitted and published nothing (most ticks) keeps the
-        # one wake-up per tick.
+        # durable, not after the control step. The writer thread syncs them meanwhile; any
+        # batch that ends before that sync is done waits for it (`StoreWriter.hold`: a state
+        # reports what the store holds). A drain that admitted and published nothing (most
+        # ticks) keeps the one wake-up per tick.
         with contextlib.ExitStack() as held:
             published = False
             if bus is not None:
@@ -448,9 +459,9 @@ class Daemon:
             else:
                 self.take_local(now)
             if self.store.pending:
-                # One fsync per tick for what was admitted since the last; writes that
-                # failed (a full or read-only disk) are retried until they land.
-                self.store.flush(now)
+                # One fsync for what was admitted since the last, on the writer's thread;
+                # writes that failed (a full or read-only disk) are retried until they land.
+                self.writer.request()
             if published and bus is not None:
                 held.close()  # the drain's puts go now, the control step's at the end
                 held.enter_context(bus.batch())
@@ -498,6 +509,7 @@ class Daemon:
         finally:
             self.notifier.stopping()
             now = time.monotonic()
+            self.writer.close()  # its last sync, and the puts that waited for it
             if self.store.pending and not self.store.flush():
                 # Peers hold them and serve them at the next start's fetch.
                 log.warning("store: %d records not written at exit", self.store.pending)
@@ -562,7 +574,8 @@ class Daemon:
         now = time.monotonic()
         budget_end = min(now + DRAIN_BUDGET * self.timer.period, deadline - URGENT_SLACK_S)
         # The batch's puts (its state with the new phi and books) leave once its records are
-        # durable, after the one fsync: a state reports only what the store holds.
+        # durable, after the writer's one fsync: a state reports only what the store holds.
+        # The loop meanwhile takes the next events or ticks.
         with bus.batch():
             for inbox in (bus.event_inbox, bus.cmd_inbox):
                 for inbound in bus.drain(inbox, DRAIN_BATCH):
@@ -572,7 +585,7 @@ class Daemon:
             if bus.event_inbox.queue or bus.cmd_inbox.queue:
                 bus.wake.set()  # more than one batch: come back after a look at the clock
             if self.store.pending:
-                self.store.flush(time.monotonic())  # one fsync
+                self.writer.request()  # one fsync, on the writer's thread
 
     def install_signal_handlers(self) -> None:
         def handler(signum: int, frame: FrameType | None) -> None:

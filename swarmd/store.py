@@ -30,6 +30,7 @@ import contextlib
 import logging
 import os
 import struct
+import threading
 import zlib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -203,6 +204,10 @@ class Store:
         self._live_bytes = 0  # sum of frame_size over `_live`, kept as records change
         self._retry_at: float | None = None
         self._legacy: list[Path] = []
+        # One flush at a time (a writer thread's and the loop's before a reply), and `put`
+        # against a flush taking back what it wrote: a record put meanwhile stays queued.
+        self._flush_lock = threading.RLock()
+        self._pending_lock = threading.Lock()
 
     # -- start ---------------------------------------------------------------------------
 
@@ -324,7 +329,8 @@ class Store:
     def put(self, record: Record) -> None:
         """Queue a record for the next flush (replacing a queued one of the same key)."""
         frame(record)  # validates key and size now, not at flush
-        self._pending[(record.kind, record.key)] = record
+        with self._pending_lock:
+            self._pending[(record.kind, record.key)] = record
 
     def put_event(self, event: Event, wire: bytes | None = None) -> None:
         """Queue an event; `wire` is the bytes as received (default: `codec.encode`)."""
@@ -354,45 +360,60 @@ class Store:
         return self.flush()
 
     def flush(self, now: float | None = None, written: Callable[[], object] | None = None) -> bool:
-        """Append every queued record and fsync once; True when nothing is left queued.
+        """Append every queued record and fsync once; True when that batch landed (or
+        nothing was queued).
 
         `written`, if given, is called once the batch's bytes are written and before the
-        fsync (the daemon lets its outbox send meanwhile); not at all if the write fails.
-        Records count as stored (`pending` drops them) only after the fsync.
+        fsync; not at all if the write fails. Records count as stored (`pending` drops
+        them) only after the fsync.
+
+        Safe to call from a writer thread while another thread `put`s: a record put during
+        the flush (even a newer one of a key in the batch) stays queued for the next. Two
+        flushes never overlap.
 
         On failure the records stay queued, the error is counted (`write_failures`) and
         kept in `last_error`, and with `now` (monotonic seconds) the next attempt waits
         until `retry_interval` has passed. Never raises for a disk fault.
         """
-        if not self._pending:
+        with self._flush_lock:
+            if not self._pending:
+                return True
+            if now is not None and self._retry_at is not None and now < self._retry_at:
+                return False
+            with self._pending_lock:
+                batch = list(self._pending.items())
+            data = b"".join(frame(r) for _, r in batch)
+            path = self._segment_path(self._segment)
+            try:
+                self._append(path, data, written)
+            except OSError as err:
+                self.write_failures += 1
+                message = f"cannot write {path}: {err.strerror or err}"
+                if message != self.last_error:
+                    log.error("store: %s (%d records kept, retrying)", message, len(batch))
+                self.last_error = message
+                self._retry_at = None if now is None else now + self.retry_interval
+                return False
+            if self.last_error is not None:
+                log.info("store: writes land again (%d records written)", len(batch))
+            self.last_error = None
+            self._retry_at = None
+            self._segment_size += len(data)
+            self._journal_bytes += len(data)
+            for _, record in batch:
+                self._set_live(record)
+            with self._pending_lock:
+                for key, record in batch:
+                    if self._pending.get(key) is record:
+                        del self._pending[key]
+            self._drop_legacy()
+            self._maybe_compact()
             return True
-        if now is not None and self._retry_at is not None and now < self._retry_at:
-            return False
-        batch = list(self._pending.values())
-        data = b"".join(frame(r) for r in batch)
-        path = self._segment_path(self._segment)
-        try:
-            self._append(path, data, written)
-        except OSError as err:
-            self.write_failures += 1
-            message = f"cannot write {path}: {err.strerror or err}"
-            if message != self.last_error:
-                log.error("store: %s (%d records kept, retrying)", message, len(batch))
-            self.last_error = message
-            self._retry_at = None if now is None else now + self.retry_interval
-            return False
-        if self.last_error is not None:
-            log.info("store: writes land again (%d records written)", len(batch))
-        self.last_error = None
-        self._retry_at = None
-        self._segment_size += len(data)
-        self._journal_bytes += len(data)
-        for record in batch:
-            self._set_live(record)
-        self._pending.clear()
-        self._drop_legacy()
-        self._maybe_compact()
-        return True
+
+    @property
+    def failing(self) -> bool:
+        """The last flush failed (its records are kept and retried)."""
+        return self.last_error is not None
 
     def _segment_path(self, number: int) -> Path:
         return self.journal_dir / f"{number:08d}.log"
@@ -454,6 +475,10 @@ class Store:
         Also drops corrupt bytes (already quarantined) from the journal. False, with the
         journal left as it was, if the disk refuses.
         """
+        with self._flush_lock:
+            return self._compact()
+
+    def _compact(self) -> bool:
         old = self._segments()
         number = self._segment + 1
         path = self._segment_path(number)

@@ -87,6 +87,11 @@ def between_ticks_until(robot: Daemon, condition: Callable[[], bool], what: str)
     assert robot.timer.ticks == ticks
 
 
+def synced(robot: Daemon) -> None:
+    """Wait for the writer thread's sync of what the loop queued (a generous deadline)."""
+    assert robot.writer.wait_idle(30.0), "the writer thread did not sync within 30 s"
+
+
 def test_an_event_is_stored_and_acted_on_between_ticks(
     daemon: tuple[Daemon, zenoh.Session],
 ) -> None:
@@ -112,6 +117,7 @@ def test_an_event_is_stored_and_acted_on_between_ticks(
         return True
 
     between_ticks_until(robot, taken, "the daemon to take the event")
+    synced(robot)
     # Phi recomposed and the event on disk, with no tick in between.
     assert robot.core.phi_revision == before + 1
     assert ("event", event.id) in read_records(robot.config.data_dir)
@@ -137,13 +143,32 @@ def test_the_state_reporting_an_event_leaves_only_once_the_event_is_durable(
     assert bus is not None
     robot.tick(time.monotonic())
     robot.timer.ticks += 1
+    synced(robot)
     before = robot.core.phi_revision
-    at_fsync: list[tuple[bool, int, int]] = []
+    # A state whose books changed always goes out on the sync route (`swarmd.fanout`).
+    state_key = bus.fanout.sync_key
+    publisher = bus.fanout.sync_pub
+    sent: list[int] = []  # phi revisions of the states handed to Zenoh, in order
+
+    class Recording:
+        def put(self, payload: bytes) -> None:
+            sent.append(codec.decode(payload, AgentState).phi_revision)
+            publisher.put(payload)
+
+    bus.fanout.sync_pub = Recording()
+    at_fsync: list[tuple[bool, int]] = []
     real_fsync = os.fsync
 
     def fsync(fd: int) -> None:
-        # What the outbox holds while the disk syncs: the new phi's state must still be in it.
-        at_fsync.append((bus.outbox._held, bus.outbox.pending(), robot.core.phi_revision))
+        # While the disk syncs the event (on the writer's thread), no state with the new
+        # phi has been handed to Zenoh or queued to be.
+        queued = [
+            codec.decode(payload, AgentState).phi_revision
+            for key, payload, _ in list(bus.outbox._queue)
+            if key == state_key
+        ]
+        out = any(phi > before for phi in [*sent, *queued])
+        at_fsync.append((out, robot.core.phi_revision))
         real_fsync(fd)
 
     monkeypatch.setattr("swarmd.store.os.fsync", fsync)
@@ -165,11 +190,16 @@ def test_the_state_reporting_an_event_leaves_only_once_the_event_is_durable(
     deadline = time.monotonic() + 30.0
     while not taken():
         assert time.monotonic() < deadline, "timed out waiting for the daemon to take it"
+    synced(robot)
     assert robot.core.phi_revision == before + 1 and robot.store.pending == 0
-    synced = [(held, pending) for held, pending, phi in at_fsync if phi == before + 1]
-    assert synced, "the event was never synced"
-    held, pending = synced[0]
-    assert held and pending >= 1
+    syncs = [out for out, phi in at_fsync if phi == before + 1]
+    assert syncs, "the event was never synced"
+    assert not syncs[0], "a state with the new phi left before the event's fsync"
+    # And it does leave once the event is durable, without another tick.
+    deadline = time.monotonic() + 30.0
+    while before + 1 not in sent:
+        assert time.monotonic() < deadline, f"no state with the new phi sent: {sent}"
+        time.sleep(0.01)
 
 
 def test_a_flood_between_ticks_recomposes_phi_a_bounded_number_of_times_and_commits_in_groups(
@@ -216,14 +246,16 @@ def test_a_flood_between_ticks_recomposes_phi_a_bounded_number_of_times_and_comm
         robot.tick(time.monotonic())
         robot.timer.ticks += 1
         flushes += 1
-    # Everything on disk, in group commits: at most one fsync per batch (a take between
-    # ticks or a tick), far fewer than one per event.
+    # Everything on disk, in group commits: at most two fsyncs per batch (a take between
+    # ticks or a tick; two when the writer thread started a sync in the middle of the
+    # batch), far fewer than one per event.
     robot._wait_until(time.monotonic() + 0.1)
     robot.tick(time.monotonic())
+    synced(robot)
     flushes += 1 + takes
     stored = {key for kind, key in read_records(robot.config.data_dir) if kind == "event"}
     assert stored == wanted
-    assert robot.store.fsyncs - fsyncs <= flushes
+    assert robot.store.fsyncs - fsyncs <= 2 * flushes
     assert robot.store.fsyncs - fsyncs < len(events) / 4
     assert robot.rejected_total == 0
 
