@@ -145,6 +145,9 @@ class Outbox:
         self.session = session
         self.limit = limit
         self.sent = 0
+        self.sent_inline = 0
+        """Puts the caller's thread sent itself (`batch(inline=True)`, `release`)."""
+        self._sending = False
         self.dropped = 0
         self.failed = 0
         self._queue: collections.deque[tuple[str, bytes, Any]] = collections.deque()
@@ -181,35 +184,44 @@ class Outbox:
         self._wake.put(None)
 
     @contextlib.contextmanager
-    def batch(self) -> Iterator[None]:
+    def batch(self, inline: bool = False) -> Iterator[None]:
         """Puts inside leave together at the end, with one wake-up of the sending thread: a
         wake-up per put cost the loop more than the put itself (`swarmctl bench bus`
-        profile). None leaves before the end, even while the thread is sending others."""
+        profile). None leaves before the end, even while the thread is sending others.
+
+        `inline`: the caller's thread sends them itself at the end when the sending thread
+        has nothing queued or in hand (so order holds), saving a thread's turn on a busy
+        machine (p90 3-11 ms at load 18-35, notes/h-events-round6.md). For a loop that is
+        about to idle anyway (between ticks); a put never blocks (congestion control drop).
+        """
         self._held = True
         try:
             yield
         finally:
             self._held = False
-            self._end_batch()
+            self._end_batch(inline)
 
-    def _end_batch(self) -> None:
+    def _end_batch(self, inline: bool) -> None:
         holding = self._holding
-        if holding and self.gate is not None:
-            puts = list(holding)
-            holding.clear()
-            if self.gate(puts):
-                return
-            holding.extend(puts)
-        while holding:
-            self._queue.append(holding.popleft())
-        if self._queue:
-            self._wake.put(None)
+        if not holding:
+            return
+        puts = list(holding)
+        holding.clear()
+        if self.gate is not None and self.gate(puts):
+            return
+        self.release(puts, inline)
 
-    def release(self, puts: list[tuple[str, bytes, Any]]) -> None:
-        """Send puts a `gate` kept, in their order (from any thread)."""
+    def release(self, puts: list[tuple[str, bytes, Any]], inline: bool = False) -> None:
+        """Send puts a `gate` kept, in their order (from any thread); `inline` as for
+        `batch`."""
         if self._closing:
             return
         items = self._queue
+        if inline and not items and not self._sending:
+            for key, payload, publisher in puts:
+                if self._send(key, payload, publisher):
+                    self.sent_inline += 1
+            return
         for put in puts:
             while len(items) >= self.limit:
                 try:
@@ -227,26 +239,31 @@ class Outbox:
         """Puts made inside the current `batch` (0 outside one)."""
         return len(self._holding)
 
+    def _send(self, key: str, payload: bytes, publisher: Any) -> bool:
+        try:
+            if publisher is not None:
+                publisher.put(payload)
+            else:
+                self.session.put(key, payload, congestion_control=zenoh.CongestionControl.DROP)
+        except Exception as err:  # a closing session, a key Zenoh refuses: count, go on
+            self.failed += 1
+            log.debug("put on %s failed: %s", key, err)
+            return False
+        return True
+
     def _run(self) -> None:
         items = self._queue
         while True:
             self._wake.get()
+            self._sending = True
             while True:
                 try:
                     key, payload, publisher = items.popleft()
                 except IndexError:
                     break
-                try:
-                    if publisher is not None:
-                        publisher.put(payload)
-                    else:
-                        self.session.put(
-                            key, payload, congestion_control=zenoh.CongestionControl.DROP
-                        )
+                if self._send(key, payload, publisher):
                     self.sent += 1
-                except Exception as err:  # a closing session, a key Zenoh refuses: count, go on
-                    self.failed += 1
-                    log.debug("put on %s failed: %s", key, err)
+            self._sending = False
             if self._closing:
                 return
 
@@ -514,9 +531,9 @@ class SwarmBus:
             return
         self.outbox.put(key, codec.encode(message), self._publishers.get(key))
 
-    def batch(self) -> contextlib.AbstractContextManager[None]:
+    def batch(self, inline: bool = False) -> contextlib.AbstractContextManager[None]:
         """Queue the puts made inside, send them together at the end (`Outbox.batch`)."""
-        return self.outbox.batch()
+        return self.outbox.batch(inline)
 
     def relay(self, key: str, payload: bytes) -> None:
         """Re-announce an event or command on our relay publisher (queued, never blocks)."""

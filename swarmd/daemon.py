@@ -247,7 +247,7 @@ class Daemon:
     def _release_held(self, puts: list[Any]) -> None:
         """The writer's sync is done: the puts that waited for it leave (its thread)."""
         if self.bus is not None:
-            self.bus.outbox.release(puts)
+            self.bus.outbox.release(puts, inline=True)  # the writer's thread is idle now
 
     def carry_out(self, effect: Effect, now: float, query: zenoh.Query | None) -> None:
         match effect:
@@ -574,9 +574,11 @@ class Daemon:
         now = time.monotonic()
         budget_end = min(now + DRAIN_BUDGET * self.timer.period, deadline - URGENT_SLACK_S)
         # The batch's puts (its state with the new phi and books) leave once its records are
-        # durable, after the writer's one fsync: a state reports only what the store holds.
-        # The loop meanwhile takes the next events or ticks.
-        with bus.batch():
+        # durable, after the one fsync: a state reports only what the store holds. The loop
+        # syncs them itself and sends them at once (each thread's turn costs ms on a busy
+        # machine), unless the writer thread is syncing (a tick's records): then it waits
+        # for that thread, and the loop goes on taking events.
+        with bus.batch(inline=True):
             for inbox in (bus.event_inbox, bus.cmd_inbox):
                 for inbound in bus.drain(inbox, DRAIN_BATCH):
                     self.take(inbound, now)
@@ -585,7 +587,10 @@ class Daemon:
             if bus.event_inbox.queue or bus.cmd_inbox.queue:
                 bus.wake.set()  # more than one batch: come back after a look at the clock
             if self.store.pending:
-                self.writer.request()  # one fsync, on the writer's thread
+                if not self.writer.busy():
+                    self.store.flush(time.monotonic())  # one fsync
+                else:
+                    self.writer.request()
 
     def install_signal_handlers(self) -> None:
         def handler(signum: int, frame: FrameType | None) -> None:

@@ -95,6 +95,12 @@ class StoreWriter:
         with self._cv:
             return not (self._busy or self._wanted or self._held or self.store.pending)
 
+    def busy(self) -> bool:
+        """Syncing, asked to, or holding puts: a caller that flushes itself would wait
+        behind this thread (and the puts it holds would wait for the next sync)."""
+        with self._cv:
+            return self._busy or self._wanted or bool(self._held)
+
     def wait_idle(self, timeout: float) -> bool:
         """Wait until `idle` or `timeout` seconds passed; True if idle."""
         deadline = self._clock() + timeout

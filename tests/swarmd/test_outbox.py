@@ -135,3 +135,51 @@ def test_a_put_zenoh_refuses_is_counted_and_the_rest_still_go(session: zenoh.Ses
     assert outbox.failed == 1 and outbox.sent == 1
     outbox.close()
     del subscriber
+
+
+def test_an_inline_batch_is_sent_by_the_callers_thread_unless_the_thread_has_puts(
+    session: zenoh.Session,
+) -> None:
+    heard, subscriber = _heard(session)
+    outbox = Outbox(session)
+    with outbox.batch(inline=True):
+        outbox.put(KEY, b"a")
+        outbox.put(KEY, b"b")
+    # Sent before the batch returned, by this thread: nothing for the sending thread.
+    assert (outbox.sent_inline, outbox.sent, outbox.pending()) == (2, 0, 0)
+    _wait(lambda: len(heard) == 2)
+    # With puts still queued for the thread, an inline batch queues behind them (order).
+    release = threading.Event()
+
+    class Slow:
+        def put(self, payload: bytes) -> None:
+            release.wait(20.0)
+            session.put(KEY, payload)
+
+    outbox.put(KEY, b"c", Slow())
+    outbox.put(KEY, b"d")
+    _wait(lambda: outbox._sending)
+    with outbox.batch(inline=True):
+        outbox.put(KEY, b"e")
+    assert outbox.sent_inline == 2
+    release.set()
+    _wait(lambda: len(heard) == 5)
+    assert heard == [b"a", b"b", b"c", b"d", b"e"]
+    outbox.close()
+    del subscriber
+
+
+def test_a_gate_keeps_a_batch_until_it_is_released(session: zenoh.Session) -> None:
+    heard, subscriber = _heard(session)
+    outbox = Outbox(session)
+    kept: list[list[tuple[str, bytes, object]]] = []
+    outbox.gate = lambda puts: kept.append(puts) is None
+    with outbox.batch():
+        outbox.put(KEY, b"x")
+    assert outbox.pending() == 0 and len(kept) == 1
+    time.sleep(0.1)
+    assert heard == []
+    outbox.release(kept[0])
+    _wait(lambda: heard == [b"x"])
+    outbox.close()
+    del subscriber
