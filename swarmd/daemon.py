@@ -244,8 +244,7 @@ class Daemon:
                 self.store.flush(now)
             self.carry_out(effect, now, query)
 
-    def _release_held(self, puts: list[Any]) -> None:
-        """The writer's sync is done: the puts that waited for it leave (its thread)."""
+    def _release_held(self, puts: list[Any]) -> None:  # the writer's sync is done: they go
         if self.bus is not None:
             self.bus.outbox.release(puts, inline=True)  # the writer's thread is idle now
 
@@ -574,10 +573,8 @@ class Daemon:
         now = time.monotonic()
         budget_end = min(now + DRAIN_BUDGET * self.timer.period, deadline - URGENT_SLACK_S)
         # The batch's puts (its state with the new phi and books) leave once its records are
-        # durable, after the one fsync: a state reports only what the store holds. The loop
-        # syncs them itself and sends them at once (each thread's turn costs ms on a busy
-        # machine), unless the writer thread is syncing (a tick's records): then it waits
-        # for that thread, and the loop goes on taking events.
+        # durable: a state reports only what the store holds. The loop syncs and sends them
+        # itself (a thread's turn costs ms on a busy machine), unless the writer is syncing.
         with bus.batch(inline=True):
             for inbox in (bus.event_inbox, bus.cmd_inbox):
                 for inbound in bus.drain(inbox, DRAIN_BATCH):

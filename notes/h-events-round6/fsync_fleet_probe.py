@@ -71,7 +71,7 @@ if __name__ == "__main__":
                     per_round[r] = max(per_round.get(r, 0.0), ms)
         mx = list(per_round.values())
         print(
-            f"{mode:22s} per op n {len(ops)} p50/p90/p99 {q(ops, .5):.2f}/{q(ops, .9):.2f}/{q(ops, .99):.2f}"
-            f" | slowest of {n} per round n {len(mx)} p50/p90/p99 {q(mx, .5):.2f}/{q(mx, .9):.2f}/{q(mx, .99):.2f} ms"
+            f"{mode:22s} per op n {len(ops)} p50/p90/p99 {q(ops, 0.5):.2f}/{q(ops, 0.9):.2f}/{q(ops, 0.99):.2f}"
+            f" | slowest of {n} per round n {len(mx)} p50/p90/p99 {q(mx, 0.5):.2f}/{q(mx, 0.9):.2f}/{q(mx, 0.99):.2f} ms"
         )
     print("load end", open("/proc/loadavg").read().strip())
