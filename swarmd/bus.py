@@ -307,6 +307,9 @@ class ReplyBox:
     )
     evicted: int = 0
     """Replies pushed out unread by newer ones (anti-entropy asks again)."""
+    wake: threading.Event | None = None
+    """Set at each reply, so the loop takes a fetch's answers between ticks (a thawed or
+    rejoining robot catches up a tick sooner)."""
 
     def __call__(self, reply: zenoh.Reply) -> None:
         # Runs on a Zenoh thread: only copy bytes into the deque.
@@ -315,6 +318,8 @@ class ReplyBox:
             if len(self.replies) == self.replies.maxlen:
                 self.evicted += 1
             self.replies.append(Inbound(str(ok.key_expr), ok.payload.to_bytes()))
+            if self.wake is not None:
+                self.wake.set()
 
     def drain(self) -> Iterator[Inbound]:
         while self.replies:
@@ -453,7 +458,7 @@ class SwarmBus:
         drop = zenoh.CongestionControl.DROP
         self.ck_pub = session.declare_publisher(keys.ck_key(swarm, agent), congestion_control=drop)
         self.token = session.liveliness().declare_token(keys.alive_key(swarm, agent))
-        self.replies = ReplyBox()
+        self.replies = ReplyBox(wake=self.wake)
         self.relay_pub = session.declare_publisher(
             keys.relay_key(swarm, agent), congestion_control=drop
         )

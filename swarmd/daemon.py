@@ -445,10 +445,8 @@ class Daemon:
         bus = self.bus
         # The tick's puts leave together when it ends, except what the drain published (an
         # event's state with its new phi, relays): that leaves once the drain's records are
-        # durable, not after the control step. The writer thread syncs them meanwhile; any
-        # batch that ends before that sync is done waits for it (`StoreWriter.hold`: a state
-        # reports what the store holds). A drain that admitted and published nothing (most
-        # ticks) keeps the one wake-up per tick.
+        # durable (the writer thread syncs them meanwhile; `StoreWriter.hold`), not after the
+        # control step. A drain that published nothing keeps the one wake-up per tick.
         with contextlib.ExitStack() as held:
             published = False
             if bus is not None:
@@ -581,7 +579,9 @@ class Daemon:
                     self.take(inbound, now)
                     if time.monotonic() >= budget_end:
                         break
-            if bus.event_inbox.queue or bus.cmd_inbox.queue:
+            for inbound in bus.replies.take(DRAIN_BATCH if time.monotonic() < budget_end else 0):
+                self.take(inbound, now, "reply")  # a fetch's answers: a catch-up
+            if bus.event_inbox.queue or bus.cmd_inbox.queue or bus.replies.replies:
                 bus.wake.set()  # more than one batch: come back after a look at the clock
             if self.store.pending:
                 if not self.writer.busy():

@@ -280,3 +280,33 @@ def test_a_query_is_answered_only_once_what_it_names_is_on_disk(
 
     robot.feed(Received(keys.events_query(SWARM), b"", now, "query"), Query())  # type: ignore[arg-type]
     assert replies == [(keys.event_key(SWARM, event.id), 0)]
+
+
+def test_a_fetchs_answers_are_taken_between_ticks(daemon: tuple[Daemon, zenoh.Session]) -> None:
+    # A robot that rejoins (a thaw, a healed split) catches up without waiting for a tick.
+    robot, operator = daemon
+    bus = robot.bus
+    assert bus is not None
+    robot.tick(time.monotonic())
+    robot.timer.ticks += 1
+    event = an_event(3)
+
+    def answer(query: zenoh.Query) -> None:
+        query.reply(keys.event_key(SWARM, event.id), codec.encode(event))
+
+    queryable = operator.declare_queryable(keys.events_query(SWARM), answer)
+    asked = 0.0
+
+    def caught_up() -> bool:
+        nonlocal asked
+        if event.id in {e.id for e in robot.core.events.all()}:
+            return True
+        if time.monotonic() - asked > 1.0:  # links take a moment to come up: ask again
+            bus.ask_peers()
+            asked = time.monotonic()
+        return False
+
+    between_ticks_until(robot, caught_up, "the fetched event")
+    synced(robot)
+    assert ("event", event.id) in read_records(robot.config.data_dir)
+    queryable.undeclare()
