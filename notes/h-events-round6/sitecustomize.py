@@ -134,7 +134,10 @@ if _DIR:
         fd_ = D.feed
 
         def feed(self, item, query=None):
-            if type(item).__name__ == "Tick":
+            name = type(item).__name__
+            if name == "LinkChange":
+                rec("link", key=item.key, alive=item.alive)
+            if name == "Tick":
                 rec("ctl0")
                 try:
                     return fd_(self, item, query)
@@ -143,6 +146,18 @@ if _DIR:
             return fd_(self, item, query)
 
         D.feed = feed
+        co = D.carry_out
+
+        def carry_out(self, effect, now, query):
+            if type(effect).__name__ == "Fetch":
+                rec(
+                    "fetch",
+                    reason=effect.reason,
+                    deferred=bool(self.bus is not None and self.bus.replies.replies),
+                )
+            return co(self, effect, now, query)
+
+        D.carry_out = carry_out
 
         S = store.Store
         fl = S.flush

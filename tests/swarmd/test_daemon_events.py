@@ -155,7 +155,7 @@ def test_the_state_reporting_an_event_leaves_only_once_the_event_is_durable(
             sent.append(codec.decode(payload, AgentState).phi_revision)
             publisher.put(payload)
 
-    bus.fanout.sync_pub = Recording()
+    bus.fanout.sync_pub = Recording()  # type: ignore[assignment]
     at_fsync: list[tuple[bool, int]] = []
     real_fsync = os.fsync
 

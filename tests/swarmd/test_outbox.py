@@ -173,7 +173,12 @@ def test_a_gate_keeps_a_batch_until_it_is_released(session: zenoh.Session) -> No
     heard, subscriber = _heard(session)
     outbox = Outbox(session)
     kept: list[list[tuple[str, bytes, object]]] = []
-    outbox.gate = lambda puts: kept.append(puts) is None
+
+    def gate(puts: list[tuple[str, bytes, object]]) -> bool:
+        kept.append(puts)
+        return True
+
+    outbox.gate = gate
     with outbox.batch():
         outbox.put(KEY, b"x")
     assert outbox.pending() == 0 and len(kept) == 1
