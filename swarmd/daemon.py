@@ -308,7 +308,7 @@ class Daemon:
         if self.bus is None or now < self._next_eviction_check:
             return
         self._next_eviction_check = now + EVICTION_LOG_S
-        current = self.bus.evictions()
+        current = {**self.bus.evictions(), "held for a sync": self.writer.dropped}
         grown = {k: v - self.evicted.get(k, 0) for k, v in current.items()}
         grown = {k: v for k, v in grown.items() if v > 0}
         if grown:
