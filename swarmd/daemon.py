@@ -251,8 +251,7 @@ class Daemon:
     def carry_out(self, effect: Effect, now: float, query: zenoh.Query | None) -> None:
         match effect:
             case Persist(record, wire):
-                # Queued: one fsync per drain for all of them, on the writer's thread
-                # (`tick`, `take_urgent`), retried until it lands.
+                # Queued: one fsync per drain for all (`tick`, `take_urgent`), retried.
                 if self._restoring:
                     pass  # what the store itself handed back is already stored
                 elif isinstance(record, Event):
@@ -583,11 +582,12 @@ class Daemon:
                 self.take(inbound, now, "reply")  # a fetch's answers: a catch-up
             if bus.event_inbox.queue or bus.cmd_inbox.queue or bus.replies.replies:
                 bus.wake.set()  # more than one batch: come back after a look at the clock
-            if self.store.pending:
-                if not self.writer.busy():
-                    self.store.flush(time.monotonic())  # one fsync
-                else:
-                    self.writer.request()
+            # On the writer if it is busy or a sync as slow as the last would delay the tick.
+            left = deadline - URGENT_SLACK_S - time.monotonic()
+            if self.store.pending and not self.writer.busy() and self.store.last_sync_s < left:
+                self.store.flush(time.monotonic())  # one fsync
+            elif self.store.pending:
+                self.writer.request()
 
     def install_signal_handlers(self) -> None:
         def handler(signum: int, frame: FrameType | None) -> None:

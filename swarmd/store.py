@@ -31,6 +31,7 @@ import logging
 import os
 import struct
 import threading
+import time
 import zlib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -195,6 +196,8 @@ class Store:
         """Flushes that failed (each is retried)."""
         self.fsyncs = 0
         """fsync calls made by flushes and compactions (one per successful batch)."""
+        self.last_sync_s = 0.0
+        """How long the last batch's write and fsync took (seconds, monotonic)."""
         self.last_error: str | None = None
         self._pending: dict[tuple[RecordKind, str], Record] = {}
         self._live: dict[tuple[RecordKind, str], Record] = {}
@@ -425,12 +428,14 @@ class Store:
         fd = os.open(path, os.O_WRONLY | os.O_CREAT, 0o644)
         try:
             try:
+                started = time.monotonic()
                 os.lseek(fd, self._segment_size, os.SEEK_SET)
                 _write_all(fd, data)
                 if written is not None:
                     written()
                 os.fsync(fd)
                 self.fsyncs += 1
+                self.last_sync_s = time.monotonic() - started
             except OSError:
                 # Take back what part of the batch landed, so the next record follows
                 # whole ones; if even that fails, the next load skips the torn bytes.

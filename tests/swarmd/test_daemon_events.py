@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -310,3 +311,35 @@ def test_a_fetchs_answers_are_taken_between_ticks(daemon: tuple[Daemon, zenoh.Se
     synced(robot)
     assert ("event", event.id) in read_records(robot.config.data_dir)
     queryable.undeclare()
+
+
+def test_between_ticks_a_slow_disk_is_synced_on_the_writer_not_the_loop(
+    daemon: tuple[Daemon, zenoh.Session], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    robot, operator = daemon
+    robot.tick(time.monotonic())
+    robot.timer.ticks += 1
+    synced(robot)
+    # The disk's last sync took longer than a whole tick interval.
+    robot.store.last_sync_s = 10 * robot.timer.period
+    syncing_threads: list[str] = []
+    real_append = robot.store._append
+
+    def append(*args: Any) -> None:
+        syncing_threads.append(threading.current_thread().name)
+        real_append(*args)
+        robot.store.last_sync_s = 10 * robot.timer.period  # still slow
+
+    monkeypatch.setattr(robot.store, "_append", append)
+    event = an_event(5)
+
+    def taken() -> bool:
+        if event.id in {e.id for e in robot.core.events.all()}:
+            return True
+        operator.put(keys.event_key(SWARM, event.id), codec.encode(event))
+        return False
+
+    between_ticks_until(robot, taken, "the daemon to take the event")
+    synced(robot)
+    assert ("event", event.id) in read_records(robot.config.data_dir)
+    assert syncing_threads and threading.main_thread().name not in syncing_threads
