@@ -57,6 +57,7 @@ DRAIN_BUDGET = 0.4
 DRAIN_BATCH = 32
 # Between ticks, stop taking urgent messages this long before the next tick is due.
 URGENT_SLACK_S = 0.005
+SYNC_SHARE = 0.25  # of the period: a tick syncs on the writer if the last sync took longer
 JITTER_WINDOW = 600
 JITTER_EVERY = 10
 RECONNECT_S = 3.0
@@ -170,7 +171,6 @@ class Daemon:
             clock_offset=time.time() - time.monotonic(),
         )
         self.core = AgentCore(self.settings)
-        # The group commits run on a thread of their own; what reports them waits for them.
         self.writer = StoreWriter(self.store, self._release_held)
         self._restoring = False
         self._fenced_zones = -1  # the core's zones_revision the vehicle's fence was given
@@ -444,8 +444,8 @@ class Daemon:
         bus = self.bus
         # The tick's puts leave together when it ends, except what the drain published (an
         # event's state with its new phi, relays): that leaves once the drain's records are
-        # durable (the writer thread syncs them meanwhile; `StoreWriter.hold`), not after the
-        # control step. A drain that published nothing keeps the one wake-up per tick.
+        # durable (`sync`; `StoreWriter.hold`), not after the control step. A drain that
+        # published nothing keeps the one wake-up per tick.
         with contextlib.ExitStack() as held:
             published = False
             if bus is not None:
@@ -454,10 +454,7 @@ class Daemon:
                 published = bus.outbox.held() > 0
             else:
                 self.take_local(now)
-            if self.store.pending:
-                # One fsync for what was admitted since the last, on the writer's thread;
-                # writes that failed (a full or read-only disk) are retried until they land.
-                self.writer.request()
+            self.sync(SYNC_SHARE * self.timer.period)
             if published and bus is not None:
                 held.close()  # the drain's puts go now, the control step's at the end
                 held.enter_context(bus.batch())
@@ -582,12 +579,15 @@ class Daemon:
                 self.take(inbound, now, "reply")  # a fetch's answers: a catch-up
             if bus.event_inbox.queue or bus.cmd_inbox.queue or bus.replies.replies:
                 bus.wake.set()  # more than one batch: come back after a look at the clock
-            # On the writer if it is busy or a sync as slow as the last would delay the tick.
-            left = deadline - URGENT_SLACK_S - time.monotonic()
-            if self.store.pending and not self.writer.busy() and self.store.last_sync_s < left:
-                self.store.flush(time.monotonic())  # one fsync
-            elif self.store.pending:
-                self.writer.request()
+            self.sync(deadline - URGENT_SLACK_S - time.monotonic())
+
+    def sync(self, budget: float) -> None:
+        """One fsync of what was admitted, here unless the writer is busy or a sync as slow as
+        the last would take over `budget` s (a slow disk never stalls the loop)."""
+        if self.store.pending and not self.writer.busy() and self.store.last_sync_s < budget:
+            self.store.flush(time.monotonic())
+        elif self.store.pending:
+            self.writer.request()
 
     def install_signal_handlers(self) -> None:
         def handler(signum: int, frame: FrameType | None) -> None:

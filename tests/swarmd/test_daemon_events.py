@@ -313,8 +313,9 @@ def test_a_fetchs_answers_are_taken_between_ticks(daemon: tuple[Daemon, zenoh.Se
     queryable.undeclare()
 
 
-def test_between_ticks_a_slow_disk_is_synced_on_the_writer_not_the_loop(
-    daemon: tuple[Daemon, zenoh.Session], monkeypatch: pytest.MonkeyPatch
+@pytest.mark.parametrize("where", ["between ticks", "at a tick"])
+def test_a_slow_disk_is_synced_on_the_writer_not_the_loop(
+    daemon: tuple[Daemon, zenoh.Session], monkeypatch: pytest.MonkeyPatch, where: str
 ) -> None:
     robot, operator = daemon
     robot.tick(time.monotonic())
@@ -337,9 +338,17 @@ def test_between_ticks_a_slow_disk_is_synced_on_the_writer_not_the_loop(
         if event.id in {e.id for e in robot.core.events.all()}:
             return True
         operator.put(keys.event_key(SWARM, event.id), codec.encode(event))
+        if where == "at a tick":
+            time.sleep(0.05)  # let it land in the inbox, then take it in a tick's drain
+            robot.tick(time.monotonic())
+            robot.timer.ticks += 1
+        else:
+            robot._wait_until(time.monotonic() + 0.1)
         return False
 
-    between_ticks_until(robot, taken, "the daemon to take the event")
+    deadline = time.monotonic() + 30.0
+    while not taken():
+        assert time.monotonic() < deadline, "timed out waiting for the daemon to take it"
     synced(robot)
     assert ("event", event.id) in read_records(robot.config.data_dir)
     assert syncing_threads and threading.main_thread().name not in syncing_threads
