@@ -133,22 +133,24 @@ class StoreWriter:
                 self._wanted = False
                 self._busy = True
                 covered = self._next_seq  # held before this point: their records are queued
+            broken = False
             try:
                 self.store.flush(self._clock())
                 self.flushes += 1
-            except Exception:  # a bug must not stop durability for good; logged, retried
-                log.exception("store: flush failed on the writer thread")
+            except Exception:  # a bug must not stop durability for good: logged, retried
+                log.exception("store: flush failed on the writer thread")  # when next asked
+                broken = True
             with cv:
                 self._busy = False
                 # Released in order, under the lock, so a later `hold` cannot pass them. All
                 # of them if the disk refuses: nothing waits for a sync that cannot come
                 # (puts left after a failed flush before, too).
-                failing = self.store.failing
+                failing = self.store.failing or broken
                 while self._held and (failing or self._held[0][0] < covered):
                     _, puts = self._held.popleft()
                     self._held_puts -= len(puts)
                     self._release(puts)
-                if self.store.pending and not self.store.failing:
+                if self.store.pending and not failing:
                     self._wanted = True  # queued while this flush ran
                 cv.notify_all()
             if self._closing and not self._wanted:
