@@ -26,7 +26,7 @@ import json
 import logging
 import queue
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -145,6 +145,9 @@ class Outbox:
         self.session = session
         self.limit = limit
         self.sent = 0
+        self.sent_inline = 0
+        """Puts the caller's thread sent itself (`batch(inline=True)`, `release`)."""
+        self._sending = False
         self.dropped = 0
         self.failed = 0
         self._queue: collections.deque[tuple[str, bytes, Any]] = collections.deque()
@@ -153,6 +156,9 @@ class Outbox:
         self._wake: queue.SimpleQueue[None] = queue.SimpleQueue()
         self._closing = False
         self._held = False
+        self.gate: Callable[[list[tuple[str, bytes, Any]]], bool] | None = None
+        """Given a batch's puts at its end: True if it keeps them, to `release` them later
+        (the daemon's store writer holds them until what they report is durable)."""
         self._thread = threading.Thread(target=self._run, name="swarmd-outbox", daemon=True)
         self._thread.start()
 
@@ -178,20 +184,53 @@ class Outbox:
         self._wake.put(None)
 
     @contextlib.contextmanager
-    def batch(self) -> Iterator[None]:
+    def batch(self, inline: bool = False) -> Iterator[None]:
         """Puts inside leave together at the end, with one wake-up of the sending thread: a
         wake-up per put cost the loop more than the put itself (`swarmctl bench bus`
-        profile). None leaves before the end, even while the thread is sending others."""
+        profile). None leaves before the end, even while the thread is sending others.
+
+        `inline`: the caller's thread sends them itself at the end when the sending thread
+        has nothing queued or in hand (so order holds), saving a thread's turn on a busy
+        machine (p90 3-11 ms at load 18-35, notes/h-events-round6.md). For a loop that is
+        about to idle anyway (between ticks); a put never blocks (congestion control drop).
+        """
         self._held = True
         try:
             yield
         finally:
             self._held = False
-            holding = self._holding
-            while holding:
-                self._queue.append(holding.popleft())
-            if self._queue:
-                self._wake.put(None)
+            self._end_batch(inline)
+
+    def _end_batch(self, inline: bool) -> None:
+        holding = self._holding
+        if not holding:
+            return
+        puts = list(holding)
+        holding.clear()
+        if self.gate is not None and self.gate(puts):
+            return
+        self.release(puts, inline)
+
+    def release(self, puts: list[tuple[str, bytes, Any]], inline: bool = False) -> None:
+        """Send puts a `gate` kept, in their order (from any thread); `inline` as for
+        `batch`."""
+        if self._closing:
+            return
+        items = self._queue
+        if inline and not items and not self._sending:
+            for key, payload, publisher in puts:
+                if self._send(key, payload, publisher):
+                    self.sent_inline += 1
+            return
+        for put in puts:
+            while len(items) >= self.limit:
+                try:
+                    items.popleft()
+                except IndexError:
+                    break
+                self.dropped += 1
+            items.append(put)
+        self._wake.put(None)
 
     def pending(self) -> int:
         return len(self._queue) + len(self._holding)
@@ -200,26 +239,31 @@ class Outbox:
         """Puts made inside the current `batch` (0 outside one)."""
         return len(self._holding)
 
+    def _send(self, key: str, payload: bytes, publisher: Any) -> bool:
+        try:
+            if publisher is not None:
+                publisher.put(payload)
+            else:
+                self.session.put(key, payload, congestion_control=zenoh.CongestionControl.DROP)
+        except Exception as err:  # a closing session, a key Zenoh refuses: count, go on
+            self.failed += 1
+            log.debug("put on %s failed: %s", key, err)
+            return False
+        return True
+
     def _run(self) -> None:
         items = self._queue
         while True:
             self._wake.get()
+            self._sending = True
             while True:
                 try:
                     key, payload, publisher = items.popleft()
                 except IndexError:
                     break
-                try:
-                    if publisher is not None:
-                        publisher.put(payload)
-                    else:
-                        self.session.put(
-                            key, payload, congestion_control=zenoh.CongestionControl.DROP
-                        )
+                if self._send(key, payload, publisher):
                     self.sent += 1
-                except Exception as err:  # a closing session, a key Zenoh refuses: count, go on
-                    self.failed += 1
-                    log.debug("put on %s failed: %s", key, err)
+            self._sending = False
             if self._closing:
                 return
 
@@ -263,6 +307,9 @@ class ReplyBox:
     )
     evicted: int = 0
     """Replies pushed out unread by newer ones (anti-entropy asks again)."""
+    wake: threading.Event | None = None
+    """Set at each reply, so the loop takes a fetch's answers between ticks (a thawed or
+    rejoining robot catches up a tick sooner)."""
 
     def __call__(self, reply: zenoh.Reply) -> None:
         # Runs on a Zenoh thread: only copy bytes into the deque.
@@ -271,6 +318,8 @@ class ReplyBox:
             if len(self.replies) == self.replies.maxlen:
                 self.evicted += 1
             self.replies.append(Inbound(str(ok.key_expr), ok.payload.to_bytes()))
+            if self.wake is not None:
+                self.wake.set()
 
     def drain(self) -> Iterator[Inbound]:
         while self.replies:
@@ -409,7 +458,7 @@ class SwarmBus:
         drop = zenoh.CongestionControl.DROP
         self.ck_pub = session.declare_publisher(keys.ck_key(swarm, agent), congestion_control=drop)
         self.token = session.liveliness().declare_token(keys.alive_key(swarm, agent))
-        self.replies = ReplyBox()
+        self.replies = ReplyBox(wake=self.wake)
         self.relay_pub = session.declare_publisher(
             keys.relay_key(swarm, agent), congestion_control=drop
         )
@@ -487,9 +536,9 @@ class SwarmBus:
             return
         self.outbox.put(key, codec.encode(message), self._publishers.get(key))
 
-    def batch(self) -> contextlib.AbstractContextManager[None]:
+    def batch(self, inline: bool = False) -> contextlib.AbstractContextManager[None]:
         """Queue the puts made inside, send them together at the end (`Outbox.batch`)."""
-        return self.outbox.batch()
+        return self.outbox.batch(inline)
 
     def relay(self, key: str, payload: bytes) -> None:
         """Re-announce an event or command on our relay publisher (queued, never blocks)."""

@@ -46,6 +46,7 @@ from swarmd.percentile import percentile
 from swarmd.recorder import NullRecorder, Recorder
 from swarmd.signing import UNSIGNED_WARNING
 from swarmd.store import LoadReport, Store
+from swarmd.store_writer import StoreWriter
 from swarmd.vehicle.base import Vehicle
 from swarmd.workspace import Workspace
 
@@ -56,6 +57,7 @@ DRAIN_BUDGET = 0.4
 DRAIN_BATCH = 32
 # Between ticks, stop taking urgent messages this long before the next tick is due.
 URGENT_SLACK_S = 0.005
+SYNC_SHARE = 0.25  # of the period: a tick syncs on the writer if the last sync took longer
 JITTER_WINDOW = 600
 JITTER_EVERY = 10
 RECONNECT_S = 3.0
@@ -169,6 +171,7 @@ class Daemon:
             clock_offset=time.time() - time.monotonic(),
         )
         self.core = AgentCore(self.settings)
+        self.writer = StoreWriter(self.store, self._release_held)
         self._restoring = False
         self._fenced_zones = -1  # the core's zones_revision the vehicle's fence was given
         self._loaded = loaded
@@ -241,10 +244,14 @@ class Daemon:
                 self.store.flush(now)
             self.carry_out(effect, now, query)
 
+    def _release_held(self, puts: list[Any]) -> None:  # the writer's sync is done: they go
+        if self.bus is not None:
+            self.bus.outbox.release(puts, inline=True)  # the writer's thread is idle now
+
     def carry_out(self, effect: Effect, now: float, query: zenoh.Query | None) -> None:
         match effect:
             case Persist(record, wire):
-                # Queued: one fsync per tick for all of them (`tick`), retried until it lands.
+                # Queued: one fsync per drain for all (`tick`, `take_urgent`), retried.
                 if self._restoring:
                     pass  # what the store itself handed back is already stored
                 elif isinstance(record, Event):
@@ -300,7 +307,7 @@ class Daemon:
         if self.bus is None or now < self._next_eviction_check:
             return
         self._next_eviction_check = now + EVICTION_LOG_S
-        current = self.bus.evictions()
+        current = {**self.bus.evictions(), "held for a sync": self.writer.dropped}
         grown = {k: v - self.evicted.get(k, 0) for k, v in current.items()}
         grown = {k: v for k, v in grown.items() if v > 0}
         if grown:
@@ -425,6 +432,7 @@ class Daemon:
             return
         self.session = session
         self.bus = SwarmBus(session, self.config.swarm, self.config.agent)
+        self.bus.outbox.gate = self.writer.hold
         self.bus.ask_peers()
         if self._offline_logged:
             log.info("router reachable: rejoined the swarm")
@@ -436,9 +444,8 @@ class Daemon:
         bus = self.bus
         # The tick's puts leave together when it ends, except what the drain published (an
         # event's state with its new phi, relays): that leaves once the drain's records are
-        # durable (after the fsync: a state reports what the store holds), not after the
-        # control step. A drain that admitted and published nothing (most ticks) keeps the
-        # one wake-up per tick.
+        # durable (`sync`; `StoreWriter.hold`), not after the control step. A drain that
+        # published nothing keeps the one wake-up per tick.
         with contextlib.ExitStack() as held:
             published = False
             if bus is not None:
@@ -447,10 +454,7 @@ class Daemon:
                 published = bus.outbox.held() > 0
             else:
                 self.take_local(now)
-            if self.store.pending:
-                # One fsync per tick for what was admitted since the last; writes that
-                # failed (a full or read-only disk) are retried until they land.
-                self.store.flush(now)
+            self.sync(SYNC_SHARE * self.timer.period)
             if published and bus is not None:
                 held.close()  # the drain's puts go now, the control step's at the end
                 held.enter_context(bus.batch())
@@ -498,6 +502,7 @@ class Daemon:
         finally:
             self.notifier.stopping()
             now = time.monotonic()
+            self.writer.close()  # its last sync, and the puts that waited for it
             if self.store.pending and not self.store.flush():
                 # Peers hold them and serve them at the next start's fetch.
                 log.warning("store: %d records not written at exit", self.store.pending)
@@ -562,17 +567,27 @@ class Daemon:
         now = time.monotonic()
         budget_end = min(now + DRAIN_BUDGET * self.timer.period, deadline - URGENT_SLACK_S)
         # The batch's puts (its state with the new phi and books) leave once its records are
-        # durable, after the one fsync: a state reports only what the store holds.
-        with bus.batch():
+        # durable: a state reports only what the store holds. The loop syncs and sends them
+        # itself (a thread's turn costs ms on a busy machine), unless the writer is syncing.
+        with bus.batch(inline=True):
             for inbox in (bus.event_inbox, bus.cmd_inbox):
                 for inbound in bus.drain(inbox, DRAIN_BATCH):
                     self.take(inbound, now)
                     if time.monotonic() >= budget_end:
                         break
-            if bus.event_inbox.queue or bus.cmd_inbox.queue:
+            for inbound in bus.replies.take(DRAIN_BATCH if time.monotonic() < budget_end else 0):
+                self.take(inbound, now, "reply")  # a fetch's answers: a catch-up
+            if bus.event_inbox.queue or bus.cmd_inbox.queue or bus.replies.replies:
                 bus.wake.set()  # more than one batch: come back after a look at the clock
-            if self.store.pending:
-                self.store.flush(time.monotonic())  # one fsync
+            self.sync(deadline - URGENT_SLACK_S - time.monotonic())
+
+    def sync(self, budget: float) -> None:
+        """One fsync of what was admitted, here unless the writer is busy or a sync as slow as
+        the last would take over `budget` s (a slow disk never stalls the loop)."""
+        if self.store.pending and not self.writer.busy() and self.store.last_sync_s < budget:
+            self.store.flush(time.monotonic())
+        elif self.store.pending:
+            self.writer.request()
 
     def install_signal_handlers(self) -> None:
         def handler(signum: int, frame: FrameType | None) -> None:

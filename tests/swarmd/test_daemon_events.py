@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -87,6 +88,11 @@ def between_ticks_until(robot: Daemon, condition: Callable[[], bool], what: str)
     assert robot.timer.ticks == ticks
 
 
+def synced(robot: Daemon) -> None:
+    """Wait for the writer thread's sync of what the loop queued (a generous deadline)."""
+    assert robot.writer.wait_idle(30.0), "the writer thread did not sync within 30 s"
+
+
 def test_an_event_is_stored_and_acted_on_between_ticks(
     daemon: tuple[Daemon, zenoh.Session],
 ) -> None:
@@ -112,6 +118,7 @@ def test_an_event_is_stored_and_acted_on_between_ticks(
         return True
 
     between_ticks_until(robot, taken, "the daemon to take the event")
+    synced(robot)
     # Phi recomposed and the event on disk, with no tick in between.
     assert robot.core.phi_revision == before + 1
     assert ("event", event.id) in read_records(robot.config.data_dir)
@@ -137,13 +144,32 @@ def test_the_state_reporting_an_event_leaves_only_once_the_event_is_durable(
     assert bus is not None
     robot.tick(time.monotonic())
     robot.timer.ticks += 1
+    synced(robot)
     before = robot.core.phi_revision
-    at_fsync: list[tuple[bool, int, int]] = []
+    # A state whose books changed always goes out on the sync route (`swarmd.fanout`).
+    state_key = bus.fanout.sync_key
+    publisher = bus.fanout.sync_pub
+    sent: list[int] = []  # phi revisions of the states handed to Zenoh, in order
+
+    class Recording:
+        def put(self, payload: bytes) -> None:
+            sent.append(codec.decode(payload, AgentState).phi_revision)
+            publisher.put(payload)
+
+    bus.fanout.sync_pub = Recording()  # type: ignore[assignment]
+    at_fsync: list[tuple[bool, int]] = []
     real_fsync = os.fsync
 
     def fsync(fd: int) -> None:
-        # What the outbox holds while the disk syncs: the new phi's state must still be in it.
-        at_fsync.append((bus.outbox._held, bus.outbox.pending(), robot.core.phi_revision))
+        # While the disk syncs the event (on the writer's thread), no state with the new
+        # phi has been handed to Zenoh or queued to be.
+        queued = [
+            codec.decode(payload, AgentState).phi_revision
+            for key, payload, _ in list(bus.outbox._queue)
+            if key == state_key
+        ]
+        out = any(phi > before for phi in [*sent, *queued])
+        at_fsync.append((out, robot.core.phi_revision))
         real_fsync(fd)
 
     monkeypatch.setattr("swarmd.store.os.fsync", fsync)
@@ -165,11 +191,16 @@ def test_the_state_reporting_an_event_leaves_only_once_the_event_is_durable(
     deadline = time.monotonic() + 30.0
     while not taken():
         assert time.monotonic() < deadline, "timed out waiting for the daemon to take it"
+    synced(robot)
     assert robot.core.phi_revision == before + 1 and robot.store.pending == 0
-    synced = [(held, pending) for held, pending, phi in at_fsync if phi == before + 1]
-    assert synced, "the event was never synced"
-    held, pending = synced[0]
-    assert held and pending >= 1
+    syncs = [out for out, phi in at_fsync if phi == before + 1]
+    assert syncs, "the event was never synced"
+    assert not syncs[0], "a state with the new phi left before the event's fsync"
+    # And it does leave once the event is durable, without another tick.
+    deadline = time.monotonic() + 30.0
+    while before + 1 not in sent:
+        assert time.monotonic() < deadline, f"no state with the new phi sent: {sent}"
+        time.sleep(0.01)
 
 
 def test_a_flood_between_ticks_recomposes_phi_a_bounded_number_of_times_and_commits_in_groups(
@@ -216,14 +247,16 @@ def test_a_flood_between_ticks_recomposes_phi_a_bounded_number_of_times_and_comm
         robot.tick(time.monotonic())
         robot.timer.ticks += 1
         flushes += 1
-    # Everything on disk, in group commits: at most one fsync per batch (a take between
-    # ticks or a tick), far fewer than one per event.
+    # Everything on disk, in group commits: at most two fsyncs per batch (a take between
+    # ticks or a tick; two when the writer thread started a sync in the middle of the
+    # batch), far fewer than one per event.
     robot._wait_until(time.monotonic() + 0.1)
     robot.tick(time.monotonic())
+    synced(robot)
     flushes += 1 + takes
     stored = {key for kind, key in read_records(robot.config.data_dir) if kind == "event"}
     assert stored == wanted
-    assert robot.store.fsyncs - fsyncs <= flushes
+    assert robot.store.fsyncs - fsyncs <= 2 * flushes
     assert robot.store.fsyncs - fsyncs < len(events) / 4
     assert robot.rejected_total == 0
 
@@ -248,3 +281,74 @@ def test_a_query_is_answered_only_once_what_it_names_is_on_disk(
 
     robot.feed(Received(keys.events_query(SWARM), b"", now, "query"), Query())  # type: ignore[arg-type]
     assert replies == [(keys.event_key(SWARM, event.id), 0)]
+
+
+def test_a_fetchs_answers_are_taken_between_ticks(daemon: tuple[Daemon, zenoh.Session]) -> None:
+    # A robot that rejoins (a thaw, a healed split) catches up without waiting for a tick.
+    robot, operator = daemon
+    bus = robot.bus
+    assert bus is not None
+    robot.tick(time.monotonic())
+    robot.timer.ticks += 1
+    event = an_event(3)
+
+    def answer(query: zenoh.Query) -> None:
+        query.reply(keys.event_key(SWARM, event.id), codec.encode(event))
+
+    queryable = operator.declare_queryable(keys.events_query(SWARM), answer)
+    asked = 0.0
+
+    def caught_up() -> bool:
+        nonlocal asked
+        if event.id in {e.id for e in robot.core.events.all()}:
+            return True
+        if time.monotonic() - asked > 1.0:  # links take a moment to come up: ask again
+            bus.ask_peers()
+            asked = time.monotonic()
+        return False
+
+    between_ticks_until(robot, caught_up, "the fetched event")
+    synced(robot)
+    assert ("event", event.id) in read_records(robot.config.data_dir)
+    queryable.undeclare()
+
+
+@pytest.mark.parametrize("where", ["between ticks", "at a tick"])
+def test_a_slow_disk_is_synced_on_the_writer_not_the_loop(
+    daemon: tuple[Daemon, zenoh.Session], monkeypatch: pytest.MonkeyPatch, where: str
+) -> None:
+    robot, operator = daemon
+    robot.tick(time.monotonic())
+    robot.timer.ticks += 1
+    synced(robot)
+    # The disk's last sync took longer than a whole tick interval.
+    robot.store.last_sync_s = 10 * robot.timer.period
+    syncing_threads: list[str] = []
+    real_append = robot.store._append
+
+    def append(*args: Any) -> None:
+        syncing_threads.append(threading.current_thread().name)
+        real_append(*args)
+        robot.store.last_sync_s = 10 * robot.timer.period  # still slow
+
+    monkeypatch.setattr(robot.store, "_append", append)
+    event = an_event(5)
+
+    def taken() -> bool:
+        if event.id in {e.id for e in robot.core.events.all()}:
+            return True
+        operator.put(keys.event_key(SWARM, event.id), codec.encode(event))
+        if where == "at a tick":
+            time.sleep(0.05)  # let it land in the inbox, then take it in a tick's drain
+            robot.tick(time.monotonic())
+            robot.timer.ticks += 1
+        else:
+            robot._wait_until(time.monotonic() + 0.1)
+        return False
+
+    deadline = time.monotonic() + 30.0
+    while not taken():
+        assert time.monotonic() < deadline, "timed out waiting for the daemon to take it"
+    synced(robot)
+    assert ("event", event.id) in read_records(robot.config.data_dir)
+    assert syncing_threads and threading.main_thread().name not in syncing_threads
