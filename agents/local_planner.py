@@ -56,7 +56,7 @@ from agents.planner_candidates import (
 )
 from agents.planner_geometry import (
     box_gap,
-    clearance_to,
+    least_clearances,
     polygon_signed_distance,
     wall_clearance_at,
     wall_clearance_xy,
@@ -232,17 +232,16 @@ def plan_motion(
     near = [zone for zone in world.zones if box_gap(s[0:2], zone) <= reach + body + soft_room]
     zone_escapes: list[tuple[float, FloatArray]] = []
     if near:
-        # One call per zone: the rollouts' points, then here and the gradient's probes.
-        checked = np.stack([cx.reshape(-1), cy.reshape(-1)], axis=1)
-        flat = np.vstack([checked, zone_probes(s[0:2], world.lengths)])
-        signed = np.stack([clearance_to(flat, z, body + soft_room) for z in near], axis=1)
-        probes = signed[-5:]  # (5, Z)
+        # Here and the gradient's probes exactly; each rollout's least clearance (C,).
+        here_probes = zone_probes(s[0:2], world.lengths)
+        probes = np.stack([polygon_signed_distance(here_probes, z) for z in near], axis=1)
         for index in range(len(near)):
             gradient = np.array(
                 [probes[1, index] - probes[2, index], probes[3, index] - probes[4, index]]
             )
             zone_escapes.append((float(probes[0, index]), gradient))
-        columns.append(np.min(signed[:-5].reshape(count, steps + 1, len(near)), axis=1))
+        beyond = body + soft_room
+        columns.append(np.stack([least_clearances(cx, cy, z, beyond) for z in near], axis=1))
         now_parts.append(probes[0])
         groups.append((1, 1 + len(near)))
     statics = 1 + len(near)  # edges and zones first; the peers' columns (if any) after them

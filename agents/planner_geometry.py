@@ -6,6 +6,8 @@ others bound it cheaply (see each).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -13,7 +15,7 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "box_gap",
-    "clearance_to",
+    "least_clearances",
     "polygon_signed_distance",
     "wall_clearance",
     "wall_clearance_at",
@@ -56,21 +58,63 @@ def box_gap(point: FloatArray, polygon: FloatArray) -> float:
     return float(np.linalg.norm(np.maximum(0.0, np.maximum(low - point, point - high))))
 
 
-def clearance_to(points: FloatArray, polygon: FloatArray, beyond: float) -> FloatArray:
-    """Signed distance (N,) from points (N, 2) to the polygon, exact for the points within
-    `beyond` of its bounding box and for the last five (`zone_probes`); for the others,
-    their distance to the box, which is no more than their true distance and at least
-    `beyond`: a clearance that far out weighs nothing in the planner's sums, so the choice
-    is the same as with every distance exact, for a fraction of the cost."""
+def least_clearances(
+    xs: FloatArray, ys: FloatArray, polygon: FloatArray, beyond: float
+) -> FloatArray:
+    """Each row's least signed distance (C,) from the points xs, ys (C, P) to the polygon
+    (M, 2): exact (the bits of `polygon_signed_distance`) wherever it is below `beyond`; a
+    row whose points all lie `beyond` or more away gets +inf, which weighs as nothing in
+    the planner's terms, as any clearance at least `beyond` does (its soft and hard terms
+    are zero there).
+
+    Why: the planner needs only each rollout's least clearance to a zone, and the exact
+    distance costs an (M,) pass per point. Two cheap lower bounds of it, the distance to
+    the polygon's bounding box (for a point off the box) and to the disc round its
+    vertices' mean that holds every vertex, leave the exact distance to a few points a
+    row: the point with the least bound gives an upper bound of the row's least, and only
+    points whose bound is below it can be lower. A DD's keep-out (a regular polygon)
+    leaves about one point a row.
+
+    Raises ValueError for shapes that differ or a polygon of fewer than 3 vertices.
+    """
+    if xs.shape != ys.shape or xs.ndim != 2:
+        raise ValueError(f"xs and ys must have one shape (C, P), got {xs.shape} and {ys.shape}")
+    if polygon.ndim != 2 or polygon.shape[1] != 2 or polygon.shape[0] < 3:
+        raise ValueError(f"polygon must have shape (M >= 3, 2), got {polygon.shape}")
     low = np.min(polygon, axis=0)
     high = np.max(polygon, axis=0)
-    outside = np.maximum(0.0, np.maximum(low[None, :] - points, points - high[None, :]))
-    gap = np.sqrt(np.einsum("ij,ij->i", outside, outside))
-    exact = gap < beyond
-    exact[-5:] = True
-    out = gap.copy()
-    out[exact] = polygon_signed_distance(points[exact], polygon)
-    return out
+    centre = np.mean(polygon, axis=0)
+    radius = math.sqrt(float(np.max(np.sum((polygon - centre) ** 2, axis=1))))
+    gap_x = np.maximum(0.0, np.maximum(low[0] - xs, xs - high[0]))
+    gap_y = np.maximum(0.0, np.maximum(low[1] - ys, ys - high[1]))
+    box = np.hypot(gap_x, gap_y)
+    radial = np.hypot(xs - centre[0], ys - centre[1]) - radius
+    # A point off the box is off the polygon, so the box's gap bounds its distance; on the
+    # box it may be inside (a negative distance), where only the disc's bound holds.
+    bound = np.where(box > 0.0, np.maximum(box, radial), radial)
+    # The bounds are exact in real numbers; a rounding allowance keeps them bounds in floats.
+    bound -= 1e-9 * max(1.0, radius, float(np.max(np.abs(centre))))
+    bound[bound >= beyond] = np.inf
+    rows = np.arange(len(xs))
+    first = np.argmin(bound, axis=1)
+    result = np.full(len(xs), np.inf)
+    live = np.isfinite(bound[rows, first])
+    if not live.any():
+        return result
+    live_rows, live_first = rows[live], first[live]
+    upper = polygon_signed_distance(
+        np.stack([xs[live_rows, live_first], ys[live_rows, live_first]], axis=1), polygon
+    )
+    result[live_rows] = upper
+    below = bound < result[:, None]
+    below[live_rows, live_first] = False
+    if below.any():
+        which_row, which_point = np.nonzero(below)
+        exact = polygon_signed_distance(
+            np.stack([xs[which_row, which_point], ys[which_row, which_point]], axis=1), polygon
+        )
+        np.minimum.at(result, which_row, exact)
+    return result
 
 
 def wall_clearance(points: FloatArray, lengths: tuple[float, float]) -> FloatArray:
