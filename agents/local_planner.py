@@ -232,16 +232,17 @@ def plan_motion(
     near = [zone for zone in world.zones if box_gap(s[0:2], zone) <= reach + body + soft_room]
     zone_escapes: list[tuple[float, FloatArray]] = []
     if near:
-        # Here and the gradient's probes exactly; each rollout's least clearance (C,).
+        # Each rollout's least clearance (C,), and here and the gradient's probes exactly.
         here_probes = zone_probes(s[0:2], world.lengths)
-        probes = np.stack([polygon_signed_distance(here_probes, z) for z in near], axis=1)
+        beyond = body + soft_room
+        per_zone = [least_clearances(cx, cy, z, beyond, here_probes) for z in near]
+        probes = np.stack([at_probes for _, at_probes in per_zone], axis=1)  # (5, Z)
         for index in range(len(near)):
             gradient = np.array(
                 [probes[1, index] - probes[2, index], probes[3, index] - probes[4, index]]
             )
             zone_escapes.append((float(probes[0, index]), gradient))
-        beyond = body + soft_room
-        columns.append(np.stack([least_clearances(cx, cy, z, beyond) for z in near], axis=1))
+        columns.append(np.stack([least for least, _ in per_zone], axis=1))
         now_parts.append(probes[0])
         groups.append((1, 1 + len(near)))
     statics = 1 + len(near)  # edges and zones first; the peers' columns (if any) after them

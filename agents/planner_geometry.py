@@ -24,6 +24,30 @@ __all__ = [
 ]
 
 
+_EDGES: dict[bytes, tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = {}
+_EDGES_KEPT = 256
+"""Polygons whose edges are remembered: the planner asks of the same few zones every tick
+(each asks about 20 numpy calls of a few dozen points; a fifth of them are the edges')."""
+
+
+def _edges(
+    polygon: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """A polygon's (M, 2) next vertices, edge vectors, squared lengths (at least 1e-300)
+    and edge rises (1 where flat), remembered by the polygon's bytes."""
+    key = polygon.tobytes()
+    known = _EDGES.get(key)
+    if known is None:
+        following = np.roll(polygon, -1, axis=0)
+        edges = following - polygon
+        length2 = np.maximum(np.einsum("ij,ij->i", edges, edges), 1e-300)
+        rise = np.where(edges[:, 1] == 0.0, 1.0, edges[:, 1])
+        if len(_EDGES) >= _EDGES_KEPT:
+            _EDGES.clear()
+        known = _EDGES[key] = (following, edges, length2, rise)
+    return known
+
+
 def polygon_signed_distance(points: FloatArray, polygon: FloatArray) -> FloatArray:
     """Signed distance (N,) from points (N, 2) to a simple polygon (M, 2): < 0 inside.
 
@@ -36,16 +60,13 @@ def polygon_signed_distance(points: FloatArray, polygon: FloatArray) -> FloatArr
     if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] < 3:
         raise ValueError(f"polygon must have shape (M >= 3, 2), got {v.shape}")
     a = v
-    b = np.roll(v, -1, axis=0)
-    ab = b - a
-    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    b, ab, length2, dy = _edges(v)
     ap = p[:, None, :] - a[None, :, :]
     t = np.clip(np.einsum("nmj,mj->nm", ap, ab) / length2, 0.0, 1.0)
     gap = ap - t[..., None] * ab[None, :, :]
     distance = np.sqrt(np.min(np.einsum("nmj,nmj->nm", gap, gap), axis=1))
     py = p[:, 1:2]
     straddles = (a[None, :, 1] > py) != (b[None, :, 1] > py)
-    dy = np.where(ab[:, 1] == 0.0, 1.0, ab[:, 1])
     crossing_x = a[None, :, 0] + (py - a[None, :, 1]) * ab[None, :, 0] / dy[None, :]
     inside = np.count_nonzero(straddles & (p[:, 0:1] < crossing_x), axis=1) % 2 == 1
     return np.asarray(np.where(inside, -distance, distance))
@@ -59,13 +80,14 @@ def box_gap(point: FloatArray, polygon: FloatArray) -> float:
 
 
 def least_clearances(
-    xs: FloatArray, ys: FloatArray, polygon: FloatArray, beyond: float
-) -> FloatArray:
+    xs: FloatArray, ys: FloatArray, polygon: FloatArray, beyond: float, also: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """Each row's least signed distance (C,) from the points xs, ys (C, P) to the polygon
     (M, 2): exact (the bits of `polygon_signed_distance`) wherever it is below `beyond`; a
     row whose points all lie `beyond` or more away gets +inf, which weighs as nothing in
     the planner's terms, as any clearance at least `beyond` does (its soft and hard terms
-    are zero there).
+    are zero there). Also the exact distances (K,) of the points `also` (K, 2) (here and
+    the gradient's probes), in the same call.
 
     Why: the planner needs only each rollout's least clearance to a zone, and the exact
     distance costs an (M,) pass per point. Two cheap lower bounds of it, the distance to
@@ -99,13 +121,14 @@ def least_clearances(
     first = np.argmin(bound, axis=1)
     result = np.full(len(xs), np.inf)
     live = np.isfinite(bound[rows, first])
-    if not live.any():
-        return result
     live_rows, live_first = rows[live], first[live]
-    upper = polygon_signed_distance(
-        np.stack([xs[live_rows, live_first], ys[live_rows, live_first]], axis=1), polygon
+    asked = np.concatenate(
+        [also, np.stack([xs[live_rows, live_first], ys[live_rows, live_first]], axis=1)]
     )
-    result[live_rows] = upper
+    answers = polygon_signed_distance(asked, polygon)
+    if not live.any():
+        return result, answers[: len(also)]
+    result[live_rows] = answers[len(also) :]
     below = bound < result[:, None]
     below[live_rows, live_first] = False
     if below.any():
@@ -114,7 +137,7 @@ def least_clearances(
             np.stack([xs[which_row, which_point], ys[which_row, which_point]], axis=1), polygon
         )
         np.minimum.at(result, which_row, exact)
-    return result
+    return result, answers[: len(also)]
 
 
 def wall_clearance(points: FloatArray, lengths: tuple[float, float]) -> FloatArray:

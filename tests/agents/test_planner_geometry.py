@@ -30,7 +30,9 @@ def test_each_row_gets_the_bits_of_its_least_exact_distance_or_inf_when_far() ->
         xs, ys, polygon, beyond = _world(rng)
         every = polygon_signed_distance(np.stack([xs.ravel(), ys.ravel()], axis=1), polygon)
         least = every.reshape(xs.shape).min(axis=1)
-        got = least_clearances(xs, ys, polygon, beyond)
+        here = np.array([[xs[0, 0], ys[0, 0]], [0.5, 0.5]])
+        got, at_here = least_clearances(xs, ys, polygon, beyond, here)
+        assert np.array_equal(at_here, polygon_signed_distance(here, polygon))
         near = least < beyond
         assert np.array_equal(got[near], least[near])
         assert np.all(got[~near] >= beyond)
@@ -43,7 +45,7 @@ def test_a_regular_keep_out_is_exact_from_within_and_without() -> None:
     polygon = 0.5 + 0.1 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
     xs = np.linspace(0.3, 0.7, 41)[None, :].repeat(3, axis=0)
     ys = np.array([[0.5], [0.58], [0.9]]).repeat(41, axis=1)
-    got = least_clearances(xs, ys, polygon, 0.2)
+    got, _ = least_clearances(xs, ys, polygon, 0.2, np.zeros((0, 2)))
     every = polygon_signed_distance(np.stack([xs.ravel(), ys.ravel()], axis=1), polygon)
     assert np.array_equal(got[:2], every.reshape(3, 41).min(axis=1)[:2])
     assert got[0] < got[1] < 0.0 and got[2] == np.inf
@@ -52,6 +54,6 @@ def test_a_regular_keep_out_is_exact_from_within_and_without() -> None:
 def test_shapes_that_do_not_fit_are_refused() -> None:
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     with pytest.raises(ValueError, match="one shape"):
-        least_clearances(np.zeros((2, 3)), np.zeros((2, 4)), square, 0.1)
+        least_clearances(np.zeros((2, 3)), np.zeros((2, 4)), square, 0.1, np.zeros((0, 2)))
     with pytest.raises(ValueError, match="polygon must have shape"):
-        least_clearances(np.zeros((2, 3)), np.zeros((2, 3)), square[:2], 0.1)
+        least_clearances(np.zeros((2, 3)), np.zeros((2, 3)), square[:2], 0.1, np.zeros((0, 2)))
