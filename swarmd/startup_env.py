@@ -23,23 +23,15 @@ and `probe.py`); each leaves what the daemon computes unchanged:
   something asks more than a ``.dist-info`` version. ``SWARMD_KEEP_IMPORTLIB_METADATA=1``
   imports the real one.
 
-- **Fixed malloc thresholds** (``MALLOC_MMAP_THRESHOLD_`` and ``MALLOC_TRIM_THRESHOLD_`` at
-  128 KiB, glibc's starting values, through ``mallopt``): glibc otherwise raises both after
-  the first large free (up to 32 MiB), so large short-lived buffers come from the heap
-  and the freed top is kept. Fixed, they go back to the system: -0.7 to -1.0 MB of RSS per
-  daemon at 16, no CPU seen (notes/h-proc.md). glibc reads the variables at start, so the
-  unit sets them too; the daemon calls ``mallopt`` when they are unset.
-
 An operator's own environment wins (the unit sets the same variables), and
 ``SWARMD_KEEP_OPENSSL_HASHLIB=1`` keeps `_hashlib`.
 """
 
 from __future__ import annotations
 
-import ctypes
 import os
 import sys
-from collections.abc import Callable, Mapping, MutableMapping
+from collections.abc import MutableMapping
 from typing import Any
 
 from swarmd import deferred_metadata
@@ -51,55 +43,17 @@ ENVIRONMENT = {
     "OPENBLAS_NUM_THREADS": ("1", "numpy"),
 }
 """Variable -> (value, the module that reads it at import: set only before that import)."""
-MALLOC_THRESHOLDS = {
-    "MALLOC_MMAP_THRESHOLD_": (-3, 128 * 1024, "glibc.malloc.mmap_threshold"),
-    "MALLOC_TRIM_THRESHOLD_": (-1, 128 * 1024, "glibc.malloc.trim_threshold"),
-}
-"""glibc's variable -> (its mallopt parameter, malloc.h's M_*; the value; its tunable's name
-in ``GLIBC_TUNABLES``)."""
-
-Mallopt = Callable[[int, int], int]
-
-
-def libc_mallopt() -> Mallopt | None:
-    """glibc's ``mallopt`` in this process, None where malloc is not glibc's (musl)."""
-    try:
-        mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError):
-        return None
-    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
-    mallopt.restype = ctypes.c_int
-    return mallopt
-
-
-def fix_malloc_thresholds(environ: Mapping[str, str], mallopt: Mallopt | None) -> list[str]:
-    """Set each of `MALLOC_THRESHOLDS` through `mallopt` unless the environment set it
-    (glibc read it at start); return what was set (``NAME=value``). A value glibc refuses
-    (``mallopt`` returns 0) is left out: the daemon runs as well without it.
-    """
-    if mallopt is None:
-        return []
-    tunables = environ.get("GLIBC_TUNABLES", "")
-    changed = []
-    for name, (parameter, value, tunable) in MALLOC_THRESHOLDS.items():
-        if name in environ or tunable in tunables:
-            continue
-        if mallopt(parameter, value) == 1:
-            changed.append(f"{name}={value}")
-    return changed
 
 
 def prepare_process(
     environ: MutableMapping[str, str] | None = None,
     modules: MutableMapping[str, Any] | None = None,
-    mallopt: Mallopt | None = None,
 ) -> list[str]:
     """Settle the daemon's process before its imports (see the module's doc); return what
     was changed, for the log (``NAME=value``, ``_hashlib blocked``, ``importlib.metadata
     deferred``).
 
-    `environ`, `modules` and `mallopt` default to the process's own (``os.environ``,
-    ``sys.modules``, `libc_mallopt`).
+    `environ` and `modules` default to the process's own (``os.environ``, ``sys.modules``).
     """
     env: MutableMapping[str, str] = os.environ if environ is None else environ
     mods: MutableMapping[str, Any] = sys.modules if modules is None else modules
@@ -117,5 +71,4 @@ def prepare_process(
         None if modules is None else mods
     ):
         changed.append("importlib.metadata deferred")
-    changed += fix_malloc_thresholds(env, libc_mallopt() if mallopt is None else mallopt)
     return changed

@@ -124,8 +124,6 @@ def test_unit_settings() -> None:
     assert env["MALLOC_ARENA_MAX"] == str(zenoh_runtime.MALLOC_ARENAS)
     for name, (value, _reader) in startup_env.ENVIRONMENT.items():
         assert env[name] == value, name  # the unit and the daemon's own defaults agree
-    for name, (_parameter, threshold, _tunable) in startup_env.MALLOC_THRESHOLDS.items():
-        assert env[name] == str(threshold), name
     assert "char-ttyACM rw" in s["Service.DeviceAllow"]
 
 

@@ -14,39 +14,20 @@ from pathlib import Path
 import pytest
 
 from swarmd import deferred_metadata
-from swarmd.startup_env import (
-    ENVIRONMENT,
-    KEEP_HASHLIB_ENV,
-    KEEP_METADATA_ENV,
-    MALLOC_THRESHOLDS,
-    prepare_process,
-)
+from swarmd.startup_env import ENVIRONMENT, KEEP_HASHLIB_ENV, KEEP_METADATA_ENV, prepare_process
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-class Mallopt:
-    """Records the calls (the real one is exercised in a process of its own below)."""
-
-    def __init__(self) -> None:
-        self.calls: list[tuple[int, int]] = []
-
-    def __call__(self, parameter: int, value: int) -> int:
-        self.calls.append((parameter, value))
-        return 1
 
 
 def test_a_fresh_process_gets_every_setting() -> None:
     env: dict[str, str] = {}
     modules: dict[str, object] = {}
-    mallopt = Mallopt()
-    changed = prepare_process(env, modules, mallopt)
+    changed = prepare_process(env, modules)
     assert env == {name: value for name, (value, _) in ENVIRONMENT.items()}
     assert modules.pop("_hashlib", "absent") is None
     assert isinstance(modules.pop("importlib.metadata"), deferred_metadata.DeferredMetadata)
     assert modules == {}
-    assert mallopt.calls == [(p, v) for p, v, _ in MALLOC_THRESHOLDS.values()]
-    assert len(changed) == len(ENVIRONMENT) + 2 + len(MALLOC_THRESHOLDS)
+    assert len(changed) == len(ENVIRONMENT) + 2
 
 
 def test_the_operators_environment_wins() -> None:
@@ -55,13 +36,9 @@ def test_the_operators_environment_wins() -> None:
         "PYDANTIC_DISABLE_PLUGINS": "",
         KEEP_HASHLIB_ENV: "1",
         KEEP_METADATA_ENV: "1",
-        "MALLOC_MMAP_THRESHOLD_": "65536",
-        "GLIBC_TUNABLES": "glibc.malloc.trim_threshold=0",
     }
     modules: dict[str, object] = {}
-    mallopt = Mallopt()
-    assert prepare_process(env, modules, mallopt) == []
-    assert mallopt.calls == []
+    assert prepare_process(env, modules) == []
     assert env["OPENBLAS_NUM_THREADS"] == "4" and env["PYDANTIC_DISABLE_PLUGINS"] == ""
     assert modules == {}
 
@@ -75,7 +52,7 @@ def test_what_is_imported_already_is_left_alone() -> None:
         "hashlib": hashlib,
         "importlib.metadata": real_metadata,
     }
-    prepare_process(env, modules, Mallopt())
+    prepare_process(env, modules)
     assert "OPENBLAS_NUM_THREADS" not in env
     assert "_hashlib" not in modules
     assert modules["importlib.metadata"] is real_metadata
@@ -183,39 +160,3 @@ def test_the_stand_in_raises_its_own_not_found_error_for_a_missing_distribution(
         deferred_metadata.version(missing)
     assert raised.value.name == missing
     assert missing in str(raised.value)
-
-
-THRESHOLD_PROBE = """
-import ctypes, json, sys
-if sys.argv[1] == "fixed":
-    from swarmd.startup_env import prepare_process
-    prepare_process()
-libc = ctypes.CDLL(None)
-libc.malloc.restype = ctypes.c_void_p
-libc.free.argtypes = [ctypes.c_void_p]
-# glibc raises its mmap threshold to the size of a freed mmapped chunk (1 MiB here), so a
-# 512 KiB block then comes from the brk heap, unless the threshold is fixed.
-libc.free(libc.malloc(1 << 20))
-block = libc.malloc(512 << 10)
-with open("/proc/self/maps") as f:
-    heap = [line.split()[0] for line in f if line.rstrip().endswith("[heap]")]
-start, end = (int(x, 16) for x in heap[0].split("-"))
-print(json.dumps({"in_heap": start <= block < end}))
-"""
-
-
-def test_fixed_thresholds_send_a_large_block_to_the_system_not_the_heap() -> None:
-    env = {k: v for k, v in os.environ.items() if k not in MALLOC_THRESHOLDS}
-    env.pop("GLIBC_TUNABLES", None)
-    got = {}
-    for mode in ("glibc", "fixed"):
-        out = subprocess.run(
-            [sys.executable, "-c", THRESHOLD_PROBE, mode],
-            cwd=ROOT,
-            env=env,
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-        got[mode] = json.loads(out.stdout)["in_heap"]
-    assert got == {"glibc": True, "fixed": False}
