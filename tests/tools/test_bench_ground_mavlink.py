@@ -89,6 +89,28 @@ def test_diagnose_names_the_oracles_dip_and_close_pairs(tmp_path: Path) -> None:
     assert why["oracle_close_pairs"] < 0.5
 
 
+def test_the_reachable_yardstick_is_the_oracle_squeezed_off_the_edge_strip(tmp_path: Path) -> None:
+    # The tracker's 0.5 m margin on the daemons' 50 m field. A run that is the oracle's own
+    # paths scores 1 on the square and, against the oracle kept off the strip, the ratio of
+    # the two oracles' E (the strip is what the squeezed one gave up).
+    assert gm.reachable_inset() == pytest.approx(0.01)
+    scenario = gm.rover_scenario(0, 3, 40.0)
+    metric = IndependentMetric()
+    starts = np.array([a.start for a in resolve_agents(scenario)])
+    speed = scenario.swarm.dynamics.speed
+    oracle = oracle_smc(metric, gm.TARGET, starts, scenario.duration, scenario.dt, speed)
+    inset = gm.squeezed(oracle, gm.reachable_inset())
+    assert min(float(p.min()) for p in inset) >= 0.01 - 1e-12
+    assert max(float(p.max()) for p in inset) <= 0.99 + 1e-12
+    rows = tmp_path / "trajectories.csv"
+    _write(rows, oracle, scenario.dt)
+    why = gm.diagnose(scenario, rows, metric)
+    assert gm.score(scenario, rows, metric)["ticks"] == pytest.approx(1.0, rel=1e-6)
+    expected = metric.error(oracle, gm.TARGET) / metric.error(inset, gm.TARGET)
+    assert why["ticks_reachable"] == pytest.approx(expected, rel=1e-6)
+    assert abs(why["ticks_reachable"] - 1.0) > 1e-3
+
+
 def test_repeats_move_the_starts_a_hair_and_repeat_zero_is_the_seed() -> None:
     scenario = gm.rover_scenario(2, 3, 120.0)
     assert gm.jittered(scenario, 0, 0.01) is scenario

@@ -122,6 +122,23 @@ CLOSE_PAIR_UNITS = 0.1
 """Two rovers this close (units: 2.5 m on the 25 m field) cover much the same ground."""
 
 
+def reachable_inset() -> float:
+    """The strip along each edge (units) that the rovers cannot reach: the tracker stops
+    them `edge_margin_m` short of an edge (`swarmd.vehicle.tracker`), on the daemons' field
+    (`field_scale`: 50 m), so 0.01 units."""
+    from swarmd.vehicle.model import VehicleModel
+    from tools.sim.launcher import field_scale
+
+    scenario = rover_scenario(0, 1, 1.0)
+    field_m = FIELD_M * field_scale(scenario, "mavlink")
+    return VehicleModel().edge_margin_m / field_m
+
+
+def squeezed(paths: list[np.ndarray], inset: float) -> list[np.ndarray]:
+    """Paths (T, 2) on the unit square mapped affinely onto [inset, 1 - inset]^2."""
+    return [inset + (1.0 - 2.0 * inset) * p for p in paths]
+
+
 def diagnose(
     scenario: Scenario,
     trajectories: Path,
@@ -137,6 +154,10 @@ def diagnose(
       about 5x there: the end-point ratio is mostly the oracle's dip.
     - `close_pairs`, `oracle_close_pairs`: the share of ticks at which some pair of agents is
       within `CLOSE_PAIR_UNITS` (two rovers covering the same ground).
+    - `ticks_reachable`: E over the E of the oracle's own paths squeezed onto the field the
+      rovers can reach (`reachable_inset`, `squeezed`): what the score would be if the
+      oracle paid the edge strip too. A yardstick for the edge floor only, never the target's
+      figure (that stays `score`'s `ticks`, against the oracle on the whole square).
     """
     if paths is None:
         paths = _paths(trajectories, scenario.dt)
@@ -165,6 +186,8 @@ def diagnose(
         return float(np.mean(np.min(gaps, axis=0) < CLOSE_PAIR_UNITS))
 
     return {
+        "ticks_reachable": metric.error(paths, TARGET)
+        / metric.error(squeezed(oracle, reachable_inset()), TARGET),
         "oracle_end_dip": end_dip(oracle),
         "own_end_dip": end_dip(paths),
         "close_pairs": close(paths),
