@@ -84,7 +84,8 @@ DEFAULTS: dict[str, dict[str, float]] = {
         "horizon": 8,
         "barrier_weight": 30.0,
         "R": 0.003,
-        "peer_prediction": 1.6,
+        # The others over a turn, not over the plan (class docstring, "Unicycles").
+        "peer_prediction": 10.0,
         "plan_gain": 0.0,
     },
 }
@@ -159,6 +160,25 @@ class ErgodicController:
     1.00; was 1.37 over 5 seeds with the 60 s memory). Statistics gathered before the task
     (daemons that run before the target is out) are the same kind of debt: 3 s under the
     uniform target before ee-dd made E 15x the oracle's.
+
+    Unicycles: the others are predicted over a turn, not over the plan (`peer_prediction`
+    10; 1.6 before). The others' term in S_k(t_j) is what they add over gain x (t_j - t_0)
+    seconds, so a gain of 1 predicts them over the plan only (8 ticks, 0.8 s). A unicycle's
+    control commits it for longer than that: at the rovers' 0.8 rad/s a turn away takes 2-4 s
+    (90-180 degrees), and meanwhile the others go on adding where they are. With the gain
+    1.6 two rovers that reach the same deficit from two sides both see it unfilled until
+    they are 2-5 m apart, closer than the basis resolves (half its shortest wave is 5.6 m on
+    the 50 m field), and then drive on side by side (replica seed 1: a south-west corner at
+    20-30 s, a pair within 5 m on 26 % of the ticks against the oracle's 8 %). So the gain
+    should be of the order of the turn's time over the plan's, 5-10 (at 10, the plan's steps
+    count 0-7 s of the others, 3.5 s on average); the measurements pick 10. On the MAVLink
+    rover's replica (`python -m tools.bench.ground_mavlink --vehicle replica`, 3 rovers,
+    120 s, uniform; geometric means of E/E_oracle at the end / over the second half,
+    `late`), seeds 0-7 and 8-15: gain 1.6: 1.36 / 1.06 and 0.87 / 1.22; 4: 1.20 / 0.77
+    (seeds 0-7); 6: 1.01 / 0.67 and 0.89 / 0.77; 10: 0.88 / 0.70 and 0.72 / 0.57. Ticks
+    with a close pair (0.1 units, 5 m on the 50 m field) over seeds 0-7: 9.2 % at 1.6,
+    0.7 % at 10, the oracle's 4.9 %. The single integrator turns within a tick and keeps its
+    own 2.5.
 
     Parameters (defaults per model in `DEFAULTS`)
     ----------

@@ -57,7 +57,8 @@ class ControllerOptions(Section):
     blend: float | None = Field(None, gt=0, le=1)
     max_turn: float | None = Field(None, gt=0, le=180)
     """Largest heading change per tick, degrees."""
-    peer_prediction: float | None = Field(None, ge=0, le=10)
+    peer_prediction: float | None = Field(None, ge=0, le=50)
+    """The gain on the others' predicted contribution (the unicycle's default is 10)."""
     current_weight: float | None = Field(None, ge=0.5, le=10)
     plan_gain: float | None = Field(None, ge=0, le=10)
 
