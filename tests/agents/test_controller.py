@@ -196,6 +196,40 @@ def test_unicycle_moves_at_full_speed_in_the_open() -> None:
     assert np.mean(run.controls[:, 0, 0]) >= 0.9 * model.speed
 
 
+def _turn_beside_a_peer(peer_prediction: float | None) -> float:
+    """The turn rate a rover heading east at (0.5, 0.5) chooses when a peer drives east
+    2.5 m north of it (on a 50 m field) into a strip nobody has covered (y 0.55-0.65)."""
+    model = Unicycle(speed=0.04, turn_rate=0.8)
+    options = {} if peer_prediction is None else {"peer_prediction": peer_prediction}
+    controller = ErgodicController(BASIS, model, DT, **options)
+    axis = (np.arange(40) + 0.5) / 40
+    grid = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
+    covered = grid[(grid[:, 1] < 0.55) | (grid[:, 1] > 0.65)]
+    seconds = 30.0
+    own = BASIS.values(covered).mean(axis=0) * seconds
+    peer_integral = own.copy()
+    own_weight = peer_weight = seconds
+    state, peer = np.array([0.5, 0.5, 0.0]), np.array([[0.5, 0.55]])
+    for _ in range(3):  # the others' rate is news from one tick to the next
+        swarm = (own + peer_integral) / (own_weight + peer_weight)
+        output = controller.step(
+            state, own / own_weight, own_weight, swarm, own_weight + peer_weight, 2, UNIFORM
+        )
+        own = own + DT * BASIS.values(state[None, :2])[0]
+        peer_integral = peer_integral + DT * BASIS.values(peer)[0]
+        own_weight, peer_weight = own_weight + DT, peer_weight + DT
+    return float(output.control[1])
+
+
+def test_unicycle_leaves_a_deficit_to_the_peer_already_in_it() -> None:
+    # Predicted over the plan alone (gain 1.6, or 0), the others leave the strip unfilled
+    # and the rover turns north into it, beside its peer: the pairing of the replica's seed
+    # 1. Predicted over a turn (the default), the peer fills it and the rover turns away.
+    assert _turn_beside_a_peer(0.0) > 0.0
+    assert _turn_beside_a_peer(1.6) > 0.0
+    assert _turn_beside_a_peer(None) < 0.0
+
+
 def _share_within(positions: FloatArray, centre: tuple[float, float], radius: float) -> float:
     d = np.hypot(positions[..., 0] - centre[0], positions[..., 1] - centre[1])
     return float(np.mean(d <= radius))
