@@ -18,6 +18,7 @@ import numpy as np
 from agents.basis import FloatArray
 from agents.local_planner import LocalPlan, PeerMotion, PlannerLimits, World, plan_motion
 from agents.planner_open import plan_in_the_open, zone_boxes
+from agents.stall_clock import StallClock
 from swarmd.settings import CoreSettings
 
 PLANNED_MODELS = ("unicycle", "single_integrator")
@@ -157,8 +158,7 @@ class LocalPlanning:
         self.trace: list[PlanCall] | None = None
         """When a list, every call's inputs and choice are appended (a diagnosis: `swarmctl
         bench ground --explain`); None (the default) keeps nothing."""
-        self._stall_radius = STALL_RADIUS_M * settings.workspace.scale
-        self._anchor: tuple[float, float, float] | None = None  # x, y (units), since (s)
+        self._stall = StallClock(STALL_RADIUS_M * settings.workspace.scale)
         self._try_open = True
         """Whether to try `plan_in_the_open` first: after a tick it answered or the planner
         did not change the controller's control (clear ticks come in runs). Only the cost
@@ -176,15 +176,9 @@ class LocalPlanning:
         return self._zone_boxes
 
     def stalled_for(self, position: tuple[float, float], now: float) -> float:
-        """Seconds the robot has stayed within `STALL_RADIUS_M` of one point, up to `now`."""
-        anchor = self._anchor
-        if (
-            anchor is None
-            or now < anchor[2]
-            or math.hypot(position[0] - anchor[0], position[1] - anchor[1]) > self._stall_radius
-        ):
-            self._anchor = anchor = (position[0], position[1], now)
-        return now - anchor[2]
+        """Seconds the robot has stayed within `STALL_RADIUS_M` of where it was when the
+        span began, up to `now` (`agents.stall_clock`: the bench's measure of standing)."""
+        return self._stall.update(position, now)
 
     def plan(
         self,
