@@ -392,3 +392,69 @@ def test_a_robot_turning_in_place_to_its_way_out_turns_at_the_full_rate() -> Non
     )
     assert float(local.control[0]) == 0.0
     assert float(local.control[1]) == pytest.approx(LIMITS.turn_rate)
+
+
+def test_a_robot_boxed_in_a_corner_turns_steadily_not_with_the_controller() -> None:
+    # The bench's seed 1 with zones (r06 from 169.6 s, > 5 s stationary): in the south-west
+    # corner facing north-north-west, r05 (its right of way) 1.7 m north, r11 1.4 m east
+    # and r04 3 m east-south-east. Their pushes and the edges' cancel: the way out was zero,
+    # the standing robot turned as the controller asked, and the controller's turn flipped
+    # every tick (+-0.8 rad/s around its goal heading): it dithered on the spot for 0.8 s.
+    # Boxed in, it turns steadily to the widest opening (north-east, between r11 and r05).
+    peers = (
+        _recorded_peer(
+            "r04", [3.63, 0.49], [-0.37, 0.07],
+            [[3.81, 0.49], [3.78, 0.49], [3.74, 0.48], [3.7, 0.48], [3.66, 0.49],
+             [3.63, 0.49], [3.59, 0.5], [3.55, 0.51], [3.52, 0.53], [3.49, 0.54],
+             [3.45, 0.56], [3.42, 0.59]],
+        ),
+        _recorded_peer(
+            "r05", [0.68, 2.68], [0.16, -0.34],
+            [[0.65, 2.83], [0.65, 2.79], [0.66, 2.75], [0.66, 2.72], [0.68, 2.68],
+             [0.69, 2.65], [0.71, 2.61], [0.73, 2.58], [0.75, 2.55], [0.78, 2.53],
+             [0.8, 2.5], [0.83, 2.48]],
+        ),
+        _recorded_peer(
+            "r11", [2.08, 1.43], [-0.12, 0.74],
+            [[2.18, 1.14], [2.17, 1.18], [2.15, 1.21], [2.14, 1.25], [2.13, 1.28],
+             [2.12, 1.32], [2.11, 1.36], [2.11, 1.39], [2.11, 1.43], [2.12, 1.47],
+             [2.13, 1.5], [2.14, 1.54]],
+        ),
+    )  # fmt: skip
+    plan = np.array(
+        [[0.66, 1.16], [0.59, 1.29], [0.54, 1.43], [0.49, 1.58], [0.45, 1.72],
+         [0.41, 1.86], [0.37, 2.01], [0.33, 2.15]]
+    )  # fmt: skip
+    turns = []
+    for controller_turn in (0.8, -0.8):  # what the controller asked at 173.4 s, 173.3 s
+        local = plan_motion(
+            "r06",
+            np.array([0.73, 1.03, 2.0]),
+            (0.0, 0.0),
+            np.array([1.5, controller_turn]),
+            plan,
+            World(FIELD, (), peers),
+            LIMITS,
+            stalled=3.1,
+        )
+        assert float(local.control[0]) == 0.0  # nothing lawful forward: it turns in place
+        turns.append(float(local.control[1]))
+    assert turns == [-LIMITS.turn_rate] * 2  # right, to the north-east, both times
+
+
+def test_boxed_in_the_way_out_is_the_widest_opening() -> None:
+    from agents.way_out import BOXED_IN, escape_direction, widest_opening
+
+    # The corner above: the edges push north-east, the peers south-west; what is left is
+    # the middle of the opening between r11 (east) and r05 (north), not zero.
+    peers = [(np.array([2.08, 1.43]), 1.1), (np.array([0.68, 2.68]), 1.1)]
+    peers.append((np.array([3.63, 0.49]), 1.1))  # r04
+    out = escape_direction(np.array([0.73, 1.03]), FIELD, 0.4, [], peers, 2.0)
+    angle = math.atan2(out[1], out[0])
+    assert math.hypot(*out) == pytest.approx(BOXED_IN)
+    assert 0.4 < angle < 1.3  # between r11 (0.29 rad) and r05 (1.60 rad)
+    # The opening between two edges is no opening: a corner alone leaves the quarter out.
+    west, south = np.array([-1.0, 0.0]), np.array([0.0, -1.0])
+    corner = widest_opening([west, south], [])
+    assert corner == pytest.approx([math.cos(math.pi / 4), math.sin(math.pi / 4)], abs=0.05)
+    assert np.all(widest_opening([west, -west], []) == 0.0)  # no direction open
