@@ -59,7 +59,8 @@ def show(args: tuple[Any, ...], every: bool = False) -> None:
 
 
 if __name__ == "__main__":
-    keep = pickle.load(open(sys.argv[1], "rb"))
+    with open(sys.argv[1], "rb") as source:
+        keep = pickle.load(source)
     agent, at = sys.argv[2], float(sys.argv[3])
     for key, rows in keep.items():
         if key[0] != agent:

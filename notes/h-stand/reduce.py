@@ -21,7 +21,8 @@ LIMITS = PlannerLimits(
     speed=1.5, turn_rate=0.8, decel=1.2, radius=0.3, separation=1.0, margin=0.1, yield_margin=0.3
 )
 
-keep = pickle.load(open(sys.argv[1], "rb"))
+with open(sys.argv[1], "rb") as source:
+    keep = pickle.load(source)
 agent, at, within = sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
 override = float(sys.argv[5]) if len(sys.argv) > 5 else None
 for key, rows in keep.items():
@@ -53,9 +54,20 @@ for key, rows in keep.items():
         vel_m = (round(vel[0] * SC, 2), round(vel[1] * SC, 2))
         for count in [round(stalled, 1)] + ([override] if override is not None else []):
             small = plan_motion(
-                name, state, vel_m, desired, planned, World((20.0, 20.0), zones, tuple(peers)),
-                LIMITS, 0.0, count,
+                name,
+                state,
+                vel_m,
+                desired,
+                planned,
+                World((20.0, 20.0), zones, tuple(peers)),
+                LIMITS,
+                0.0,
+                count,
             )
-            print(f"reduced stalled {count} ->", np.round(small.control, 3).tolist(),
-                  "pen", round(small.penetration, 3))
+            print(
+                f"reduced stalled {count} ->",
+                np.round(small.control, 3).tolist(),
+                "pen",
+                round(small.penetration, 3),
+            )
         break

@@ -31,7 +31,8 @@ def escape(*args, **kwargs):  # type: ignore[no-untyped-def]
 
 lp.escape_direction = escape  # type: ignore[assignment]
 
-keep = pickle.load(open(sys.argv[1], "rb"))
+with open(sys.argv[1], "rb") as source:
+    keep = pickle.load(source)
 agent = sys.argv[2]
 t_from = float(sys.argv[3]) if len(sys.argv) > 3 else -1.0
 t_to = float(sys.argv[4]) if len(sys.argv) > 4 else 1e9
@@ -62,10 +63,8 @@ for key, rows in keep.items():
             if gap < 3.5:
                 bearing = math.atan2(py - s[1], px - s[0])
                 sp = math.hypot(*p.velocity) * SCALE
-                peers.append(
-                    f"{p.agent}{'*' if lp.yields_to(name, p.agent) else ''}@{gap:.2f}/{bearing:+.2f}"
-                    f"/{sp:.2f}"
-                )
+                mark = "*" if lp.yields_to(name, p.agent) else ""
+                peers.append(f"{p.agent}{mark}@{gap:.2f}/{bearing:+.2f}/{sp:.2f}")
         print(
             f"{now:6.1f} ({x:5.2f},{y:5.2f}) h{s[2]:+.2f} st{stalled:3.1f} "
             f"rec({local.control[0] * SCALE:.2f},{local.control[1]:+.2f}) "
