@@ -409,7 +409,10 @@ def plan_motion(
                 continue
         close.append((peer, gap_now, required, give_way))
         where = np.array([px, py])
-        pushers.append((where, required))
+        # The way out keeps clear of where the peer will be a horizon on: a half turn in
+        # place takes ~4 s, and a way out from where the peers are swings while the robot
+        # turns to it (seed 6's r09 turned 3.8 rad, notes/h-stand/README.md).
+        pushers.append((where + limits.horizon * np.asarray(peer.velocity), required))
         if gap_now < approach_range:
             # Coming at us, within range: prefer turning right (negative omega).
             closing = float((where - s[0:2]) @ (np.asarray(peer.velocity) - v_now))

@@ -458,3 +458,48 @@ def test_boxed_in_the_way_out_is_the_widest_opening() -> None:
     corner = widest_opening([west, south], [])
     assert corner == pytest.approx([math.cos(math.pi / 4), math.sin(math.pi / 4)], abs=0.05)
     assert np.all(widest_opening([west, -west], []) == 0.0)  # no direction open
+
+
+def test_a_robot_standing_at_an_edge_turns_to_where_the_way_out_will_be() -> None:
+    # The bench's seed 6 with zones (r09 from 181.5 s, 5.9 s stationary): by the north-west
+    # corner facing north, r06 and r08 (right of way) 2.3-2.5 m east and south-east, r07
+    # (right of way) 3.3 m south coming north. The way out from where they were lay south
+    # (2.7 rad left, 3.6 right): it turned left, and as they moved the way out swung on to
+    # the south-east and east, 3.8 rad of turning in all. From where they will be by the
+    # time a turn is done, the way out lies south-east: the short turn is right.
+    peers = (
+        _recorded_peer(
+            "r06", [2.99, 19.2], [-0.37, -0.04],
+            [[2.99, 19.2], [2.95, 19.19], [2.91, 19.19], [2.87, 19.18], [2.84, 19.17],
+             [2.8, 19.16], [2.77, 19.14], [2.73, 19.13], [2.7, 19.11], [2.67, 19.09],
+             [2.64, 19.07], [2.6, 19.05]],
+        ),
+        _recorded_peer(
+            "r07", [0.99, 15.53], [-0.41, 0.63],
+            [[0.99, 15.53], [0.95, 15.6], [0.92, 15.66], [0.88, 15.73], [0.84, 15.79],
+             [0.81, 15.86], [0.78, 15.93], [0.75, 16.0], [0.72, 16.06], [0.69, 16.13],
+             [0.67, 16.21], [0.64, 16.28]],
+        ),
+        _recorded_peer(
+            "r08", [2.47, 17.05], [-0.37, 0.06],
+            [[2.47, 17.05], [2.43, 17.06], [2.39, 17.07], [2.36, 17.08], [2.32, 17.08],
+             [2.28, 17.09], [2.25, 17.1], [2.21, 17.12], [2.18, 17.13], [2.14, 17.14],
+             [2.11, 17.16], [2.07, 17.17]],
+        ),
+    )  # fmt: skip
+    plan = np.array(
+        [[0.65, 18.9], [0.6, 19.04], [0.57, 19.19], [0.55, 19.34], [0.53, 19.49],
+         [0.51, 19.64], [0.5, 19.79], [0.5, 19.94]]
+    )  # fmt: skip
+    local = plan_motion(
+        "r09",
+        np.array([0.66, 18.86, 1.9]),
+        (-0.12, 0.35),
+        np.array([0.38, -0.21]),
+        plan,
+        World(FIELD, (), peers),
+        LIMITS,
+        stalled=0.6,
+    )
+    assert float(local.control[0]) == 0.0  # nothing lawful forward: it turns in place
+    assert float(local.control[1]) < 0.0  # ... right
