@@ -294,7 +294,11 @@ def plan_motion(
                 # Out of reach of every rollout, of the way out and of the keep-right rule.
                 continue
         close.append((peer, gap_now, required, give_way))
-        pushers.append((np.array([px, py]), required))
+        # The way out keeps clear of where the peer will be a horizon on: a half turn in
+        # place takes ~4 s, and a way out from where the peers are swings while the robot
+        # turns to it (seed 6's r09 turned 3.8 rad, notes/h-stand/README.md).
+        ahead_x, ahead_y = px + limits.horizon * vx, py + limits.horizon * vy
+        pushers.append((np.array([ahead_x, ahead_y]), required))
         if gap_now < approach_range:
             # Coming at us, within range: prefer turning right (negative omega).
             closing = (px - x0) * (vx - vx_now) + (py - y0) * (vy - vy_now)

@@ -267,7 +267,8 @@ def reference_plan_motion(
                 continue
         close.append((peer, gap_now, required, give_way))
         where = np.array([px, py])
-        pushers.append((where, required))
+        # Round 6 (H-stand): the way out keeps clear of where the peer will be a horizon on.
+        pushers.append((where + limits.horizon * np.asarray(peer.velocity), required))
         if gap_now < approach_range:
             # Coming at us, within range: prefer turning right (negative omega).
             closing = float((where - s[0:2]) @ (np.asarray(peer.velocity) - v_now))
