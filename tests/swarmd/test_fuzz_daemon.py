@@ -376,10 +376,15 @@ def test_flood_keeps_the_rate(victim: tuple[Fleet, Observer]) -> None:
     targets = [*KEYS.values(), keys.ck_key(SWARM, "g2"), keys.event_key(SWARM, "ev-x")]
     start = time.monotonic()
     sent = 0
+    # BLOCK: the flood goes as fast as the victim's link takes it. With Zenoh's default
+    # (DROP) the test's own session sometimes dropped nearly all of it before the wire (232
+    # of 650,000 reached the victim in one CI run, 16,000-20,000 in most): a test of the
+    # sender, not of the daemon.
+    block = zenoh.CongestionControl.BLOCK
     while time.monotonic() - start < 3.0:
         for key in targets:
             for payload in junk:
-                observer.session.put(key, payload)
+                observer.session.put(key, payload, congestion_control=block)
                 sent += 1
     elapsed = time.monotonic() - start
     time.sleep(1.0)
