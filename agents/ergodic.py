@@ -84,8 +84,8 @@ DEFAULTS: dict[str, dict[str, float]] = {
         "horizon": 8,
         "barrier_weight": 30.0,
         "R": 0.003,
-        # The others over a turn, not over the plan (class docstring, "Unicycles").
-        "peer_prediction": 10.0,
+        # Over a turn (10) covers better but broke separation on the ground (class docstring).
+        "peer_prediction": 1.6,
         "plan_gain": 0.0,
     },
 }
@@ -161,9 +161,13 @@ class ErgodicController:
     (daemons that run before the target is out) are the same kind of debt: 3 s under the
     uniform target before ee-dd made E 15x the oracle's.
 
-    Unicycles: the others are predicted over a turn, not over the plan (`peer_prediction`
-    10; 1.6 before). The others' term in S_k(t_j) is what they add over gain x (t_j - t_0)
-    seconds, so a gain of 1 predicts them over the plan only (8 ticks, 0.8 s). A unicycle's
+    Unicycles: predicting the others over a turn, not over the plan (`peer_prediction` 10),
+    covers better, but it is not the default (1.6): on `swarmctl bench ground` (12 rovers,
+    20 m field, two zones) seed 7 brought two rovers 0.675 m apart (13 samples under the
+    1.0 m separation) against 1.025 m at 1.6, so the local planner does not yet hold the
+    separation under it (stop 16's note). `controller_options` sets it for a trial.
+    The others' term in S_k(t_j) is what they add over gain x (t_j - t_0) seconds, so a
+    gain of 1 predicts them over the plan only (8 ticks, 0.8 s). A unicycle's
     control commits it for longer than that: at the rovers' 0.8 rad/s a turn away takes 2-4 s
     (90-180 degrees), and meanwhile the others go on adding where they are. With the gain
     1.6 two rovers that reach the same deficit from two sides both see it unfilled until
