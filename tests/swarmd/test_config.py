@@ -183,6 +183,8 @@ def test_core_settings_take_every_field_from_the_config() -> None:
         {"R": 1e308},
         {"barrier_weight": -1.0},
         {"max_turn": 1e308},
+        {"peer_prediction": 1e308},
+        {"peer_prediction": 50.000001},
         {"blend": float("nan")},
         {"no_such_option": 1.0},
     ],
