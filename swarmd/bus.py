@@ -87,6 +87,10 @@ def zenoh_config_dict(config: ZenohConfig, swarm: str | None = None) -> dict[str
     data["transport"]["unicast"]["qos"] = {"enabled": False}
     if config.transport == "lowlatency":
         data["transport"]["unicast"]["lowlatency"] = True
+    # Shared memory off: the daemon puts bytes, never SHM buffers, yet with it on every
+    # session maps each peer's SHM segment (/dev/shm/*.zenoh): -0.9 MB RSS per daemon at 16
+    # (notes/h-mem-round7.md).
+    data["transport"]["shared_memory"] = {"enabled": False}
     if config.tls is not None:
         from swarmd.security import tls_config
 

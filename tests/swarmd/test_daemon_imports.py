@@ -123,6 +123,8 @@ def test_the_daemon_joins_without_the_modules_it_does_not_need(tmp_path: Path) -
     assert loaded == [], loaded
     # hashlib without OpenSSL (swarmd.startup_env): libcrypto is never mapped.
     assert not [lib for lib in libraries if "libcrypto" in lib], libraries
+    # Zenoh's shared memory off (swarmd.bus): no peer's SHM segment is mapped.
+    assert not [f for f in libraries if f.startswith("/dev/shm/")], libraries
     # RX_THREADS workers, and on demand a thread or two of the runtime's blocking pool
     # (named alike); never the default's sixteen.
     rx = sum(n.startswith("rx-") for n in names)
