@@ -95,6 +95,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.command is None:
         cli.print_help(sys.stderr)
         raise SystemExit(EXIT_USAGE)
+    if argv is None:
+        # Started as a program (not called by a test): again under -OO, before the
+        # daemon's imports (swarmd.startup_env).
+        from swarmd.startup_env import restart_without_docstrings
+
+        restart_without_docstrings()
     run(args.config, args.log_level)
 
 

@@ -25,19 +25,30 @@ and `probe.py`); each leaves what the daemon computes unchanged:
 
 An operator's own environment wins (the unit sets the same variables), and
 ``SWARMD_KEEP_OPENSSL_HASHLIB=1`` keeps `_hashlib`.
+
+- **No docstrings** (`restart_without_docstrings`): ``swarmd run`` starts its interpreter
+  again under ``python -OO`` (same executable, options and arguments, same PID), before
+  anything else is imported. The docstrings of what a daemon imports (numpy's alone about
+  1 MB of text, the standard library's 0.5, pydantic's 0.3) are then never loaded: -2.4 MB
+  RSS per daemon at 16 (notes/h-mem-round7.md). It also drops ``assert`` statements (ours
+  only narrow types for mypy) and the models' class docstrings from the recorder's JSON
+  Schemas (their fields' descriptions stay). ``SWARMD_KEEP_DOCSTRINGS=1`` keeps them.
 """
 
 from __future__ import annotations
 
 import os
 import sys
-from collections.abc import MutableMapping
+from collections.abc import Mapping, MutableMapping, Sequence
 from typing import Any
 
 from swarmd import deferred_metadata
 
 KEEP_HASHLIB_ENV = "SWARMD_KEEP_OPENSSL_HASHLIB"
 KEEP_METADATA_ENV = "SWARMD_KEEP_IMPORTLIB_METADATA"
+KEEP_DOCSTRINGS_ENV = "SWARMD_KEEP_DOCSTRINGS"
+NO_DOCSTRINGS = "-OO"
+"""The interpreter option that leaves docstrings (and asserts) out of every compiled module."""
 ENVIRONMENT = {
     "PYDANTIC_DISABLE_PLUGINS": ("__all__", "pydantic"),
     "OPENBLAS_NUM_THREADS": ("1", "numpy"),
@@ -72,3 +83,39 @@ def prepare_process(
     ):
         changed.append("importlib.metadata deferred")
     return changed
+
+
+def without_docstrings_argv(
+    orig_argv: Sequence[str], executable: str, optimize: int, environ: Mapping[str, str]
+) -> list[str] | None:
+    """The command line that starts this process again without docstrings (``-OO``), or
+    None when it runs without them already (`optimize` is ``sys.flags.optimize``, 2 or
+    more), the operator keeps them (``SWARMD_KEEP_DOCSTRINGS=1``), or the interpreter's own
+    command line (`orig_argv`, ``sys.orig_argv``) or `executable` is unknown.
+
+    The options and arguments after the interpreter's name are kept as they were
+    (``-m swarmd.cli run ...``, or the ``swarmd`` script and its arguments).
+    """
+    if optimize >= 2 or environ.get(KEEP_DOCSTRINGS_ENV) == "1":
+        return None
+    if not executable or len(orig_argv) < 2:
+        return None
+    return [executable, NO_DOCSTRINGS, *orig_argv[1:]]
+
+
+def restart_without_docstrings() -> None:
+    """Replace this process (same PID) by the same command under ``python -OO``, unless
+    `without_docstrings_argv` says there is no need; returns only then.
+
+    Call it first thing, from the command line's entry point only: what this process has
+    imported or started (threads, open files but the standard ones) is not carried over.
+
+    Raises:
+        OSError: the interpreter could not be started again (``os.execv``).
+    """
+    argv = without_docstrings_argv(sys.orig_argv, sys.executable, sys.flags.optimize, os.environ)
+    if argv is None:
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execv(argv[0], argv)

@@ -1,6 +1,7 @@
 """A daemon that joins its swarm without what it does not need at start (typer,
-numpy.random, numpy.ma, numpy.polynomial, importlib.metadata's email and zipfile), with its
-receive workers and malloc arenas as `swarmd.zenoh_runtime` sets them."""
+numpy.random, numpy.ma, numpy.polynomial, importlib.metadata's email and zipfile, Zenoh's
+shared memory, docstrings), with its receive workers and malloc arenas as
+`swarmd.zenoh_runtime` sets them."""
 
 from __future__ import annotations
 
@@ -106,6 +107,10 @@ def test_the_daemon_joins_without_the_modules_it_does_not_need(tmp_path: Path) -
             "a1 and a2 to count each other",
         )
         names = thread_names(wrapped.pid)
+        started = fleet.daemons["a1"].process
+        assert started is not None
+        with open(f"/proc/{started.pid}/cmdline", "rb") as f:
+            a1_command = f.read().split(b"\0")
         arenas = thread_arenas(wrapped.pid)
         libraries = mapped_libraries(wrapped.pid)
         wrapped.send_signal(signal.SIGTERM)
@@ -117,6 +122,9 @@ def test_the_daemon_joins_without_the_modules_it_does_not_need(tmp_path: Path) -
             wrapped.wait()
         fleet.stop_all()
     assert code == 0, (tmp_path / "a2.log").read_text()[-3000:]
+    # a1, started as a program (`python -m swarmd.cli run ...`), runs again under -OO in the
+    # same process (swarmd.startup_env.restart_without_docstrings): no docstrings loaded.
+    assert a1_command[1:5] == [b"-OO", b"-m", b"swarmd.cli", b"run"], a1_command
     modules = set(modules_file.read_text().split())
     assert {"zenoh", "numpy", "swarmd.daemon", "swarmd.bus"} <= modules
     loaded = sorted(m for m in modules if m.split(".")[0] in NOT_AT_START or m in NOT_AT_START)

@@ -14,7 +14,14 @@ from pathlib import Path
 import pytest
 
 from swarmd import deferred_metadata
-from swarmd.startup_env import ENVIRONMENT, KEEP_HASHLIB_ENV, KEEP_METADATA_ENV, prepare_process
+from swarmd.startup_env import (
+    ENVIRONMENT,
+    KEEP_DOCSTRINGS_ENV,
+    KEEP_HASHLIB_ENV,
+    KEEP_METADATA_ENV,
+    prepare_process,
+    without_docstrings_argv,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -160,3 +167,56 @@ def test_the_stand_in_raises_its_own_not_found_error_for_a_missing_distribution(
         deferred_metadata.version(missing)
     assert raised.value.name == missing
     assert missing in str(raised.value)
+
+
+def test_the_daemon_starts_again_under_oo_with_its_own_command_line() -> None:
+    python = "/opt/swarmd/venv/bin/python"
+    as_module = [python, "-X", "faulthandler", "-m", "swarmd.cli", "run", "-c", "r1.toml"]
+    assert without_docstrings_argv(as_module, python, 0, {}) == [
+        python,
+        "-OO",
+        "-X",
+        "faulthandler",
+        "-m",
+        "swarmd.cli",
+        "run",
+        "-c",
+        "r1.toml",
+    ]
+    script = [python, "/opt/swarmd/venv/bin/swarmd", "run", "--config", "r1.toml"]
+    assert without_docstrings_argv(script, python, 1, {KEEP_DOCSTRINGS_ENV: "0"}) == [
+        python,
+        "-OO",
+        *script[1:],
+    ]
+
+
+def test_no_new_start_when_docstrings_are_off_or_kept() -> None:
+    python = "/usr/bin/python3"
+    argv = [python, "-m", "swarmd.cli", "run", "-c", "r1.toml"]
+    assert without_docstrings_argv(argv, python, 2, {}) is None  # under -OO already
+    assert without_docstrings_argv(argv, python, 0, {KEEP_DOCSTRINGS_ENV: "1"}) is None
+    assert without_docstrings_argv(argv, "", 0, {}) is None  # no known interpreter
+    assert without_docstrings_argv([python], python, 0, {}) is None
+
+
+def test_a_program_restarted_without_docstrings_runs_under_oo() -> None:
+    code = (
+        "import sys\n"
+        "from swarmd.startup_env import restart_without_docstrings\n"
+        "restart_without_docstrings()\n"
+        "def f():\n"
+        "    'a docstring'\n"
+        "print(sys.flags.optimize, f.__doc__, sys.argv[1:])\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != KEEP_DOCSTRINGS_ENV}
+    out = subprocess.run(
+        [sys.executable, "-c", code, "run", "x"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+    ).stdout
+    assert out.split("\n")[0] == "2 None ['run', 'x']"
