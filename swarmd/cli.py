@@ -11,7 +11,7 @@ import argparse
 import logging
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 EXIT_CONFIG = 78
@@ -19,9 +19,38 @@ EXIT_USAGE = 2
 LOG_LEVELS = ("debug", "info", "warning", "error")
 
 
+def terminal_columns(environ: Mapping[str, str] = os.environ) -> int:
+    """The terminal's width as `shutil.get_terminal_size` tells it (``COLUMNS`` if a
+    positive number, else the width of stdout's terminal, else 80), without importing
+    shutil: with its bz2 and lzma it is 0.4 MB of RSS in every daemon, for the width of a
+    help text argparse would format at every start (`marginal.py`, notes/h-mem-round7.md).
+    """
+    try:
+        columns = int(environ.get("COLUMNS", "0"))
+    except ValueError:
+        columns = 0
+    if columns > 0:
+        return columns
+    try:
+        return os.get_terminal_size(sys.__stdout__.fileno()).columns or 80  # type: ignore[union-attr]
+    except (AttributeError, ValueError, OSError):
+        return 80
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's own formatter, as wide as the terminal (less 2, as argparse does), sized
+    without shutil (`terminal_columns`)."""
+
+    def __init__(self, prog: str) -> None:
+        super().__init__(prog, width=terminal_columns() - 2)
+
+
 def parser() -> argparse.ArgumentParser:
     root = argparse.ArgumentParser(
-        prog="swarmd", description="The swarm daemon: one per robot.", allow_abbrev=False
+        prog="swarmd",
+        description="The swarm daemon: one per robot.",
+        allow_abbrev=False,
+        formatter_class=HelpFormatter,
     )
     commands = root.add_subparsers(dest="command", metavar="COMMAND")
     run_cmd = commands.add_parser(
@@ -29,6 +58,7 @@ def parser() -> argparse.ArgumentParser:
         help="Run the daemon until SIGTERM or SIGINT.",
         description="Run the daemon until SIGTERM or SIGINT.",
         allow_abbrev=False,
+        formatter_class=HelpFormatter,
     )
     run_cmd.add_argument(
         "--config", "-c", type=Path, required=True, help="The robot's TOML config."

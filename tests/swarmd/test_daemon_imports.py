@@ -25,6 +25,9 @@ NOT_AT_START = (
     "numpy.polynomial",
     "email",
     "zipfile",
+    "shutil",  # argparse's formatter sized by swarmd.cli.terminal_columns instead
+    "bz2",
+    "lzma",
 )
 RX_THREADS = 5  # not the default, so the count shows the config reached Zenoh
 ARENA_SIZE = 64 << 20  # glibc's HEAP_MAX_SIZE on 64-bit: a thread arena's reservation
@@ -140,3 +143,18 @@ def test_the_daemon_joins_without_the_modules_it_does_not_need(tmp_path: Path) -
     # The main arena is the brk heap; one more for every other thread at most.
     assert len(names) > 2 * zenoh_runtime.MALLOC_ARENAS
     assert arenas <= zenoh_runtime.MALLOC_ARENAS - 1, arenas
+
+
+@pytest.mark.parametrize("columns", ["123", "0", "-5", "wide", None])
+def test_the_help_is_as_wide_as_shutil_says(
+    columns: str | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import shutil
+
+    from swarmd.cli import terminal_columns
+
+    if columns is None:
+        monkeypatch.delenv("COLUMNS", raising=False)
+    else:
+        monkeypatch.setenv("COLUMNS", columns)
+    assert terminal_columns() == shutil.get_terminal_size().columns
