@@ -3,54 +3,69 @@
 The daemon's only command line is parsed with `argparse`, not typer: typer (with its click,
 shellingham, uuid and subprocess) is 5 MB of RSS in every robot's process for two options
 (`swarmctl bench bus` measures RSS; notes/h-mem-round4.md). Operators' tools keep typer.
+The plain ``run --config FILE`` a unit runs is read without argparse (`plain_run`).
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
 import os
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import argparse
 
 EXIT_CONFIG = 78
 EXIT_USAGE = 2
 LOG_LEVELS = ("debug", "info", "warning", "error")
+CONFIG_OPTIONS = ("--config", "-c")
+LOG_LEVEL_OPTION = "--log-level"
 
 
-def terminal_columns(environ: Mapping[str, str] = os.environ) -> int:
-    """The terminal's width as `shutil.get_terminal_size` tells it (``COLUMNS`` if a
-    positive number, else the width of stdout's terminal, else 80), without importing
-    shutil: with its bz2 and lzma it is 0.4 MB of RSS in every daemon, for the width of a
-    help text argparse would format at every start (`marginal.py`, notes/h-mem-round7.md).
+def plain_run(argv: Sequence[str]) -> tuple[Path, str] | None:
+    """(config, log level) of the command line a robot's unit runs, ``run`` with
+    ``--config FILE`` (or ``-c FILE``, ``--config=FILE``) and at most one ``--log-level
+    LEVEL``, in any order; None for anything else (help, a mistake, an unusual form), which
+    `parser` then reads. Where it answers, it answers as `parser` does.
+
+    argparse (with gettext, locale, shutil, bz2 and lzma) costs 0.9 MB of RSS in every
+    daemon for a command line that is the same at every start (notes/h-mem-round7.md).
     """
-    try:
-        columns = int(environ.get("COLUMNS", "0"))
-    except ValueError:
-        columns = 0
-    if columns > 0:
-        return columns
-    try:
-        return os.get_terminal_size(sys.__stdout__.fileno()).columns or 80  # type: ignore[union-attr]
-    except (AttributeError, ValueError, OSError):
-        return 80
-
-
-class HelpFormatter(argparse.HelpFormatter):
-    """argparse's own formatter, as wide as the terminal (less 2, as argparse does), sized
-    without shutil (`terminal_columns`)."""
-
-    def __init__(self, prog: str) -> None:
-        super().__init__(prog, width=terminal_columns() - 2)
+    if not argv or argv[0] != "run":
+        return None
+    values: dict[str, str] = {}
+    rest = list(argv[1:])
+    while rest:
+        option = rest.pop(0)
+        name, equals, value = option.partition("=")
+        if not equals:
+            if not rest:
+                return None
+            value = rest.pop(0)
+        if name in CONFIG_OPTIONS and not (equals and name == "-c"):
+            name = "config"
+        elif name != LOG_LEVEL_OPTION:
+            return None
+        if name in values or not value or value.startswith("-"):
+            return None
+        values[name] = value
+    level = values.get(LOG_LEVEL_OPTION, "info").lower()
+    if "config" not in values or level not in LOG_LEVELS:
+        return None
+    return Path(values["config"]), level
 
 
 def parser() -> argparse.ArgumentParser:
+    """The full command line (help, usage errors); `plain_run` reads the common one."""
+    import argparse
+
     root = argparse.ArgumentParser(
         prog="swarmd",
         description="The swarm daemon: one per robot.",
         allow_abbrev=False,
-        formatter_class=HelpFormatter,
     )
     commands = root.add_subparsers(dest="command", metavar="COMMAND")
     run_cmd = commands.add_parser(
@@ -58,7 +73,6 @@ def parser() -> argparse.ArgumentParser:
         help="Run the daemon until SIGTERM or SIGINT.",
         description="Run the daemon until SIGTERM or SIGINT.",
         allow_abbrev=False,
-        formatter_class=HelpFormatter,
     )
     run_cmd.add_argument(
         "--config", "-c", type=Path, required=True, help="The robot's TOML config."
@@ -120,18 +134,22 @@ def run(config: Path, log_level: str = "info") -> None:
 
 def main(argv: Sequence[str] | None = None) -> None:
     """`swarmd COMMAND ...`; without a command, the help (exit 2, as a usage error)."""
-    cli = parser()
-    args = cli.parse_args(list(sys.argv[1:] if argv is None else argv))
-    if args.command is None:
-        cli.print_help(sys.stderr)
-        raise SystemExit(EXIT_USAGE)
+    words = list(sys.argv[1:] if argv is None else argv)
+    plain = plain_run(words)
+    if plain is None:
+        cli = parser()
+        args = cli.parse_args(words)
+        if args.command is None:
+            cli.print_help(sys.stderr)
+            raise SystemExit(EXIT_USAGE)
+        plain = (args.config, args.log_level)
     if argv is None:
         # Started as a program (not called by a test): again under -OO, before the
         # daemon's imports (swarmd.startup_env).
         from swarmd.startup_env import restart_without_docstrings
 
         restart_without_docstrings()
-    run(args.config, args.log_level)
+    run(*plain)
 
 
 if __name__ == "__main__":

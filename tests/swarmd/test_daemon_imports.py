@@ -15,6 +15,7 @@ import pytest
 from fleet_support import Fleet, Observer
 
 from swarmd import zenoh_runtime
+from swarmd.cli import parser, plain_run
 
 ROOT = Path(__file__).resolve().parents[2]
 NOT_AT_START = (
@@ -25,7 +26,9 @@ NOT_AT_START = (
     "numpy.polynomial",
     "email",
     "zipfile",
-    "shutil",  # argparse's formatter sized by swarmd.cli.terminal_columns instead
+    "argparse",  # `swarmd run --config FILE` is read by swarmd.cli.plain_run
+    "gettext",
+    "shutil",
     "bz2",
     "lzma",
 )
@@ -145,16 +148,48 @@ def test_the_daemon_joins_without_the_modules_it_does_not_need(tmp_path: Path) -
     assert arenas <= zenoh_runtime.MALLOC_ARENAS - 1, arenas
 
 
-@pytest.mark.parametrize("columns", ["123", "0", "-5", "wide", None])
-def test_the_help_is_as_wide_as_shutil_says(
-    columns: str | None, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    import shutil
+def parsed_by_argparse(words: list[str]) -> tuple[Path, str] | None:
+    try:
+        args = parser().parse_args(words)
+    except SystemExit:
+        return None
+    return (args.config, args.log_level) if args.command == "run" else None
 
-    from swarmd.cli import terminal_columns
 
-    if columns is None:
-        monkeypatch.delenv("COLUMNS", raising=False)
-    else:
-        monkeypatch.setenv("COLUMNS", columns)
-    assert terminal_columns() == shutil.get_terminal_size().columns
+PLAIN_WORDS = [
+    ["run", "--config", "r1.toml"],
+    ["run", "-c", "/etc/swarmd/r1.toml"],
+    ["run", "--config=r1.toml"],
+    ["run", "--config", "r1.toml", "--log-level", "DEBUG"],
+    ["run", "--log-level=warning", "-c", "a b.toml"],
+    ["run", "--log-level", "error", "--config=x=y.toml"],
+]
+NOT_PLAIN_WORDS = [
+    [],
+    ["--help"],
+    ["run"],
+    ["run", "--help"],
+    ["run", "-c"],
+    ["run", "-c", "-x.toml"],
+    ["run", "-c=r1.toml"],
+    ["run", "-cr1.toml"],
+    ["run", "--config="],
+    ["run", "--conf", "r1.toml"],
+    ["run", "-c", "a.toml", "-c", "b.toml"],
+    ["run", "-c", "a.toml", "--log-level", "loud"],
+    ["run", "--log-level", "info"],
+    ["run", "-c", "a.toml", "extra"],
+    ["run", "--", "-c", "a.toml"],
+    ["start", "-c", "a.toml"],
+]
+
+
+@pytest.mark.parametrize("words", PLAIN_WORDS)
+def test_the_plain_command_line_is_read_as_argparse_reads_it(words: list[str]) -> None:
+    assert plain_run(words) is not None
+    assert plain_run(words) == parsed_by_argparse(words)
+
+
+@pytest.mark.parametrize("words", NOT_PLAIN_WORDS)
+def test_anything_else_is_left_to_argparse(words: list[str]) -> None:
+    assert plain_run(words) is None
