@@ -88,6 +88,41 @@ class ReusedZstd:
         return getattr(self.module, name)
 
 
+class DeferredLz4:
+    """Stands in for the `lz4` package in `mcap.writer`, which imports ``lz4.frame`` at its
+    own import and uses it only to compress an LZ4 chunk: the real ``lz4.frame`` (six
+    modules and two extension libraries, 0.25 MB of RSS; notes/h-mem-round7.md) loads on the
+    first such chunk."""
+
+    @property
+    def frame(self) -> Any:
+        import lz4.frame  # type: ignore[import-untyped]
+
+        return lz4.frame
+
+
+def import_mcap_writer() -> Any:
+    """`mcap.writer`, imported (the first time) without ``lz4.frame`` (`DeferredLz4`), unless
+    lz4 is imported already or not installed (then mcap says LZ4 is unsupported, as it
+    would)."""
+    import sys
+
+    if "mcap.writer" not in sys.modules and "lz4" not in sys.modules:
+        import importlib.util
+
+        installed = importlib.util.find_spec("lz4") is not None
+        sys.modules["lz4"] = None  # type: ignore[assignment]  # mcap.writer: lz4 = None
+        try:
+            import mcap.writer
+        finally:
+            del sys.modules["lz4"]
+        if installed and mcap.writer.lz4 is None:
+            mcap.writer.lz4 = DeferredLz4()
+    import mcap.writer
+
+    return mcap.writer
+
+
 def reuse_zstd_compressor() -> None:
     """Let `mcap.writer` compress its chunks through `ReusedZstd` (once per process: every
     MCAP file this process writes is then compressed at `ZSTD_LEVEL`)."""

@@ -30,7 +30,7 @@ from swarmd.recorder.inputs import (
     encode_batch,
     encode_received,
 )
-from swarmd.recorder.messages import ChunkAppender
+from swarmd.recorder.messages import ChunkAppender, import_mcap_writer
 from swarmd.recorder.repair import recover_unfinished
 from swarmd.recorder.snapshot import SNAPSHOT, SNAPSHOT_MEDIA_TYPE, snapshot
 
@@ -259,6 +259,7 @@ class McapRecorder(RecordEncoder):
         }
 
     def _open_segment(self) -> None:
+        import_mcap_writer()  # without lz4 until an LZ4 chunk is written
         from mcap.writer import CompressionType, Writer
 
         self.segment += 1

@@ -31,6 +31,7 @@ NOT_AT_START = (
     "shutil",
     "bz2",
     "lzma",
+    "lz4",  # mcap.writer's, until an LZ4 chunk (swarmd.recorder.messages.DeferredLz4)
 )
 RX_THREADS = 5  # not the default, so the count shows the config reached Zenoh
 ARENA_SIZE = 64 << 20  # glibc's HEAP_MAX_SIZE on 64-bit: a thread arena's reservation

@@ -101,3 +101,45 @@ def test_unchunked_writers_take_the_plain_path() -> None:
     assert [(m.log_time, m.publish_time, m.sequence, m.data) for m in messages] == [
         (5, 6, 7, b"{}")
     ]
+
+
+LZ4_ROUND_TRIP = """
+import io, sys
+from swarmd.recorder.messages import import_mcap_writer
+mcap_writer = import_mcap_writer()
+print("lz4 at import:", "lz4" in sys.modules)
+stream = io.BytesIO()
+writer = mcap_writer.Writer(stream, compression=mcap_writer.CompressionType.LZ4)
+writer.start()
+schema = writer.register_schema(name="s", encoding="jsonschema", data=b"{}")
+channel = writer.register_channel(topic="/t", message_encoding="json", schema_id=schema)
+writer.add_message(channel, log_time=1, data=b'{"x": 1}' * 100, publish_time=1)
+writer.finish()
+print("lz4 after a chunk:", "lz4.frame" in sys.modules)
+from mcap.reader import make_reader
+stream.seek(0)
+reader = make_reader(stream)
+print("chunk:", [c.compression for c in reader.get_summary().chunk_indexes])
+print("data:", [m.data == b'{"x": 1}' * 100 for _, _, m in reader.iter_messages()])
+"""
+
+
+def test_mcap_writer_loads_lz4_only_for_an_lz4_chunk() -> None:
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = subprocess.run(
+        [sys.executable, "-c", LZ4_ROUND_TRIP],
+        cwd=Path(__file__).resolve().parents[2],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    ).stdout.splitlines()
+    assert out == [
+        "lz4 at import: False",
+        "lz4 after a chunk: True",
+        "chunk: ['lz4']",
+        "data: [True]",
+    ]
