@@ -116,6 +116,11 @@ fi
     $pip_args "$source_dir"
 [[ -x $opt/venv/bin/swarmd ]] || die "pip did not install $opt/venv/bin/swarmd"
 say "installed swarmd from $source_dir into $opt/venv"
+# The daemon runs under python -OO (swarmd.startup_env: no docstrings, 2.4 MB less RSS);
+# pip compiled the modules with them. Compiled once here, the daemon does not compile its
+# libraries at every start (0.4 s of CPU).
+"$opt/venv/bin/python" -OO -m compileall -q "$opt/venv/lib" >/dev/null ||
+    say "some modules did not compile under -OO; the daemon compiles those at start"
 
 install -d -m 0755 "$opt/share" "$opt/share/examples"
 install -m 0644 "$script_dir/README.md" "$opt/share/README.md"
