@@ -6,14 +6,25 @@
 import ctypes, gc, os, signal, sys, threading, time
 from pathlib import Path
 from swarmd.startup_env import prepare_process
+
 prepare_process()
 import numpy as np
 from swarmd.config import load_config
 from swarmd.daemon import Daemon
+
+
 class MI(ctypes.Structure):
-    _fields_ = [(n, ctypes.c_size_t) for n in "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()]
-libc = ctypes.CDLL(None); libc.mallinfo2.restype = MI
+    _fields_ = [
+        (n, ctypes.c_size_t)
+        for n in "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()
+    ]
+
+
+libc = ctypes.CDLL(None)
+libc.mallinfo2.restype = MI
 d = Daemon(load_config(Path(sys.argv[1])))
+
+
 def watch():
     time.sleep(float(sys.argv[2]))
     seen = {}
@@ -23,10 +34,14 @@ def watch():
                 seen[id(r)] = (r.nbytes, r.shape, r.dtype, type(o).__name__)
     tot = sum(v[0] for v in seen.values())
     m = libc.mallinfo2()
-    print(f"arrays owning data: {len(seen)}, {tot/2**20:.2f} MB; malloc in use {(m.uordblks+m.hblkhd)/2**20:.2f} MB (mmapped {m.hblkhd/2**20:.2f})")
+    print(
+        f"arrays owning data: {len(seen)}, {tot / 2**20:.2f} MB; malloc in use {(m.uordblks + m.hblkhd) / 2**20:.2f} MB (mmapped {m.hblkhd / 2**20:.2f})"
+    )
     for v in sorted(seen.values(), key=lambda v: -v[0])[:15]:
-        print(f"  {v[0]/1024:8.1f} kB {v[1]} {v[2]} held by {v[3]}")
+        print(f"  {v[0] / 1024:8.1f} kB {v[1]} {v[2]} held by {v[3]}")
     os.kill(os.getpid(), signal.SIGTERM)
+
+
 d.install_signal_handlers()
 threading.Thread(target=watch, daemon=True).start()
 d.run()

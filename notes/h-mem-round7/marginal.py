@@ -5,10 +5,13 @@
 # module a daemon might not need). A MOD written "call:EXPR" evaluates EXPR instead.
 import importlib, sys
 from swarmd.startup_env import prepare_process
+
 prepare_process()
 import swarmd.daemon, swarmd.config  # noqa
+
 sys.path.insert(0, "/work/wt-mem/notes/h-mem-round4")
 from imports import mem
+
 prev = mem()
 print(f"{'after swarmd.daemon':30} RSS {prev[0]:6.2f} USS {prev[1]:6.2f} mods {len(sys.modules)}")
 for name in sys.argv[1:]:
@@ -18,5 +21,7 @@ for name in sys.argv[1:]:
     else:
         importlib.import_module(name)
     cur = mem()
-    print(f"{name:30} RSS +{cur[0]-prev[0]:5.2f} USS +{cur[1]-prev[1]:5.2f} anon +{cur[2]-prev[2]:5.2f} mods +{len(sys.modules)-n0}")
+    print(
+        f"{name:30} RSS +{cur[0] - prev[0]:5.2f} USS +{cur[1] - prev[1]:5.2f} anon +{cur[2] - prev[2]:5.2f} mods +{len(sys.modules) - n0}"
+    )
     prev = cur

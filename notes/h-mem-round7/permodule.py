@@ -5,9 +5,11 @@
 # the USS each added, largest first, and the sum by package.
 import collections, importlib, sys
 from swarmd.startup_env import prepare_process
+
 prepare_process()
 sys.path.insert(0, "/work/wt-mem/notes/h-mem-round4")
 from imports import mem
+
 names = []
 for line in open(sys.argv[1]):
     if line.startswith("import time:") and "|" in line:

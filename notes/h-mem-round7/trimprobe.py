@@ -38,6 +38,8 @@ threading.Thread(target=probe, daemon=True).start()
 from swarmd.cli import main
 main(['run', '--config', sys.argv[1]])
 """
-p = subprocess.run([sys.executable, "-c", wrapper, str(fleet.root / "r01.toml")], stderr=subprocess.PIPE, text=True)
+p = subprocess.run(
+    [sys.executable, "-c", wrapper, str(fleet.root / "r01.toml")], stderr=subprocess.PIPE, text=True
+)
 fleet.stop()
 print("\n".join(l for l in p.stderr.splitlines() if "RSS" in l))
