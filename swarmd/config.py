@@ -23,6 +23,7 @@ from agents.roles import DEFAULT_ROLES, Role, roles_from_table
 from swarmd import defaults, rate_limits
 from swarmd.errors import DeploymentError
 from swarmd.geodesy import GeoFrame, workspace_from_corners
+from swarmd.startup_env import PROCESS_VARIABLES
 from swarmd.vehicle.mavlink_config import MavlinkConfig
 from swarmd.vehicle.model import VehicleModel
 from swarmd.workspace import Workspace
@@ -32,6 +33,9 @@ from swarmd.zones import MAX_ACTIVE_ZONE_VERTICES, MAX_ACTIVE_ZONES
 
 Identifier = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
 ENV_PREFIX = "SWARMD_"
+NOT_FIELDS = ("SWARMD_CONFIG", *PROCESS_VARIABLES)
+"""`SWARMD_` variables that are not config fields: the config's path, and what
+`swarmd.startup_env` reads before the config is loaded."""
 
 
 class ConfigError(DeploymentError, ValueError):
@@ -386,7 +390,7 @@ def apply_env(data: dict[str, Any], environ: Mapping[str, str]) -> dict[str, Any
     """Overlay `SWARMD_A__B=value` variables onto the parsed TOML tree (returns a copy)."""
     out: dict[str, Any] = _deep_copy(data)
     for name in sorted(environ):
-        if not name.startswith(ENV_PREFIX) or name in ("SWARMD_CONFIG",):
+        if not name.startswith(ENV_PREFIX) or name in NOT_FIELDS:
             continue
         path = [p.lower() for p in name[len(ENV_PREFIX) :].split("__") if p]
         if not path:
@@ -405,7 +409,7 @@ def env_fields(environ: Mapping[str, str]) -> dict[tuple[str, ...], str]:
     """Field path -> the `SWARMD_...` variable that sets it (what `apply_env` overlays)."""
     out: dict[tuple[str, ...], str] = {}
     for name in sorted(environ):
-        if not name.startswith(ENV_PREFIX) or name in ("SWARMD_CONFIG",):
+        if not name.startswith(ENV_PREFIX) or name in NOT_FIELDS:
             continue
         path = tuple(p.lower() for p in name[len(ENV_PREFIX) :].split("__") if p)
         if path:

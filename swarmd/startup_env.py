@@ -47,6 +47,8 @@ from swarmd import deferred_metadata
 KEEP_HASHLIB_ENV = "SWARMD_KEEP_OPENSSL_HASHLIB"
 KEEP_METADATA_ENV = "SWARMD_KEEP_IMPORTLIB_METADATA"
 KEEP_DOCSTRINGS_ENV = "SWARMD_KEEP_DOCSTRINGS"
+PROCESS_VARIABLES = (KEEP_HASHLIB_ENV, KEEP_METADATA_ENV, KEEP_DOCSTRINGS_ENV)
+"""The ``SWARMD_`` variables read here, which are not config fields (`swarmd.config`)."""
 NO_DOCSTRINGS = "-OO"
 """The interpreter option that leaves docstrings (and asserts) out of every compiled module."""
 ENVIRONMENT = {

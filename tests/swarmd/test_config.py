@@ -200,3 +200,10 @@ def test_controller_options_reach_the_core_as_given() -> None:
     config = parse_config({**BASE, "controller_options": {"horizon": 16, "R": 0.5}}, environ={})
     assert CoreSettings.from_config(config).controller_options == {"horizon": 16.0, "R": 0.5}
     assert CoreSettings.from_config(parse_config(BASE, environ={})).controller_options == {}
+
+
+def test_the_process_variables_are_not_config_fields() -> None:
+    from swarmd.startup_env import PROCESS_VARIABLES
+
+    env = dict.fromkeys(PROCESS_VARIABLES, "1")
+    assert parse_config(dict(BASE), environ=env) == parse_config(dict(BASE), environ={})
