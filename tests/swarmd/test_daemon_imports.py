@@ -1,6 +1,7 @@
 """A daemon that joins its swarm without what it does not need at start (typer,
-numpy.random, numpy.ma, numpy.polynomial, importlib.metadata's email and zipfile), with its
-receive workers and malloc arenas as `swarmd.zenoh_runtime` sets them."""
+numpy.random, numpy.ma, numpy.polynomial, importlib.metadata's email and zipfile, Zenoh's
+shared memory, docstrings), with its receive workers and malloc arenas as
+`swarmd.zenoh_runtime` sets them."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import pytest
 from fleet_support import Fleet, Observer
 
 from swarmd import zenoh_runtime
+from swarmd.cli import parser, plain_run
 
 ROOT = Path(__file__).resolve().parents[2]
 NOT_AT_START = (
@@ -24,6 +26,12 @@ NOT_AT_START = (
     "numpy.polynomial",
     "email",
     "zipfile",
+    "argparse",  # `swarmd run --config FILE` is read by swarmd.cli.plain_run
+    "gettext",
+    "shutil",
+    "bz2",
+    "lzma",
+    "lz4",  # mcap.writer's, until an LZ4 chunk (swarmd.recorder.messages.DeferredLz4)
 )
 RX_THREADS = 5  # not the default, so the count shows the config reached Zenoh
 ARENA_SIZE = 64 << 20  # glibc's HEAP_MAX_SIZE on 64-bit: a thread arena's reservation
@@ -106,6 +114,10 @@ def test_the_daemon_joins_without_the_modules_it_does_not_need(tmp_path: Path) -
             "a1 and a2 to count each other",
         )
         names = thread_names(wrapped.pid)
+        started = fleet.daemons["a1"].process
+        assert started is not None
+        with open(f"/proc/{started.pid}/cmdline", "rb") as f:
+            a1_command = f.read().split(b"\0")
         arenas = thread_arenas(wrapped.pid)
         libraries = mapped_libraries(wrapped.pid)
         wrapped.send_signal(signal.SIGTERM)
@@ -117,12 +129,17 @@ def test_the_daemon_joins_without_the_modules_it_does_not_need(tmp_path: Path) -
             wrapped.wait()
         fleet.stop_all()
     assert code == 0, (tmp_path / "a2.log").read_text()[-3000:]
+    # a1, started as a program (`python -m swarmd.cli run ...`), runs again under -OO in the
+    # same process (swarmd.startup_env.restart_without_docstrings): no docstrings loaded.
+    assert a1_command[1:5] == [b"-OO", b"-m", b"swarmd.cli", b"run"], a1_command
     modules = set(modules_file.read_text().split())
     assert {"zenoh", "numpy", "swarmd.daemon", "swarmd.bus"} <= modules
     loaded = sorted(m for m in modules if m.split(".")[0] in NOT_AT_START or m in NOT_AT_START)
     assert loaded == [], loaded
     # hashlib without OpenSSL (swarmd.startup_env): libcrypto is never mapped.
     assert not [lib for lib in libraries if "libcrypto" in lib], libraries
+    # Zenoh's shared memory off (swarmd.bus): no peer's SHM segment is mapped.
+    assert not [f for f in libraries if f.startswith("/dev/shm/")], libraries
     # RX_THREADS workers, and on demand a thread or two of the runtime's blocking pool
     # (named alike); never the default's sixteen.
     rx = sum(n.startswith("rx-") for n in names)
@@ -130,3 +147,50 @@ def test_the_daemon_joins_without_the_modules_it_does_not_need(tmp_path: Path) -
     # The main arena is the brk heap; one more for every other thread at most.
     assert len(names) > 2 * zenoh_runtime.MALLOC_ARENAS
     assert arenas <= zenoh_runtime.MALLOC_ARENAS - 1, arenas
+
+
+def parsed_by_argparse(words: list[str]) -> tuple[Path, str] | None:
+    try:
+        args = parser().parse_args(words)
+    except SystemExit:
+        return None
+    return (args.config, args.log_level) if args.command == "run" else None
+
+
+PLAIN_WORDS = [
+    ["run", "--config", "r1.toml"],
+    ["run", "-c", "/etc/swarmd/r1.toml"],
+    ["run", "--config=r1.toml"],
+    ["run", "--config", "r1.toml", "--log-level", "DEBUG"],
+    ["run", "--log-level=warning", "-c", "a b.toml"],
+    ["run", "--log-level", "error", "--config=x=y.toml"],
+]
+NOT_PLAIN_WORDS = [
+    [],
+    ["--help"],
+    ["run"],
+    ["run", "--help"],
+    ["run", "-c"],
+    ["run", "-c", "-x.toml"],
+    ["run", "-c=r1.toml"],
+    ["run", "-cr1.toml"],
+    ["run", "--config="],
+    ["run", "--conf", "r1.toml"],
+    ["run", "-c", "a.toml", "-c", "b.toml"],
+    ["run", "-c", "a.toml", "--log-level", "loud"],
+    ["run", "--log-level", "info"],
+    ["run", "-c", "a.toml", "extra"],
+    ["run", "--", "-c", "a.toml"],
+    ["start", "-c", "a.toml"],
+]
+
+
+@pytest.mark.parametrize("words", PLAIN_WORDS)
+def test_the_plain_command_line_is_read_as_argparse_reads_it(words: list[str]) -> None:
+    assert plain_run(words) is not None
+    assert plain_run(words) == parsed_by_argparse(words)
+
+
+@pytest.mark.parametrize("words", NOT_PLAIN_WORDS)
+def test_anything_else_is_left_to_argparse(words: list[str]) -> None:
+    assert plain_run(words) is None
