@@ -148,7 +148,12 @@ def main(argv: Sequence[str] | None = None) -> None:
         # daemon's imports (swarmd.startup_env).
         from swarmd.startup_env import restart_without_docstrings
 
-        restart_without_docstrings()
+        try:
+            restart_without_docstrings()
+        except OSError as error:
+            # The docstrings only cost memory: a robot that cannot restart its
+            # interpreter runs with them rather than not at all.
+            print(f"swarmd: running with docstrings ({error})", file=sys.stderr)
     run(*plain)
 
 
