@@ -84,8 +84,8 @@ DEFAULTS: dict[str, dict[str, float]] = {
         "horizon": 8,
         "barrier_weight": 30.0,
         "R": 0.003,
-        # Over a turn (10) covers better but broke separation on the ground (class docstring).
-        "peer_prediction": 1.6,
+        # Over a turn (10): covers better; the planner holds separation under it (#16).
+        "peer_prediction": 10.0,
         "plan_gain": 0.0,
     },
 }

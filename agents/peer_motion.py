@@ -1,10 +1,12 @@
 """What a peer shared about its motion, and where the local planner guesses it will be.
 
 A peer's last state (position, velocity, its age) and its intended path (a point every
-`path_dt` s): `predict_peer` moves it along the path while that covers the time, else with
-its velocity held; `braking` from where it is now to a stop. The `*_all` forms take many
-peers at once, the same numbers element by element (the planner calls them every tick).
-Pure numpy; lengths in any one unit, seconds.
+`path_dt` s): `predict_peer` moves it along the path, and past the path's end on as its
+last step went (the path is 1.1 s, often 0.6 s old, against a 2 s horizon: held at its
+end, a peer "stopped" there while it drove on, and two rovers met, #16), or with its
+velocity held once the path is all past; `braking` from where it is now to a stop. The
+`*_all` forms take many peers at once, the same numbers element by element (the planner
+calls them every tick). Pure numpy; lengths in any one unit, seconds.
 """
 
 from __future__ import annotations
@@ -48,9 +50,10 @@ def predict_peer(
 ) -> FloatArray:
     """Where the peer will be at `times` (S,) seconds from now: (S, 2).
 
-    Along its intended path while that covers the time (interpolated), else its velocity
-    held from its last state; `use_path=False`: from where it is now (its last state moved
-    on by its velocity for the state's `age`), braking along its velocity at `decel`
+    Along its intended path (interpolated; past its end extrapolated along its last step)
+    while its first point is not all past, else its velocity held from its last state;
+    `use_path=False`: from where it is now (its last state moved on by its velocity for the
+    state's `age`), braking along its velocity at `decel`
     (unit/s^2) to a stop, or held there with no `decel`. Braking is what every robot can
     fall back on: a robot that keeps clear of where its peers would come to rest keeps a
     way out that needs nobody's plan.
@@ -63,7 +66,7 @@ def predict_peer(
         along = (t + peer.path_age) / peer.path_dt
         span = len(path) - 1
         if along[0] <= span:
-            index = np.clip(along, 0.0, span)
+            index = np.maximum(along, 0.0)
             low = np.minimum(np.floor(index).astype(np.int64), span - 1)
             frac = (index - low)[:, None]
             return np.asarray(path[low] * (1.0 - frac) + path[low + 1] * frac)
@@ -116,7 +119,7 @@ def along_paths(peers: list[PeerMotion], t: FloatArray, held: FloatArray) -> lis
         ages = np.array([peers[i].path_age for i in members], dtype=np.float64)
         along = (t[None, :] + ages[:, None]) / path_dt
         span = points - 1
-        clipped = np.clip(along, 0.0, span)
+        clipped = np.maximum(along, 0.0)
         low = np.minimum(np.floor(clipped).astype(np.int64), span - 1)
         frac = (clipped - low)[:, :, None]
         rows = np.arange(len(members))[:, None]
@@ -176,7 +179,7 @@ def guesses_all(peers: list[PeerMotion], t: FloatArray, decel: float) -> FloatAr
         ages_of = path_ages if everyone else path_ages[members]
         along = (t[None, :] + ages_of[:, None]) / path_dt
         span = points - 1
-        clipped = np.clip(along, 0.0, span)
+        clipped = np.maximum(along, 0.0)
         low = np.minimum(np.floor(clipped).astype(np.int64), span - 1)
         frac = clipped - low
         rows_index = np.arange(len(members))[:, None]

@@ -478,7 +478,9 @@ def along_paths(peers: list[PeerMotion], t: FloatArray, held: FloatArray) -> lis
         ages = np.array([peers[i].path_age for i in members], dtype=np.float64)
         along = (t[None, :] + ages[:, None]) / path_dt
         span = points - 1
-        clipped = np.clip(along, 0.0, span)
+        # Past its end the path goes on as its last step did (#16: a guess held at the end
+        # of a 1.1 s path let two rovers meet; the live planner changed, so this did too).
+        clipped = np.maximum(along, 0.0)
         low = np.minimum(np.floor(clipped).astype(np.int64), span - 1)
         frac = (clipped - low)[:, :, None]
         rows = np.arange(len(members))[:, None]

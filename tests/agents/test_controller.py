@@ -222,11 +222,13 @@ def _turn_beside_a_peer(peer_prediction: float | None) -> float:
 
 
 def test_unicycle_leaves_a_deficit_to_the_peer_already_in_it() -> None:
-    # Predicted over the plan alone (gain 1.6, the default, or 0), the others leave the strip
-    # unfilled and the rover turns north into it, beside its peer: the pairing of the
-    # replica's seed 1. Predicted over a turn (10), the peer fills it and the rover turns away.
+    # Predicted over the plan alone (gain 1.6, or 0), the others leave the strip unfilled
+    # and the rover turns north into it, beside its peer: the pairing of the replica's seed
+    # 1. Predicted over a turn (10, the default again since the planner's #16 fix), the peer
+    # fills it and the rover turns away.
     assert _turn_beside_a_peer(0.0) > 0.0
-    assert _turn_beside_a_peer(None) > 0.0
+    assert _turn_beside_a_peer(1.6) > 0.0
+    assert _turn_beside_a_peer(None) < 0.0
     assert _turn_beside_a_peer(10.0) < 0.0
 
 

@@ -503,3 +503,65 @@ def test_a_robot_standing_at_an_edge_turns_to_where_the_way_out_will_be() -> Non
     )
     assert float(local.control[0]) == 0.0  # nothing lawful forward: it turns in place
     assert float(local.control[1]) < 0.0  # ... right
+
+
+def test_the_right_of_way_keeps_clear_of_a_peer_going_on_past_its_shared_path() -> None:
+    # The bench's seed 7 with zones at peer_prediction 10 (two rovers 0.675 m apart at
+    # 4.9 s): r09 (right of way) heading south-east turning left, r11 4.7 m south-east
+    # heading north-north-west turning right, both at 1.5 m/s and both held their turns
+    # until 4.8 s. r11's shared path (12 points, 1.1 s, 0.4 s old) ends 0.7 s from now;
+    # the guess along it held r11 at its last point for the rest of the 2 s horizon, and
+    # r09 only keeps clear of r11's path and of where it would stop. So r09's full-speed
+    # left turn (1.5 m/s, +0.8) was lawful, and it ran within 0.55 m of where r11 went.
+    # Past its end the path goes on as its last step did: r09 slows and keeps clear.
+    r11 = PeerMotion(
+        "r11",
+        (2.45, 4.73),
+        (-0.786, 1.278),
+        0.1,
+        np.array(
+            [[2.73, 4.38], [2.63, 4.49], [2.54, 4.61], [2.45, 4.73], [2.38, 4.86],
+             [2.32, 5.0], [2.26, 5.14], [2.22, 5.28], [2.2, 5.43], [2.18, 5.58],
+             [2.17, 5.73], [2.18, 5.88]]
+        ),
+        0.1,
+        0.4,
+    )  # fmt: skip
+    plan = np.array(
+        [[0.8, 9.16], [0.85, 9.02], [0.91, 8.89], [0.98, 8.76], [1.06, 8.63], [1.14, 8.5],
+         [1.22, 8.37], [1.3, 8.25]]
+    )  # fmt: skip
+    local = plan_motion(
+        "r09",
+        np.array([0.76, 9.31, -1.341]),
+        (0.342, -1.461),
+        np.array([1.5, 0.8]),
+        plan,
+        World(FIELD, (), (r11,)),
+        LIMITS,
+        stalled=0.1,
+    )
+    # Where r11 really went: its turn (1.5 m/s, -0.8 rad/s) held from (2.38, 4.86, 2.042).
+    model = Unicycle(speed=LIMITS.speed, turn_rate=LIMITS.turn_rate)
+    state, went = np.array([2.38, 4.86, 2.042]), []
+    for _ in range(len(local.path)):
+        state = model.step(state, np.array([1.5, -0.8]), 0.1)
+        went.append(state[:2])
+    assert local.penetration == 0.0
+    gaps = np.linalg.norm(local.path - np.array(went), axis=1)
+    assert float(gaps.min()) >= LIMITS.separation + LIMITS.margin
+
+
+def test_a_peer_goes_on_past_the_end_of_its_shared_path() -> None:
+    # A path of 3 points (0.2 s) read over 0.5 s: past its end the peer goes on as its last
+    # step did, not held at its last point (a stop nobody said it would make).
+    path = np.array([[1.0, 1.0], [1.1, 1.0], [1.2, 1.0]])
+    peer = PeerMotion("r02", (1.0, 1.0), (1.0, 0.0), 0.0, path, 0.1, 0.0)
+    times = 0.1 * np.arange(1, 6)
+    ahead = predict_peer(peer, times)
+    assert np.allclose(ahead[:, 0], [1.1, 1.2, 1.3, 1.4, 1.5])
+    assert np.allclose(ahead[:, 1], 1.0)
+    from agents.peer_motion import guesses_all
+
+    pool = guesses_all([peer], times, 1.2)  # rows: braking, held, along the path
+    assert np.allclose(pool[:, 2].T, ahead)
