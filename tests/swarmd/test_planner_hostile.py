@@ -170,3 +170,16 @@ def test_hostile_controllers_never_break_separation_edges_or_zones(mode: str, se
     assert out["closest"] >= SEPARATION_M - TOLERANCE_M, out
     assert out["outside"] == 0, out
     assert out["in_zone"] == 0, out
+
+
+def test_the_ground_bench_seed_7_with_zones_keeps_separation_at_peer_prediction_10() -> None:
+    # The run that broke separation (#16): `swarmctl bench ground` seed 7 with zones, the
+    # unicycle's peer_prediction 10, r09 and r11 0.675 m apart at 4.9 s (13 samples under
+    # 1.0 m from 4.4 s). Its first 6 s, deterministic: on the planner that held a peer at
+    # the end of its shared path, close pairs 13, min 0.675 m; past its end: 0, 1.436 m.
+    from tools.bench.ground import ground_run
+
+    result = ground_run((7, True, 12, 6.0, 1.5))
+    assert result.close_pairs == 0, result
+    assert result.min_distance_m >= SEPARATION_M, result
+    assert result.outside == 0 and result.body_zone_entries == 0, result
