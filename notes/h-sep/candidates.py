@@ -1,3 +1,4 @@
+# ruff: noqa: E501
 """Each candidate of one recorded call (`record.py`'s pickle), as the planner on disk scores
 it: `python notes/h-sep/candidates.py OUT.pkl AGENT TIME`. (v m/s, omega), lawful, pen,
 fixed (edges, zones), firm (and where peers stop), faster, closeness, cost; then each
@@ -34,7 +35,9 @@ def show(args: tuple[Any, ...]) -> None:
     DEBUG.clear()
     out = planner(*args)
     d = DEBUG
-    print(f"chosen ({out.control[0] * SCALE:.2f},{out.control[1]:+.2f}) pen {out.penetration * SCALE:.3f}")
+    print(
+        f"chosen ({out.control[0] * SCALE:.2f},{out.control[1]:+.2f}) pen {out.penetration * SCALE:.3f}"
+    )
     if not d:
         print("  (fast path)")
         return
@@ -51,7 +54,9 @@ def show(args: tuple[Any, ...]) -> None:
     best = d["best"]
     print("columns: groups", t.groups, "statics", t.statics, "firm", t.firm)
     for q in range(len(t.needed)):
-        print(f"  col {q}: need {t.needed[q] * SCALE:.3f} now {t.now[q] * SCALE:.3f} chosen least {t.closest[best, q] * SCALE:.3f}")
+        print(
+            f"  col {q}: need {t.needed[q] * SCALE:.3f} now {t.now[q] * SCALE:.3f} chosen least {t.closest[best, q] * SCALE:.3f}"
+        )
 
 
 if __name__ == "__main__":
