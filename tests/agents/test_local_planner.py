@@ -557,7 +557,7 @@ def test_a_peer_goes_on_past_the_end_of_its_shared_path() -> None:
     # step did, not held at its last point (a stop nobody said it would make).
     path = np.array([[1.0, 1.0], [1.1, 1.0], [1.2, 1.0]])
     peer = PeerMotion("r02", (1.0, 1.0), (1.0, 0.0), 0.0, path, 0.1, 0.0)
-    times = 0.1 * np.arange(1, 6)
+    times = 0.1 * np.arange(1, 6, dtype=np.float64)
     ahead = predict_peer(peer, times)
     assert np.allclose(ahead[:, 0], [1.1, 1.2, 1.3, 1.4, 1.5])
     assert np.allclose(ahead[:, 1], 1.0)
