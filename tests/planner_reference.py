@@ -1,7 +1,9 @@
 """A frozen copy of round 5's `plan_motion` (commit 2898712) and the helpers it ran on: the
 reference the faster planner is compared with (tests/agents/test_planner_open.py). Test code
 only. `_facing_cost` and `escape_direction` are the live ones (another helper's part:
-both planners share them), as are the dataclasses.
+both planners share them), as are the dataclasses. One deliberate change since, mirrored
+from the live planner: a peer's path goes on past its end as its last step did (#16,
+`along_paths`).
 """
 
 from __future__ import annotations
