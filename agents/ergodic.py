@@ -161,11 +161,11 @@ class ErgodicController:
     (daemons that run before the target is out) are the same kind of debt: 3 s under the
     uniform target before ee-dd made E 15x the oracle's.
 
-    Unicycles: predicting the others over a turn, not over the plan (`peer_prediction` 10),
-    covers better, but it is not the default (1.6): on `swarmctl bench ground` (12 rovers,
-    20 m field, two zones) seed 7 brought two rovers 0.675 m apart (13 samples under the
-    1.0 m separation) against 1.025 m at 1.6, so the local planner does not yet hold the
-    separation under it (stop 16's note). `controller_options` sets it for a trial.
+    Unicycles predict the others over a turn, not over the plan (`peer_prediction` 10).
+    At 10 `swarmctl bench ground` seed 7 with the zones once brought two rovers 0.675 m
+    apart: the local planner held a peer at the end of its shared path, a stop it never
+    made (`agents.peer_motion`; fixed, the path goes on as its last step went). Since,
+    at 10: 0 pairs under the 1.0 m separation on that bench.
     The others' term in S_k(t_j) is what they add over gain x (t_j - t_0) seconds, so a
     gain of 1 predicts them over the plan only (8 ticks, 0.8 s). A unicycle's
     control commits it for longer than that: at the rovers' 0.8 rad/s a turn away takes 2-4 s
