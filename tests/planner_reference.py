@@ -1,9 +1,10 @@
 """A frozen copy of round 5's `plan_motion` (commit 2898712) and the helpers it ran on: the
 reference the faster planner is compared with (tests/agents/test_planner_open.py). Test code
 only. `_facing_cost` and `escape_direction` are the live ones (another helper's part:
-both planners share them), as are the dataclasses. One deliberate change since, mirrored
+both planners share them), as are the dataclasses. Two deliberate changes since, mirrored
 from the live planner: a peer's path goes on past its end as its last step did (#16,
-`along_paths`).
+`along_paths`); with nothing lawful a robot brakes to a crawl, never holds its speed (#16,
+the `faster` key of the last choice).
 """
 
 from __future__ import annotations
@@ -435,16 +436,17 @@ def reference_plan_motion(
     else:
         # Edges and zones before peers: with room to stop, the static hazards always leave a
         # lawful choice, so a crowd never pushes a robot into a zone or over the edge. Then
-        # no speeding up beyond a crawl: every peer keeps clear of where this robot stops
-        # braking from the speed it shared, and speeding up breaks that for all of them (two
-        # robots sped up into each other: seed 8, 97.4 s, notes/h-jam-round4.md). A crawl
-        # (the grid's least speed) stays free: a robot standing still can creep out.
+        # brake to a crawl: no speeding up (every peer keeps clear of where this robot stops
+        # braking from the speed it shared: two robots sped up into each other, seed 8,
+        # 97.4 s, notes/h-jam-round4.md), and no holding speed either: the least-breaking
+        # full-speed arc is least only against guesses that already failed (seed 8 with
+        # zones, 11.1 s: r10 kept 1.5 m/s past r03 to 0.934 m, notes/h-sep2/README.md).
+        # A crawl (the grid's least speed) stays free: a robot standing still can creep out.
         crawl = _SPEED_FRACTIONS[-2] * limits.speed
         if unicycle:
-            faster = np.abs(controls[:, 0]) > max(abs(forward), crawl) + 1e-9
+            faster = np.abs(controls[:, 0]) > crawl + 1e-9
         else:
-            moving = float(np.linalg.norm(v_now))
-            faster = np.linalg.norm(controls, axis=1) > max(moving, crawl) + 1e-9
+            faster = np.linalg.norm(controls, axis=1) > crawl + 1e-9
         best = int(np.lexsort((cost, penetration, firm_pen, faster, fixed))[0])
     chosen = controls[best].copy()
     return LocalPlan(

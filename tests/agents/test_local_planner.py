@@ -565,3 +565,39 @@ def test_a_peer_goes_on_past_the_end_of_its_shared_path() -> None:
 
     pool = guesses_all([peer], times, 1.2)  # rows: braking, held, along the path
     assert np.allclose(pool[:, 2].T, ahead)
+
+
+def test_a_robot_with_no_lawful_move_brakes_rather_than_holding_full_speed() -> None:
+    # The bench's seed 8 with zones at peer_prediction 10 (r03 and r10 0.934 m apart at
+    # 11.5 s): r10 (yields to r03) and r03 both stood 1.55 m apart by the south edge and
+    # both set off at 10.9 s, each lawful against the other standing still; 0.2 s later
+    # they were 1.14 m apart and nothing was lawful for r10. It kept its full-speed left
+    # turn (1.5 m/s, +0.8), the least-breaking choice against guesses that had already
+    # failed, and ran past r03 (which stopped at once) to 0.934 m. It brakes instead.
+    r03 = PeerMotion(
+        "r03",
+        (17.95, 1.09),
+        (-0.959, 0.589),
+        0.1,
+        np.array([[18.05, 1.04]] * 12),
+        0.1,
+        0.3,
+    )
+    plan = np.array(
+        [[16.81, 1.19], [16.89, 1.31], [16.97, 1.44], [17.03, 1.58], [17.08, 1.72],
+         [17.13, 1.86], [17.17, 2.01], [17.22, 2.15]]
+    )  # fmt: skip
+    local = plan_motion(
+        "r10",
+        np.array([16.72, 1.07, 0.87]),
+        (0.967, 1.146),
+        np.array([1.5, 0.8]),
+        plan,
+        World(FIELD, (), (r03,)),
+        LIMITS,
+        stalled=0.1,
+    )
+    assert local.penetration > 0.0  # nothing lawful
+    assert local.control[0] <= 0.25 * LIMITS.speed + 1e-9
+    steps = np.linalg.norm(np.diff(local.path, axis=0), axis=1)
+    assert steps[-1] < 0.5 * steps[0]  # it slows down along the rollout

@@ -183,3 +183,17 @@ def test_the_ground_bench_seed_7_with_zones_keeps_separation_at_peer_prediction_
     assert result.close_pairs == 0, result
     assert result.min_distance_m >= SEPARATION_M, result
     assert result.outside == 0 and result.body_zone_entries == 0, result
+
+
+def test_the_ground_bench_seed_8_with_zones_keeps_separation_at_peer_prediction_10() -> None:
+    # `swarmctl bench ground` seed 8 with zones: r03 and r10 set off at once from 1.55 m
+    # apart, each lawful against the other standing; with nothing lawful r10 held 1.5 m/s
+    # and came within 0.934 m of r03 at 11.5 s (8 samples under 1.0 m from 11.3 s). Its
+    # first 12 s, deterministic: on that planner close pairs 8, min 0.934 m; braking when
+    # nothing is lawful: 0, 1.110 m.
+    from tools.bench.ground import ground_run
+
+    result = ground_run((8, True, 12, 12.0, 1.5))
+    assert result.close_pairs == 0, result
+    assert result.min_distance_m >= SEPARATION_M, result
+    assert result.outside == 0 and result.body_zone_entries == 0, result
