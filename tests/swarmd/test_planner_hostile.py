@@ -190,7 +190,7 @@ def test_the_ground_bench_seed_8_with_zones_keeps_separation_at_peer_prediction_
     # apart, each lawful against the other standing; with nothing lawful r10 held 1.5 m/s
     # and came within 0.934 m of r03 at 11.5 s (8 samples under 1.0 m from 11.3 s). Its
     # first 12 s, deterministic: on that planner close pairs 8, min 0.934 m; braking when
-    # nothing is lawful: 0, 1.110 m.
+    # nothing is lawful: 0, 1.117 m.
     from tools.bench.ground import ground_run
 
     result = ground_run((8, True, 12, 12.0, 1.5))
