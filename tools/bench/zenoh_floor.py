@@ -29,6 +29,7 @@ error and on Ctrl-C.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -46,6 +47,7 @@ from swarmd.fanout import SYNC_HZ
 from swarmd.zenoh_runtime import DEFAULT_RX_THREADS
 from tools.bench.zenoh_floor_fleet import Fleet, MemberSpec
 from tools.errors import UserError
+from tools.ops.observe import SwarmObserver
 
 SWARM = "floor"
 SETTLE_S = 2.0
@@ -160,6 +162,9 @@ class Options:
     lease_ms: int
     traffic: bool
     near_pairs: int
+    observer: bool = False
+    """A session in this process that hears every sync state and c_k, as `swarmctl bench
+    bus`'s observer does: one more link for every member (not measured itself)."""
 
 
 def spread(values: Sequence[float]) -> dict[str, float]:
@@ -194,15 +199,28 @@ def measure(options: Options) -> dict[str, Any]:
         )
         for i in range(count)
     ]
-    with Fleet(SWARM, specs) as fleet:
+    with contextlib.ExitStack() as stack:
+        fleet = stack.enter_context(Fleet(SWARM, specs))
+        idle = None
+        heard = [0]  # what the observer heard in the window
+
+        if options.observer:
+            observer = stack.enter_context(SwarmObserver(SWARM, fleet.endpoints, watch=False))
+
+            def idle() -> None:
+                heard[0] += len(observer.drain())
+
         link_s = fleet.wait_linked(LINK_TIMEOUT_S + 2.0 * count)
-        fleet.settle(SETTLE_S)
+        fleet.settle(SETTLE_S, idle)
         load_start = os.getloadavg()[0]
         pids = fleet.pids()
         first = fleet.mark()
         before = {p: thread_ticks(p) for p in pids}
+        if idle is not None:
+            idle()
+            heard[0] = 0
         begin = fleet.clock()
-        fleet.settle(options.seconds)
+        fleet.settle(options.seconds, idle)
         after = {p: thread_ticks(p) for p in pids}
         elapsed = fleet.clock() - begin
         last = fleet.mark()
@@ -232,6 +250,7 @@ def measure(options: Options) -> dict[str, Any]:
             "rx_threads": rx_threads,
             "traffic": options.traffic,
             "near_pairs": options.near_pairs,
+            "observer": options.observer,
             "ck_bytes": CK_BYTES,
             "state_bytes": STATE_BYTES,
         },
@@ -243,6 +262,7 @@ def measure(options: Options) -> dict[str, Any]:
         "received_per_s_by_kind": by_kind,
         "expected_received_per_s": round(sum(expected) / count, 2),
         "queries_per_s": round(queries / count / elapsed, 2),
+        "observer_received_per_s": round(heard[0] / elapsed, 2) if options.observer else None,
         "rss_mb": spread([r / 2**20 for r in rss if r is not None]) if any(rss) else None,
         "load_1m": {"start": round(load_start, 2), "end": round(load_end, 2)},
         "cpus": os.cpu_count(),
@@ -258,7 +278,7 @@ def render(result: dict[str, Any]) -> str:
         f"(linked in {result['link_s']} s), {config['transport']}, lease "
         f"{config['lease_ms']} ms, keep_alive {config['keep_alive']}, rx_threads "
         f"{config['rx_threads']}, traffic {'on' if config['traffic'] else 'off'}"
-        f" (near pairs {config['near_pairs']})",
+        f" (near pairs {config['near_pairs']}), observer {'on' if config['observer'] else 'off'}",
         f"load (1 min) {result['load_1m']['start']} -> {result['load_1m']['end']}, "
         f"{result['cpus']} cpus",
         f"{'% of a core per process':<26}{'mean':>8}{'min':>8}{'max':>8}"
@@ -279,6 +299,8 @@ def render(result: dict[str, Any]) -> str:
         f"max {received['max']:.2f}; expected {result['expected_received_per_s']}): {kinds}; "
         f"queries {result['queries_per_s']}/s (not counted, as the daemon counts none)"
     )
+    if result["observer_received_per_s"] is not None:
+        lines.append(f"the observer heard {result['observer_received_per_s']}/s")
     if result["rss_mb"] is not None:
         rss = result["rss_mb"]
         lines.append(f"RSS MB: mean {rss['mean']:.1f} (min {rss['min']:.1f}, max {rss['max']:.1f})")
@@ -329,6 +351,11 @@ def parse_options(argv: list[str]) -> tuple[Options, bool]:
         help="pairs that hear each other's near states at 10 Hz (default: one per 4)",
     )
     parser.add_argument("--no-traffic", action="store_true", help="sessions and links only")
+    parser.add_argument(
+        "--observer",
+        action="store_true",
+        help="add bench bus's observer (a session hearing sync states and c_k) in this process",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     pairs: int = args.near_pairs
@@ -344,6 +371,7 @@ def parse_options(argv: list[str]) -> tuple[Options, bool]:
         lease_ms=args.lease_ms,
         traffic=not args.no_traffic,
         near_pairs=pairs,
+        observer=args.observer,
     )
     return options, args.json
 

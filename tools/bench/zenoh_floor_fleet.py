@@ -18,6 +18,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -65,6 +66,8 @@ class Fleet:
         self.swarm = swarm
         self.specs = specs
         self.members: list[Member] = []
+        self.endpoints: list[str] = []
+        """The members' listen endpoints (known once started)."""
         self._dir = tempfile.TemporaryDirectory(prefix="zenoh-floor-")
 
     def __enter__(self) -> Fleet:
@@ -85,6 +88,7 @@ class Fleet:
 
     def start(self) -> None:
         ports = free_ports(len(self.specs), HOST)
+        self.endpoints = [f"tcp/{HOST}:{p}" for p in ports]
         peers = len(self.specs) - 1
         for spec, port in zip(self.specs, ports, strict=True):
             connect = ",".join(f"tcp/{HOST}:{p}" for p in ports if p > port)
@@ -174,11 +178,14 @@ class Fleet:
             self.check_running()
         return time.monotonic() - start
 
-    def settle(self, seconds: float) -> None:
-        """Wait `seconds`, checking that every member still runs."""
+    def settle(self, seconds: float, idle: Callable[[], object] | None = None) -> None:
+        """Wait `seconds`, checking that every member still runs (and calling `idle` every
+        0.1 s, if given)."""
         end = time.monotonic() + seconds
         while (left := end - time.monotonic()) > 0:
-            time.sleep(min(left, 0.25))
+            time.sleep(min(left, 0.1))
+            if idle is not None:
+                idle()
             self.check_running()
 
     def mark(self) -> list[dict[str, int]]:
