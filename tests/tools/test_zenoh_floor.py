@@ -71,6 +71,7 @@ def test_three_members_link_carry_traffic_and_go() -> None:
     # utime + stime counts 10-ms ticks: over 2 s a process may show none; the scheduler's
     # run time (0 where the kernel keeps none) does not round.
     assert 0 < max(cpu["mean"], exact["mean"]) < 100
+    assert 0 <= result["cpu_pct_process_stat"]["mean"] < 100
     assert math.isfinite(cpu["max"]) and math.isfinite(exact["max"])
     assert set(result["cpu_pct_by_group"]) == set(GROUPS)
     assert all(math.isfinite(v["mean"]) for v in result["cpu_pct_by_group"].values())

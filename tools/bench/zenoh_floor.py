@@ -22,8 +22,13 @@ parent reads /proc/<pid>/task/*/stat of every member at the start and end of `--
 CPU in % of one core per process and per thread group (Zenoh names its threads ``rx-*``,
 ``tx-*``, ``net-*``, ``acc-*``, ``app-*``; ``main`` is the main thread; every other
 thread, Python's, is ``python``), messages received per second, VmRSS, and the machine's
-1-minute load. Everything stays on 127.0.0.1; every member is stopped at the end, on an
-error and on Ctrl-C.
+1-minute load. CPU is read three ways: each thread's utime + stime (``stat``, the figure
+round 7's per-thread table used), each thread's run time from the scheduler (``schedstat``,
+ns), and the whole process's utime + stime (/proc/<pid>/stat, what `swarmctl bench bus`
+reads). The kernel rounds each thread's own total down to a 10-ms tick, so the threads'
+``stat`` reads low for processes of many mostly idle threads (Zenoh's 16 receive workers);
+``schedstat`` and the process's total agree with each other. Everything stays on 127.0.0.1;
+every member is stopped at the end, on an error and on Ctrl-C.
 """
 
 from __future__ import annotations
@@ -118,6 +123,21 @@ def group_cpu(
         else:
             out[group] += 100.0 * (ticks - ticks0) / TICKS_PER_S / seconds
     return out
+
+
+def process_ticks(pid: int) -> int:
+    """utime + stime of the whole of `pid` (/proc/<pid>/stat), clock ticks; 0 once gone.
+
+    The kernel sums its threads' exact run times before it rounds to ticks, so this total is
+    exact to a tick, where a sum of the threads' own (`thread_ticks`) loses up to a tick per
+    thread: a thread that has used less than a tick in its life shows none, so Zenoh's
+    16 mostly idle receive workers read low."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return 0
+    fields = text[text.rindex(")") + 2 :].split()
+    return int(fields[11]) + int(fields[12])
 
 
 def rss_bytes(pid: int) -> int | None:
@@ -216,12 +236,14 @@ def measure(options: Options) -> dict[str, Any]:
         pids = fleet.pids()
         first = fleet.mark()
         before = {p: thread_ticks(p) for p in pids}
+        whole = {p: process_ticks(p) for p in pids}
         if idle is not None:
             idle()
             heard[0] = 0
         begin = fleet.clock()
         fleet.settle(options.seconds, idle)
         after = {p: thread_ticks(p) for p in pids}
+        whole = {p: process_ticks(p) - whole[p] for p in pids}
         elapsed = fleet.clock() - begin
         last = fleet.mark()
         rss = [rss_bytes(p) for p in pids]
@@ -256,6 +278,7 @@ def measure(options: Options) -> dict[str, Any]:
         },
         "cpu_pct": spread(totals),
         "cpu_pct_by_group": {g: spread([c[g] for c in per_group]) for g in GROUPS},
+        "cpu_pct_process_stat": spread([100.0 * whole[p] / TICKS_PER_S / elapsed for p in pids]),
         "cpu_pct_schedstat": spread(exact_totals),
         "cpu_pct_schedstat_by_group": {g: spread([c[g] for c in exact]) for g in GROUPS},
         "received_per_s": spread(rates),
@@ -281,17 +304,22 @@ def render(result: dict[str, Any]) -> str:
         f" (near pairs {config['near_pairs']}), observer {'on' if config['observer'] else 'off'}",
         f"load (1 min) {result['load_1m']['start']} -> {result['load_1m']['end']}, "
         f"{result['cpus']} cpus",
-        f"{'% of a core per process':<26}{'mean':>8}{'min':>8}{'max':>8}"
+        f"{'% of a core per process':<26}{'stat':>8}{'min':>8}{'max':>8}"
         f"{'schedstat':>11}{'min':>8}{'max':>8}",
     ]
     exact = result["cpu_pct_schedstat_by_group"]
-    rows = [("total", result["cpu_pct"], result["cpu_pct_schedstat"])]
+    rows = [("total (threads' stat)", result["cpu_pct"], result["cpu_pct_schedstat"])]
     rows += [(g, v, exact[g]) for g, v in result["cpu_pct_by_group"].items()]
     for name, value, ns in rows:
         lines.append(
             f"  {name:<24}{value['mean']:>8.3f}{value['min']:>8.3f}{value['max']:>8.3f}"
             f"{ns['mean']:>11.3f}{ns['min']:>8.3f}{ns['max']:>8.3f}"
         )
+    whole = result["cpu_pct_process_stat"]
+    lines.append(
+        f"  {'total (process stat)':<24}{whole['mean']:>8.3f}{whole['min']:>8.3f}"
+        f"{whole['max']:>8.3f}"
+    )
     received = result["received_per_s"]
     kinds = ", ".join(f"{k} {v}" for k, v in result["received_per_s_by_kind"].items())
     lines.append(
