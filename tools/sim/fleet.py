@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -18,20 +19,57 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+EPHEMERAL_RANGE_FILE = Path("/proc/sys/net/ipv4/ip_local_port_range")
+LISTEN_PORT_FLOOR = 10000
+"""The least port `free_ports` hands out: above the well-known and registered services most
+hosts run."""
+
+
+def ephemeral_ports() -> tuple[int, int]:
+    """The kernel's range for the local ports of outgoing connections (first, last), from
+    `EPHEMERAL_RANGE_FILE`; Linux's default (32768, 60999) where it cannot be read."""
+    try:
+        first, last = (int(part) for part in EPHEMERAL_RANGE_FILE.read_text().split())
+    except (OSError, ValueError):
+        return 32768, 60999
+    return first, last
+
 
 def free_ports(count: int, host: str = "127.0.0.1") -> list[int]:
-    """`count` distinct TCP ports that were free a moment ago on `host`."""
-    sockets, ports = [], []
-    try:
-        for _ in range(count):
-            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            s.bind((host, 0))
-            sockets.append(s)
-            ports.append(s.getsockname()[1])
-    finally:
-        for s in sockets:
-            s.close()
-    return ports
+    """`count` distinct TCP ports that were free a moment ago on `host`, all below the
+    kernel's ephemeral range.
+
+    Why below it: a port the kernel picks for `bind(0)` comes from the range it also gives
+    outgoing connections, so between this call and the daemon's own `bind` a peer's dial
+    could take it (seen: `bench bus`, 8 daemons dialling each other, one listener refused
+    with "Address already in use" for good, never linked). No connection is ever given a
+    port outside the range, so a free one there stays free unless someone listens on it.
+
+    Raises ValueError for a `count` below 0 or one the range below the ephemeral ports
+    cannot hold; OSError if that many free ports cannot be found there.
+    """
+    first, _ = ephemeral_ports()
+    ceiling = max(first, LISTEN_PORT_FLOOR + 1)
+    span = ceiling - LISTEN_PORT_FLOOR
+    if count < 0 or count > span // 2:
+        raise ValueError(f"cannot pick {count} listen ports from {LISTEN_PORT_FLOOR}-{ceiling - 1}")
+    rng = random.SystemRandom()
+    ports: list[int] = []
+    for _ in range(20 * count + 100):
+        if len(ports) == count:
+            return ports
+        port = rng.randrange(LISTEN_PORT_FLOOR, ceiling)
+        if port in ports:
+            continue
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+            try:
+                probe.bind((host, port))
+            except OSError:
+                continue
+        ports.append(port)
+    if len(ports) == count:
+        return ports
+    raise OSError(f"found {len(ports)} of {count} free ports on {host} below {ceiling}")
 
 
 def _toml_scalar(value: Any) -> str:
