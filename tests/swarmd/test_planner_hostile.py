@@ -30,12 +30,11 @@ import pytest
 from agents.control import ControlOutput
 from agents.local_planner import polygon_signed_distance
 from swarmd.core import AgentCore
+from tools.bench.ground import TURN_RATE, unicycle_scenario
 from tools.sim.inprocess import InProcessSwarm
-from tools.sim.scenario import AgentSpec, DynamicsSpec, Scenario, SwarmSpec, WorkspaceSpec
 
 FIELD_M = 10.0
 SPEED_MPS = 1.5
-TURN_RATE = 0.8
 SEPARATION_M = 1.0
 RADIUS_M = 0.3
 TOLERANCE_M = 0.02
@@ -116,25 +115,8 @@ def _run(mode: str, seed: int, count: int, seconds: float) -> dict[str, float]:
         if polygon_signed_distance(p[None], zone)[0] < 1.0:
             continue
         starts.append(p)
-    agents = tuple(
-        AgentSpec(
-            id=f"r{i + 1:02d}",
-            start=(float(p[0] * scale), float(p[1] * scale)),
-            heading=float(rng.uniform(-math.pi, math.pi)),
-        )
-        for i, p in enumerate(starts)
-    )
-    scenario = Scenario(
-        name="hostile",
-        duration=seconds,
-        seed=seed,
-        workspace=WorkspaceSpec(width=FIELD_M, height=FIELD_M),
-        swarm=SwarmSpec(
-            count=0,
-            dynamics=DynamicsSpec(model="unicycle", speed=SPEED_MPS * scale, turn_rate=TURN_RATE),
-        ),
-        agents=agents,
-    )
+    headings = [float(rng.uniform(-math.pi, math.pi)) for _ in starts]
+    scenario = unicycle_scenario("hostile", seed, seconds, FIELD_M, SPEED_MPS, starts, headings)
     zones_units = (tuple((x * scale, y * scale) for x, y in ZONE_M),)
     swarm = InProcessSwarm(
         scenario,

@@ -66,4 +66,6 @@ def test_more_ports_than_the_range_holds_is_a_value_error() -> None:
     with pytest.raises(ValueError, match="listen ports"):
         free_ports(10**6)
     with pytest.raises(ValueError, match="listen ports"):
+        free_ports(2**63)
+    with pytest.raises(ValueError, match="listen ports"):
         free_ports(-1)

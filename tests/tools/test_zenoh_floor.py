@@ -78,3 +78,22 @@ def test_three_members_link_carry_traffic_and_go() -> None:
     assert result["rss_mb"]["mean"] > 10
     for pid in result["pids"]:
         assert not os.path.exists(f"/proc/{pid}"), f"member {pid} still runs"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--daemons", str(2**63)],
+        ["--daemons", "1"],
+        ["--seconds", "1e308"],
+        ["--seconds", "1e-300"],
+        ["--seconds", "nan"],
+        ["--keep-alive", str(2**63)],
+        ["--lease-ms", "-1"],
+        ["--near-pairs", "9", "--daemons", "16"],
+    ],
+)
+def test_values_past_their_bounds_are_usage_errors(argv: list[str]) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        parse_options(argv)
+    assert exit_info.value.code == 2

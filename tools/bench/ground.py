@@ -99,19 +99,34 @@ def _free_target(basis: CosineBasis, zones: Sequence[FloatArray], resolution: in
     return basis.project(density / density.mean()), free.reshape(x.shape)
 
 
-def _scenario(seed: int, count: int, duration: float, field_m: float, speed: float) -> Scenario:
+def unicycle_scenario(
+    name: str,
+    seed: int,
+    duration: float,
+    field_m: float,
+    speed: float,
+    starts_m: Sequence[FloatArray],
+    headings: Sequence[float],
+) -> Scenario:
+    """A square field of `field_m` metres with unicycles (`speed` m/s, `TURN_RATE`) at
+    `starts_m` (metres, (2,) each) facing `headings` (rad), in workspace units (the field's
+    side is 1).
+
+    Raises ValueError if `starts_m` and `headings` differ in length.
+    """
+    if len(starts_m) != len(headings):
+        raise ValueError(f"{len(starts_m)} starts but {len(headings)} headings")
     scale = 1.0 / field_m
-    zones = [np.array(z) for z in ZONES_M]
     agents = tuple(
         AgentSpec(
             id=f"r{i + 1:02d}",
             start=(float(p[0] * scale), float(p[1] * scale)),
-            heading=float(np.random.default_rng(seed * 97 + i).uniform(-math.pi, math.pi)),
+            heading=float(heading),
         )
-        for i, p in enumerate(_starts(seed, count, field_m, zones))
+        for i, (p, heading) in enumerate(zip(starts_m, headings, strict=True))
     )
     return Scenario(
-        name="ground",
+        name=name,
         duration=duration,
         seed=seed,
         workspace=WorkspaceSpec(width=field_m, height=field_m),
@@ -121,6 +136,16 @@ def _scenario(seed: int, count: int, duration: float, field_m: float, speed: flo
         ),
         agents=agents,
     )
+
+
+def _scenario(seed: int, count: int, duration: float, field_m: float, speed: float) -> Scenario:
+    zones = [np.array(z) for z in ZONES_M]
+    starts = _starts(seed, count, field_m, zones)
+    headings = [
+        float(np.random.default_rng(seed * 97 + i).uniform(-math.pi, math.pi))
+        for i in range(len(starts))
+    ]
+    return unicycle_scenario("ground", seed, duration, field_m, speed, starts, headings)
 
 
 def _stationary_episodes(track: FloatArray, dt: float) -> int:

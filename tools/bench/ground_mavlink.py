@@ -23,7 +23,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +33,7 @@ from agents.dynamics import Dynamics
 from swarmd.config import ControllerOptions
 from swarmd.vehicle.mavlink_config import MavlinkConfig
 from swarmd.workspace import Workspace
+from tools.bench.arguments import bounded
 from tools.bench.coverage import machine_load
 from tools.bench.coverage_metric import IndependentMetric, oracle_smc
 from tools.bench.coverage_runs import densify
@@ -346,24 +347,6 @@ def geometric_mean_ci(ratios: list[float], draws: int = 2000) -> tuple[float, fl
     boot = np.random.default_rng(0).choice(logs, (draws, len(logs))).mean(axis=1)
     low, high = np.percentile(boot, [2.5, 97.5])
     return math.exp(float(logs.mean())), math.exp(float(low)), math.exp(float(high))
-
-
-def bounded(kind: type[int] | type[float], low: float, high: float) -> Callable[[str], float]:
-    """An argparse `type` that reads `kind` and refuses what is outside [low, high] (and NaN):
-    a bad value is a one-line usage error, not a traceback or an hour-long run."""
-
-    def read(text: str) -> float:
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"not a{'n integer' if kind is int else ' number'}: {text!r}"
-            ) from None
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"{text} is outside [{low:g}, {high:g}]")
-        return value
-
-    return read
 
 
 def seed_list(text: str) -> list[int]:

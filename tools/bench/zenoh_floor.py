@@ -36,7 +36,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import math
 import os
 import signal
 import sys
@@ -50,9 +49,10 @@ from swarmd import defaults
 from swarmd.config import ZenohConfig
 from swarmd.fanout import SYNC_HZ
 from swarmd.zenoh_runtime import DEFAULT_RX_THREADS
+from tools.bench.arguments import bounded
 from tools.bench.zenoh_floor_fleet import Fleet, MemberSpec
 from tools.errors import UserError
-from tools.ops.observe import SwarmObserver
+from tools.ops.observe import SwarmObserver, cpu_seconds, memory_bytes
 
 SWARM = "floor"
 SETTLE_S = 2.0
@@ -123,32 +123,6 @@ def group_cpu(
         else:
             out[group] += 100.0 * (ticks - ticks0) / TICKS_PER_S / seconds
     return out
-
-
-def process_ticks(pid: int) -> int:
-    """utime + stime of the whole of `pid` (/proc/<pid>/stat), clock ticks; 0 once gone.
-
-    The kernel sums its threads' exact run times before it rounds to ticks, so this total is
-    exact to a tick, where a sum of the threads' own (`thread_ticks`) loses up to a tick per
-    thread: a thread that has used less than a tick in its life shows none, so Zenoh's
-    16 mostly idle receive workers read low."""
-    try:
-        text = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return 0
-    fields = text[text.rindex(")") + 2 :].split()
-    return int(fields[11]) + int(fields[12])
-
-
-def rss_bytes(pid: int) -> int | None:
-    """VmRSS of `pid`, bytes (None once it is gone)."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        return None
-    return None
 
 
 def layout(count: int, pairs: int) -> list[tuple[int, int]]:
@@ -236,17 +210,18 @@ def measure(options: Options) -> dict[str, Any]:
         pids = fleet.pids()
         first = fleet.mark()
         before = {p: thread_ticks(p) for p in pids}
-        whole = {p: process_ticks(p) for p in pids}
+        whole = {p: cpu_seconds(p) for p in pids}
         if idle is not None:
             idle()
             heard[0] = 0
         begin = fleet.clock()
         fleet.settle(options.seconds, idle)
+        fleet.check_running()
         after = {p: thread_ticks(p) for p in pids}
-        whole = {p: process_ticks(p) - whole[p] for p in pids}
+        whole = {p: cpu_seconds(p) - whole[p] for p in pids}
         elapsed = fleet.clock() - begin
         last = fleet.mark()
-        rss = [rss_bytes(p) for p in pids]
+        rss = [memory_bytes(p).get("VmRSS") for p in pids]
         load_end = os.getloadavg()[0]
         fleet.check_running()
     per_group = [group_cpu(before[p], after[p], elapsed) for p in pids]
@@ -278,7 +253,9 @@ def measure(options: Options) -> dict[str, Any]:
         },
         "cpu_pct": spread(totals),
         "cpu_pct_by_group": {g: spread([c[g] for c in per_group]) for g in GROUPS},
-        "cpu_pct_process_stat": spread([100.0 * whole[p] / TICKS_PER_S / elapsed for p in pids]),
+        # The process's own total: the kernel sums its threads' exact run times before it
+        # rounds to ticks, where the threads' own totals each lose up to a tick.
+        "cpu_pct_process_stat": spread([100.0 * whole[p] / elapsed for p in pids]),
         "cpu_pct_schedstat": spread(exact_totals),
         "cpu_pct_schedstat_by_group": {g: spread([c[g] for c in exact]) for g in GROUPS},
         "received_per_s": spread(rates),
@@ -335,31 +312,6 @@ def render(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def bounded_int(low: int, high: int) -> Any:
-    """An argparse `type`: an int in [low, high]."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"{value} is outside [{low}, {high}]")
-        return value
-
-    return parse
-
-
-def seconds_type(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(value) and 0.5 <= value <= 600.0):
-        raise argparse.ArgumentTypeError(f"{text} is outside [0.5, 600] s")
-    return value
-
-
 def parse_options(argv: list[str]) -> tuple[Options, bool]:
     """(Options, --json) from the command line; argparse exits 2 on a bad one."""
     zenoh = ZenohConfig()
@@ -367,14 +319,16 @@ def parse_options(argv: list[str]) -> tuple[Options, bool]:
         prog="python -m tools.bench.zenoh_floor",
         description="CPU of Zenoh sessions carrying a daemon's traffic, with no daemon.",
     )
-    parser.add_argument("--daemons", type=bounded_int(2, 64), default=16)
-    parser.add_argument("--seconds", type=seconds_type, default=20.0, help="measured window")
-    parser.add_argument("--keep-alive", type=bounded_int(1, 16), default=zenoh.keep_alive)
+    parser.add_argument("--daemons", type=bounded(int, 2, 64), default=16)
+    parser.add_argument(
+        "--seconds", type=bounded(float, 0.5, 600.0), default=20.0, help="measured window"
+    )
+    parser.add_argument("--keep-alive", type=bounded(int, 1, 16), default=zenoh.keep_alive)
     parser.add_argument("--transport", choices=("universal", "lowlatency"), default=zenoh.transport)
-    parser.add_argument("--lease-ms", type=bounded_int(100, 60000), default=zenoh.lease_ms)
+    parser.add_argument("--lease-ms", type=bounded(int, 100, 60000), default=zenoh.lease_ms)
     parser.add_argument(
         "--near-pairs",
-        type=bounded_int(0, 32),
+        type=bounded(int, 0, 32),
         default=None,
         help="pairs that hear each other's near states at 10 Hz (default: one per 4)",
     )
