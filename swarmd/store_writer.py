@@ -150,8 +150,10 @@ class StoreWriter:
                     _, puts = self._held.popleft()
                     self._held_puts -= len(puts)
                     self._release(puts)
-                if self.store.pending and not failing:
-                    self._wanted = True  # queued while this flush ran
+                # Records queued while this flush ran wait for their own batch's `request`
+                # or `hold` (the loop asks after every take and tick): chasing them here
+                # synced a take's batch piecemeal as it was admitted, many fsyncs a batch
+                # instead of one (a 600-event flood: 134 fsyncs for 65 batches).
                 cv.notify_all()
             if self._closing and not self._wanted:
                 return
