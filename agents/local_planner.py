@@ -56,6 +56,8 @@ from agents.planner_candidates import (
 )
 from agents.planner_geometry import (
     box_gap,
+    disc_clearances,
+    disc_gaps,
     least_clearances,
     polygon_signed_distance,
     wall_clearance_at,
@@ -69,6 +71,7 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "CLEAR_BUFFER",
+    "NO_DISCS",
     "STALL_GRACE_S",
     "STALL_RAMP_S",
     "LocalPlan",
@@ -100,13 +103,19 @@ CLEAR_BUFFER = 1.5  # soft clearance reaches this many `margin + radius` beyond 
 _APPROACH_RANGE = 4.0  # keep right when a peer is coming within this many separations
 
 
+NO_DISCS: FloatArray = np.empty((0, 3))
+NO_DISCS.flags.writeable = False
+
+
 @dataclass(frozen=True)
 class World:
-    """The field [0, L1] x [0, L2], the no-go polygons ((M, 2) each) and the peers."""
+    """The field [0, L1] x [0, L2], the no-go polygons ((M, 2) each), the keep-out discs
+    ((D, 3): centre x, centre y, radius; the DDs') and the peers."""
 
     lengths: tuple[float, float]
     zones: tuple[FloatArray, ...] = ()
     peers: tuple[PeerMotion, ...] = ()
+    discs: FloatArray = field(default_factory=lambda: NO_DISCS)
 
 
 @dataclass(frozen=True)
@@ -244,8 +253,24 @@ def plan_motion(
             zone_escapes.append((float(probes[0, index]), gradient))
         columns.append(np.stack([least for least, _ in per_zone], axis=1))
         now_parts.append(probes[0])
-        groups.append((1, 1 + len(near)))
-    statics = 1 + len(near)  # edges and zones first; the peers' columns (if any) after them
+    discs = world.discs
+    if len(discs):
+        discs = discs[disc_gaps(s[0:2], discs) <= reach + body + soft_room]
+    if len(discs):
+        # The keep-out discs near, all at once: (C, D) and (5, D), as the polygons' above.
+        here_probes = zone_probes(s[0:2], world.lengths)
+        least, probes = disc_clearances(cx, cy, discs, body + soft_room, here_probes)
+        for index in range(len(discs)):
+            gradient = np.array(
+                [probes[1, index] - probes[2, index], probes[3, index] - probes[4, index]]
+            )
+            zone_escapes.append((float(probes[0, index]), gradient))
+        columns.append(least)
+        now_parts.append(probes[0])
+    keep_outs = len(near) + len(discs)
+    if keep_outs:
+        groups.append((1, 1 + keep_outs))
+    statics = 1 + keep_outs  # edges, zones, discs first; the peers' columns (if any) after them
 
     times = step_times(steps, limits.dt)
     # How far from here any checked point lies: bounds which peers' guesses can matter.

@@ -15,6 +15,8 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "box_gap",
+    "disc_clearances",
+    "disc_gaps",
     "least_clearances",
     "polygon_signed_distance",
     "wall_clearance",
@@ -94,8 +96,8 @@ def least_clearances(
     the polygon's bounding box (for a point off the box) and to the disc round its
     vertices' mean that holds every vertex, leave the exact distance to a few points a
     row: the point with the least bound gives an upper bound of the row's least, and only
-    points whose bound is below it can be lower. A DD's keep-out (a regular polygon)
-    leaves about one point a row.
+    points whose bound is below it can be lower. A regular polygon leaves about one
+    point a row.
 
     Raises ValueError for shapes that differ or a polygon of fewer than 3 vertices.
     """
@@ -138,6 +140,42 @@ def least_clearances(
         )
         np.minimum.at(result, which_row, exact)
     return result, answers[: len(also)]
+
+
+def disc_gaps(point: FloatArray, discs: FloatArray) -> FloatArray:
+    """Signed distance (D,) from a point (2,) to each disc of `discs` (D, 3): rows of
+    (centre x, centre y, radius); < 0 inside."""
+    return np.asarray(
+        np.hypot(discs[:, 0] - point[0], discs[:, 1] - point[1]) - discs[:, 2], dtype=np.float64
+    )
+
+
+def disc_clearances(
+    xs: FloatArray, ys: FloatArray, discs: FloatArray, beyond: float, also: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Each row's least signed distance (C, D) from the points xs, ys (C, P) to each disc
+    of `discs` (D, 3): rows of (centre x, centre y, radius), < 0 inside; +inf where it is
+    `beyond` or more (as `least_clearances`: such a clearance weighs as nothing). Also the
+    exact distances (K, D) of the points `also` (K, 2).
+
+    Why discs: a DD's keep-out is a circle. As a 16-sided polygon each one cost the
+    planner a dozen numpy calls a tick (`least_clearances`): with 50 DDs active a core's
+    tick took 11.6-14.9 ms (p50, in process), as discs 1.5 ms (notes/h-disc-round8.md).
+    All of them are one (D, C, P) pass, and the distance is the circle's own.
+
+    Raises ValueError for shapes that differ or discs that are not (D, 3).
+    """
+    if xs.shape != ys.shape or xs.ndim != 2:
+        raise ValueError(f"xs and ys must have one shape (C, P), got {xs.shape} and {ys.shape}")
+    if discs.ndim != 2 or discs.shape[1] != 3:
+        raise ValueError(f"discs must have shape (D, 3), got {discs.shape}")
+    centre_x = discs[:, 0, None, None]
+    centre_y = discs[:, 1, None, None]
+    gap = np.hypot(xs[None, :, :] - centre_x, ys[None, :, :] - centre_y)  # (D, C, P)
+    least = np.min(gap, axis=2).T - discs[None, :, 2]  # (C, D)
+    least[least >= beyond] = np.inf
+    at_also = np.hypot(also[:, 0, None] - discs[None, :, 0], also[:, 1, None] - discs[None, :, 1])
+    return least, at_also - discs[None, :, 2]
 
 
 def wall_clearance(points: FloatArray, lengths: tuple[float, float]) -> FloatArray:

@@ -8,7 +8,8 @@ alone, with bounds that only ever say "not sure" (None) and never a wrong "clear
 
 * edges: the controller's rollout (and where it would rest braking at its end) keeps the
   body plus the soft room inside the field;
-* zones: none is within the planner's reach of here (its bounding box);
+* zones and keep-out discs: none is within the planner's reach of here (a zone's
+  bounding box, a disc's circle);
 * peers: each peer the planner would look at (its first filter, decided exactly or
   "not sure") lies, with every guess it can make of that peer (braking, velocity held,
   along its path: all within the peer's reach of where it is now), farther from every
@@ -40,7 +41,7 @@ from agents.local_planner import (
     yields_to,
 )
 from agents.peer_motion import along_paths
-from agents.planner_geometry import wall_clearance
+from agents.planner_geometry import disc_gaps, wall_clearance
 
 FloatArray = NDArray[np.float64]
 
@@ -194,6 +195,11 @@ def plan_in_the_open(
         gap = np.sqrt(dx * dx + dy * dy)
         if bool(np.any(gap <= (reach_high + body + soft_room) * (1.0 + _SLACK) + 1e-12)):
             return None  # a zone the planner checks (or might)
+
+    if len(world.discs):
+        gap = disc_gaps(s[0:2], world.discs)
+        if bool(np.any(gap <= (reach_high + body + soft_room) * (1.0 + _SLACK) + 1e-12)):
+            return None  # a keep-out disc the planner checks (or might)
 
     # Peers: the planner's first filter exactly (who is yielded to), then the bounds.
     yielded: list[str] = []

@@ -105,7 +105,7 @@ class ControlStep:
     def no_go_zones(self) -> tuple[FloatArray, ...]:
         raise NotImplementedError
 
-    def planner_zones(self) -> tuple[FloatArray, ...]:
+    def planner_discs(self) -> FloatArray:
         raise NotImplementedError
 
     def _update_statistics(
@@ -281,7 +281,13 @@ class ControlStep:
             control = output.control
             planned = settings.dynamics.position(output.plan) if len(output.plan) else output.plan
             local = self.planning.plan(
-                state, velocity, control, planned.reshape(-1, 2), self.planner_zones(), now
+                state,
+                velocity,
+                control,
+                planned.reshape(-1, 2),
+                self.no_go_zones(),
+                now,
+                self.planner_discs(),
             )
             if local is not None:
                 # The planner's choice, and its rollout as the path the peers are told.

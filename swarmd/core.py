@@ -127,7 +127,7 @@ class AgentCore(Gossip, ControlStep):
         """Advances whenever the set of active no-go zones changes: a shell that keeps
         fences on the autopilot re-reads `no_go_zones` then."""
         self._zone_polygons: tuple[int, tuple[FloatArray, ...]] | None = None
-        self._planner_zones: tuple[FloatArray, ...] | None = None  # None: rebuild
+        self._keep_out_discs: FloatArray | None = None  # None: rebuild
         self.peers = PeerTable(
             settings.agent,
             settings.peer_timeout,
@@ -248,18 +248,18 @@ class AgentCore(Gossip, ControlStep):
             cached = self._zone_polygons = (self.zones_revision, polygons)
         return cached[1]
 
-    def planner_zones(self) -> tuple[FloatArray, ...]:
-        """What the local planner keeps out of: `no_go_zones()`, then the active DDs'
-        keep-outs (`swarmd.zones.dd_keep_outs`, `CoreSettings.dd_keep_out_sigmas`)."""
-        zones = self.no_go_zones()
-        keep_outs = self._planner_zones
-        if keep_outs is None:
-            keep_outs = self._planner_zones = dd_keep_outs(
+    def planner_discs(self) -> FloatArray:
+        """The discs the local planner keeps out of, (D, 3) rows of (centre x, centre y,
+        radius) in workspace units: the active DDs' keep-outs (`swarmd.zones.dd_keep_outs`,
+        `CoreSettings.dd_keep_out_sigmas`). Read-only, shared between calls."""
+        discs = self._keep_out_discs
+        if discs is None:
+            discs = self._keep_out_discs = dd_keep_outs(
                 self._events.active(),
                 self.settings.dd_keep_out_sigmas,
                 self.settings.workspace.lengths,
             )
-        return zones + keep_outs if keep_outs else zones
+        return discs
 
     @property
     def state(self) -> AgentState | None:
@@ -520,7 +520,7 @@ class AgentCore(Gossip, ControlStep):
     def _compose_event(self, event: Event) -> None:
         """The composer follows the book: an active event counts, a cleared one no more."""
         self._composer.set_event(event.id, event_spec(event) if event.status == "active" else None)
-        self._planner_zones = None  # the DDs' keep-outs follow the book too
+        self._keep_out_discs = None  # the DDs' keep-outs follow the book too
 
     def _compose_command(self, command: OperatorCommand) -> None:
         regions = region_specs(command) if command.action == "set" else []

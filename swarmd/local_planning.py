@@ -16,7 +16,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.basis import FloatArray
-from agents.local_planner import LocalPlan, PeerMotion, PlannerLimits, World, plan_motion
+from agents.local_planner import (
+    NO_DISCS,
+    LocalPlan,
+    PeerMotion,
+    PlannerLimits,
+    World,
+    plan_motion,
+)
 from agents.planner_open import plan_in_the_open, zone_boxes
 from agents.stall_clock import StallClock
 from swarmd.settings import CoreSettings
@@ -194,12 +201,14 @@ class LocalPlanning:
         plan_positions: FloatArray,
         zones: tuple[FloatArray, ...],
         now: float,
+        discs: FloatArray = NO_DISCS,
     ) -> LocalPlan | None:
         """The planner's choice for this tick, or None when it does not apply (disabled, or
-        a dynamics model it does not search)."""
+        a dynamics model it does not search). `zones`: polygons, `discs` (D, 3): circles
+        (centre x, centre y, radius), both in workspace units."""
         if not self.enabled:
             return None
-        world = World(self.settings.workspace.lengths, zones, self.motion.peers(now))
+        world = World(self.settings.workspace.lengths, zones, self.motion.peers(now), discs)
         min_speed = float(getattr(self.settings.dynamics, "min_speed", 0.0))
         here = np.asarray(state, dtype=np.float64).reshape(-1)
         stalled = self.stalled_for((float(here[0]), float(here[1])), now)

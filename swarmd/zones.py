@@ -20,7 +20,6 @@ from swarmd.books import Outcome
 
 __all__ = [
     "KEEP_OUT_MAX_FRACTION",
-    "KEEP_OUT_VERTICES",
     "MAX_ACTIVE_ZONES",
     "MAX_ACTIVE_ZONE_VERTICES",
     "MAX_DD_KEEP_OUTS",
@@ -136,9 +135,6 @@ def target_density(
     return free_density(density, basis, zones) if zones else density
 
 
-KEEP_OUT_VERTICES = 16
-"""Sides of the regular polygon that stands for a DD's keep-out circle (circumscribed: the
-circle lies inside it; 2 % wider at the corners)."""
 KEEP_OUT_MAX_FRACTION = 0.25
 """A keep-out's radius is at most this share of the field's shorter side: a broad DD (a
 large sigma) repels through the target, but never fences off most of the field."""
@@ -169,29 +165,28 @@ MAX_DD_KEEP_OUTS = 32
 
 def dd_keep_outs(
     events: Iterable[Event], sigmas: float, lengths: tuple[float, float]
-) -> tuple[FloatArray, ...]:
-    """The active DDs' keep-outs, by id, for the local planner: each a regular polygon
-    (`KEEP_OUT_VERTICES`, 2) in workspace units around the DD's position, circumscribing
-    the circle of `keep_out_radius`. A robot inside one drives out (the planner lets no
-    rollout go deeper), none plans in. Not part of the target (the DD's density already
-    repels) nor of the autopilot's fence (a DD is the operators' guess, not a wall).
+) -> FloatArray:
+    """The active DDs' keep-outs, by id, for the local planner: (D, 3) rows of (centre x,
+    centre y, radius) in workspace units, the circle of `keep_out_radius` round each DD's
+    position (read-only). A robot inside one drives out (the planner lets no rollout go
+    deeper), none plans in. Not part of the target (the DD's density already repels) nor
+    of the autopilot's fence (a DD is the operators' guess, not a wall).
+
+    Discs, not polygons: the planner tests all of them in one pass (notes/h-disc-round8.md).
 
     At most `MAX_DD_KEEP_OUTS`: the heaviest DDs, then the newest, then by id.
 
     Raises ValueError for a `sigmas` that is not finite.
     """
-    angles = 2.0 * math.pi * (np.arange(KEEP_OUT_VERTICES) + 0.5) / KEEP_OUT_VERTICES
-    unit = np.stack([np.cos(angles), np.sin(angles)], axis=1) / math.cos(
-        math.pi / KEEP_OUT_VERTICES
-    )
     sized = [(event, keep_out_radius(event, sigmas, lengths)) for event in events]
     sized = [(event, radius) for event, radius in sized if radius > 0.0]
     if len(sized) > MAX_DD_KEEP_OUTS:
         sized.sort(key=lambda pair: (-pair[0].weight, -pair[0].time, pair[0].id))
         sized = sized[:MAX_DD_KEEP_OUTS]
-    out = []
-    for event, radius in sorted(sized, key=lambda pair: pair[0].id):
-        polygon = np.asarray(event.position, dtype=np.float64)[None, :] + radius * unit
-        polygon.flags.writeable = False
-        out.append(polygon)
-    return tuple(out)
+    rows = [
+        (float(event.position[0]), float(event.position[1]), radius)
+        for event, radius in sorted(sized, key=lambda pair: pair[0].id)
+    ]
+    discs = np.array(rows, dtype=np.float64).reshape(-1, 3)
+    discs.flags.writeable = False
+    return discs

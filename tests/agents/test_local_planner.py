@@ -50,6 +50,7 @@ def _run(
     goals: dict[str, tuple[float, float]],
     seconds: float,
     zones: tuple[np.ndarray, ...] = (),
+    discs: np.ndarray | None = None,
 ) -> dict[str, list[np.ndarray]]:
     """Closed loop at 10 Hz; every robot sees the others' state and last rollout."""
     model = Unicycle(speed=LIMITS.speed, turn_rate=LIMITS.turn_rate)
@@ -75,7 +76,13 @@ def _run(
                 if other != agent
             )
             local = plan_motion(
-                agent, states[agent], velocity[agent], u, plan, World(FIELD, zones, peers), LIMITS
+                agent,
+                states[agent],
+                velocity[agent],
+                u,
+                plan,
+                World(FIELD, zones, peers, *(() if discs is None else (discs,))),
+                LIMITS,
             )
             chosen[agent] = local
         for agent, local in chosen.items():
@@ -154,6 +161,37 @@ def test_never_enters_an_inflated_zone(
         assert np.min(polygon_signed_distance(track, zone)) >= LIMITS.radius
     # ... and still gets round it.
     assert np.linalg.norm(track[-1] - goal) < 1.5
+
+
+# DD keep-outs as the core hands them over: (D, 3) rows of centre x, centre y, radius.
+DISCS = np.array([[10.0, 10.0, 2.0], [6.0, 13.0, 1.0], [14.0, 7.0, 1.5], [10.0, 4.0, 0.8]])
+
+
+@pytest.mark.parametrize(
+    ("start", "goal"),
+    [((2.0, 10.0), (18.0, 10.0)), ((10.0, 1.5), (10.0, 18.0)), ((2.0, 2.0), (18.0, 18.0))],
+)
+def test_never_enters_an_inflated_keep_out_disc(
+    start: tuple[float, float], goal: tuple[float, float]
+) -> None:
+    tracks = _run({"a": start}, {"a": goal}, 40.0, discs=DISCS)
+    track = np.array(tracks["a"])
+    gaps = np.hypot(track[:, None, 0] - DISCS[:, 0], track[:, None, 1] - DISCS[:, 1])
+    assert np.min(gaps - DISCS[:, 2]) >= LIMITS.radius
+    assert np.linalg.norm(track[-1] - goal) < 1.5  # ... and still gets round them
+
+
+def test_a_robot_inside_a_keep_out_disc_drives_out_and_never_deeper() -> None:
+    # A DD landed on the robot: it drives out, each step no deeper, and stays out.
+    disc = np.array([[10.0, 10.0, 3.0]])
+    tracks = _run({"a": (10.5, 10.0)}, {"a": (10.0, 10.0)}, 20.0, discs=disc)
+    gap = np.hypot(*(np.array(tracks["a"]) - disc[0, :2]).T) - disc[0, 2]
+    assert gap[0] < -2.0
+    inside = gap[:-1] < LIMITS.radius + LIMITS.margin
+    assert np.all(np.diff(gap)[inside] >= -1e-9)  # while inside, never deeper than it was
+    out = int(np.argmax(gap >= LIMITS.radius))
+    assert gap[out] >= LIMITS.radius and out < 100  # out within 10 s
+    assert np.all(gap[out:] >= LIMITS.radius)  # and it stays out, though its goal is inside
 
 
 @pytest.mark.parametrize("goal", [(25.0, 10.0), (-5.0, 3.0), (10.0, 30.0), (4.0, -8.0)])

@@ -23,7 +23,9 @@ from agents.planner_open import plan_in_the_open, zone_boxes
 STALLS = (0.0, 0.4, 0.99, 1.0, 1.3, 2.0, 6.0)
 
 
-def _random_world(rng: np.random.Generator, crowd: float) -> tuple[tuple, dict]:
+def _random_world(
+    rng: np.random.Generator, crowd: float, with_discs: bool = False
+) -> tuple[tuple, dict]:
     scale = float(rng.choice([1.0, 1.0, 2.5]))
     lengths = (scale, scale * float(rng.choice([1.0, 0.6])))
     speed = float(rng.uniform(0.02, 0.12))
@@ -77,7 +79,17 @@ def _random_world(rng: np.random.Generator, crowd: float) -> tuple[tuple, dict]:
         cx, cy = rng.uniform(0.0, lengths[0]), rng.uniform(0.0, lengths[1])
         half = float(rng.uniform(0.02, 0.1))
         zones.append(np.array([[cx - half, cy - half], [cx + half, cy - half], [cx, cy + half]]))
-    world = World(lengths, tuple(zones), tuple(sorted(peers, key=lambda p: p.agent)))
+    discs = np.empty((0, 3))
+    if with_discs:  # drawn last: the worlds without them stay the ones they were
+        count = int(rng.choice([0, 1, 3, 12]))
+        discs = np.column_stack(
+            [
+                rng.uniform(0.0, lengths[0], count),
+                rng.uniform(0.0, lengths[1], count),
+                rng.uniform(0.01, 0.15, count),
+            ]
+        )
+    world = World(lengths, tuple(zones), tuple(sorted(peers, key=lambda p: p.agent)), discs)
     min_speed = float(rng.choice([0.0, -0.03]))
     stalled = float(rng.choice(STALLS))
     args = ("r05", state, velocity, desired, plan, world, limits, min_speed, stalled)
@@ -96,13 +108,14 @@ def _same(a: LocalPlan, b: LocalPlan) -> bool:
     )
 
 
+@pytest.mark.parametrize("with_discs", [False, True])
 @pytest.mark.parametrize("crowd", [0.5, 2.0, 5.0])
-def test_the_shortcut_answers_what_plan_motion_answers(crowd: float) -> None:
-    rng = np.random.default_rng(int(crowd * 10))
-    answered = yielded = stalled = moved = 0
+def test_the_shortcut_answers_what_plan_motion_answers(crowd: float, with_discs: bool) -> None:
+    rng = np.random.default_rng(int(crowd * 10) + 1000 * with_discs)
+    answered = yielded = stalled = moved = beside_discs = 0
     worlds = 1500
     for _ in range(worlds):
-        args, extra = _random_world(rng, crowd)
+        args, extra = _random_world(rng, crowd, with_discs)
         fast = plan_in_the_open(*args, **extra)
         full = plan_motion(*args)
         if fast is None:
@@ -112,9 +125,11 @@ def test_the_shortcut_answers_what_plan_motion_answers(crowd: float) -> None:
         yielded += bool(fast.yielded)
         stalled += args[-1] > 1.0
         moved += fast.intervened
+        beside_discs += len(args[5].discs) > 0
     # Not a test that cannot fail: the shortcut answers often, in every kind of state.
     assert answered >= worlds // 10
     assert yielded > 0 and stalled > 0 and moved > 0
+    assert beside_discs > 0 or not with_discs
 
 
 def test_the_shortcut_needs_no_boxes_and_declines_what_it_does_not_cover() -> None:

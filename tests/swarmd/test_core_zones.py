@@ -11,7 +11,7 @@ import pytest
 from core_inputs import ME, SWARM, event, put_event, settings, tick
 
 from agents.nogo import zone_mass
-from agents.planner_geometry import polygon_signed_distance
+from agents.planner_geometry import disc_gaps
 from protocol import codec, keys
 from protocol.models import Event, Zone
 from swarmd.admission import relay_payload
@@ -243,12 +243,15 @@ def test_an_active_dd_is_a_keep_out_for_the_planner_only(core: AgentCore) -> Non
     core.feed(put_event(dd, now=0.05))
     core.feed(put_event(event("ee1", kind="ee", position=(0.7, 0.2)), now=0.06))
     assert core.no_go_zones() == ()  # neither the target's zones nor the fence
-    (keep_out,) = core.planner_zones()  # the EE keeps nobody out
-    signed = polygon_signed_distance(np.array([[0.3, 0.6], [0.3 + 0.149, 0.6]]), keep_out)
-    assert np.all(signed < 0.0)  # 1.5 standard deviations (0.15 units) are inside
-    assert polygon_signed_distance(np.array([[0.3 + 0.16, 0.6]]), keep_out)[0] > 0.0
+    (keep_out,) = core.planner_discs()  # the EE keeps nobody out
+    assert keep_out.tolist() == pytest.approx([0.3, 0.6, 0.15])  # 1.5 standard deviations
+    signed = disc_gaps(np.array([0.3 + 0.149, 0.6]), core.planner_discs())
+    assert signed[0] < 0.0
+    assert disc_gaps(np.array([0.3 + 0.16, 0.6]), core.planner_discs())[0] > 0.0
+    with pytest.raises(ValueError):
+        core.planner_discs()[0, 2] = 1.0  # shared between ticks: read-only
     core.feed(put_event(event("dd1", revision=1, kind="dd", status="cleared"), now=0.1))
-    assert core.planner_zones() == ()
+    assert core.planner_discs().shape == (0, 3)
 
 
 def test_a_keep_out_is_bounded_and_can_be_turned_off() -> None:
@@ -265,13 +268,13 @@ def test_a_keep_out_is_bounded_and_can_be_turned_off() -> None:
     # sqrt(0.5) * 1.5 = 1.06 units, held to a quarter of the shorter side.
     assert keep_out_radius(wide, 1.5, (1.0, 0.5)) == pytest.approx(0.125)
     assert keep_out_radius(wide, 0.0, (1.0, 1.0)) == 0.0
-    assert dd_keep_outs([wide], 0.0, (1.0, 1.0)) == ()
+    assert dd_keep_outs([wide], 0.0, (1.0, 1.0)).shape == (0, 3)
     with pytest.raises(ValueError, match="sigmas"):
         keep_out_radius(wide, math.nan, (1.0, 1.0))
     off = AgentCore(settings(dd_keep_out_sigmas=0.0))
     off.feed(tick(0.0))
     off.feed(put_event(event("dd1", kind="dd"), now=0.05))
-    assert off.planner_zones() == ()
+    assert off.planner_discs().shape == (0, 3)
 
 
 def test_a_flood_of_dds_gives_the_planner_a_bounded_number_of_keep_outs() -> None:
@@ -292,13 +295,13 @@ def test_a_flood_of_dds_gives_the_planner_a_bounded_number_of_keep_outs() -> Non
     heavy = heavy.model_copy(update={"time": 1.0})
     keep_outs = dd_keep_outs([*flood, heavy], 1.5, (1.0, 1.0))
     assert len(keep_outs) == MAX_DD_KEEP_OUTS
-    centres = {tuple(np.round(polygon.mean(axis=0), 6)) for polygon in keep_outs}
+    centres = {tuple(np.round(disc[:2], 6)) for disc in keep_outs}
     assert tuple(np.round(heavy.position, 6)) in centres
     # Then the newest: dd2999 down to dd2969 (31 of them).
     newest = {tuple(np.round(e.position, 6)) for e in flood[-(MAX_DD_KEEP_OUTS - 1) :]}
     assert newest <= centres
     # A field's handful of DDs is untouched: every one, by id.
     few = dd_keep_outs(flood[:5], 1.5, (1.0, 1.0))
-    assert [tuple(np.round(p.mean(axis=0), 6)) for p in few] == [
+    assert [tuple(np.round(disc[:2], 6)) for disc in few] == [
         tuple(np.round(e.position, 6)) for e in flood[:5]
     ]
