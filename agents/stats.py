@@ -43,12 +43,13 @@ class TimeAverage:
         return self._last_values is not None
 
     def start(self, position: object) -> None:
-        self._last_values = self.basis.values(check_points(position))[0]
+        # `values` checks the points (`check_points`): not twice.
+        self._last_values = self.basis.values(position)[0]
 
     def add(self, position: object, dt: float) -> None:
         if not (math.isfinite(dt) and dt >= 0):
             raise ValueError(f"dt must be a finite number >= 0, got {dt!r}")
-        values = self.basis.values(check_points(position))[0]
+        values = self.basis.values(position)[0]
         if self._last_values is None:
             self._last_values = values
             return

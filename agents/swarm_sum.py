@@ -17,6 +17,7 @@ what is taken out is taken out at exactly its decayed value.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -26,6 +27,10 @@ from numpy.typing import NDArray
 from agents.basis import CosineBasis, FloatArray
 
 __all__ = ["SwarmSum"]
+
+_SAFE_PRODUCT = sys.float_info.max / 4
+"""Bound on |c| * weight * (K * K) under which neither a part's integral nor any sum of its
+terms can overflow (a factor of 4 of room for the sums' rounding)."""
 
 
 @dataclass
@@ -82,6 +87,10 @@ class SwarmSum:
         # time, since np.power works element by element); a slice then is the factors.
         self._oldest = 4 * lookahead
         self._powers = self.decay ** np.arange(self._oldest, -1, -1, dtype=np.float64)
+        self._credited_weights: dict[tuple[int, int], float] = {}
+        """(first, count) -> dt * sum of `_powers[first : first + count]`: what a drop takes
+        out of the weight for the segments credited so far, computed once per slice (the
+        same sum, so the same bits; at most (4 * lookahead + 1) * lookahead entries)."""
 
     def __contains__(self, peer: str) -> bool:
         return peer in self._parts
@@ -129,11 +138,16 @@ class SwarmSum:
                 if age <= self._oldest:
                     first = self._oldest - age + 1
                     factors = self._powers[first : first + count]
+                    seconds = self._credited_weights.get((first, count))
+                    if seconds is None:
+                        seconds = self.dt * float(factors.sum())
+                        self._credited_weights[(first, count)] = seconds
                 else:
                     factors = self.decay ** (self._tick - ticks[:count]).astype(np.float64)
+                    seconds = self.dt * float(factors.sum())
                 credited = np.dot(factors[None, :], increments[:count].reshape(count, -1))
                 self.integral -= credited.reshape(self.integral.shape)
-                self.weight -= self.dt * float(factors.sum())
+                self.weight -= seconds
             if count < ticks.shape[0]:
                 self._ring_add(int(ticks[count]), increments[count:], -1.0)
         if not self._parts:
@@ -162,13 +176,8 @@ class SwarmSum:
             raise ValueError(f"coefficients must have shape {self.basis.shape}, got {c.shape}")
         if not (math.isfinite(weight) and weight >= 0):
             raise ValueError(f"weight must be a finite number >= 0, got {weight!r}")
-        with np.errstate(over="ignore", invalid="ignore"):
-            integral = c * weight
-        # A NaN or an infinity anywhere makes the sum NaN or infinite (IEEE additions never
-        # come back from either), so a finite sum is a finite array.
-        if not math.isfinite(float(integral.sum())):
-            raise ValueError("coefficients times weight must be finite")
-        part = SumPart(integral, float(weight), self._tick)
+        integral = _finite_product(c, weight)
+        kept_points = None
         if plan is not None:
             points = np.asarray(plan, dtype=np.float64)
             if points.ndim != 2 or points.shape[1] != 2:
@@ -180,8 +189,13 @@ class SwarmSum:
             if points.shape[0] >= 2:
                 # The basis checks the points it evaluates (finite), so they are not
                 # checked twice.
-                part.points = points[:kept].copy()
-                part.segments = self._segments(part)
+                kept_points = points[:kept].copy()
+        if kept_points is None:
+            part = SumPart(integral, float(weight), self._tick)
+        else:
+            # Given its points at once: no empty default made only to be replaced.
+            part = SumPart(integral, float(weight), self._tick, kept_points)
+            part.segments = self._segments(part)
         # Checked in full: from here on nothing raises, so a refused part changes nothing.
         self.drop(peer)
         self.integral += part.integral
@@ -247,3 +261,24 @@ class SwarmSum:
             self._ring_weight[slot] = 0.0
             if self.weight < 0.0:
                 self.weight = 0.0
+
+
+def _finite_product(c: FloatArray, weight: float) -> FloatArray:
+    """c * weight (K, K) for a finite `weight` >= 0; ValueError unless it is finite.
+
+    Commonly every |c| * weight lies far below overflow (a peer's c_k is bounded, its
+    weight too): then the product is finite and cannot warn, and the largest magnitude (two
+    numpy calls) is all the check, where `np.errstate` alone cost more than the product on
+    the loop's thread (notes/h-tick-round8.md). Anything else (a NaN, an infinity, huge
+    values) takes the full check.
+    """
+    largest = float(np.abs(c).max())  # NaN or inf for a NaN or an infinity anywhere
+    if largest * weight <= _SAFE_PRODUCT / c.size:
+        return c * weight
+    with np.errstate(over="ignore", invalid="ignore"):
+        integral = c * weight
+    # A NaN or an infinity anywhere makes the sum NaN or infinite (IEEE additions never
+    # come back from either), so a finite sum is a finite array.
+    if not math.isfinite(float(integral.sum())):
+        raise ValueError("coefficients times weight must be finite")
+    return integral

@@ -399,6 +399,8 @@ def check_positions(msg: Message, bounds: tuple[float, float], margin: float = 0
 
 
 def _check_positions(msg: Message, bounds: tuple[float, float], margin: float) -> None:
+    if type(msg) is CkUpdate:
+        return  # no position (its plan is quantized within the workspace by construction)
     if type(msg) is AgentState or type(msg) is Event:
         # The common case, one position inside: two comparisons, no generator. (Anything
         # else, or a position outside, goes the long way, which names the culprit.)

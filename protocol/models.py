@@ -263,7 +263,10 @@ class CkUpdate(_Model):
         """The coefficients as a fresh (K, K) float64 array indexed ``[k1, k2]``."""
         import numpy as np
 
-        return np.array(self.coefficients, dtype=np.float64).reshape(self.k, self.k)
+        # fromiter: the floats as they are, without np.array's look at every item's type
+        # (2-3 us of a c_k's receive on the loop's thread).
+        values = self.coefficients
+        return np.fromiter(values, dtype=np.float64, count=len(values)).reshape(self.k, self.k)
 
 
 class VehicleInfo(_Model):

@@ -130,6 +130,25 @@ def test_a_part_that_is_not_finite_is_refused_and_changes_nothing(
     assert "b" not in total and total.finite and total.weight == 0.0
 
 
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("scale", [1.0, 1e290, 1e305, 1e308])
+def test_a_part_is_its_coefficients_times_weight_without_a_warning(scale: float) -> None:
+    # Small and huge alike (the check that skips np.errstate for the common case, and the
+    # full one past it): the part is exactly c * weight, or refused, and nothing warns.
+    rng = np.random.default_rng(5)
+    c = rng.uniform(-1.0, 1.0, BASIS.shape) * scale
+    total = SwarmSum(BASIS, DT, None)
+    product = c * 10.0 if scale < 1e306 else None  # 1e308 * 10 overflows
+    if product is None:
+        quiet = np.errstate(invalid="ignore", over="ignore")  # the sum of infinities warns
+        with quiet, pytest.raises(ValueError, match="finite"):
+            total.receive("b", c, 10.0)
+        assert "b" not in total
+        return
+    total.receive("b", c, 10.0)
+    assert np.array_equal(total.integral, product)
+
+
 def test_the_intended_path_continues_the_plan_inside_the_walls() -> None:
     path = intended_path(np.array([0.9, 0.5]), np.array([[0.95, 0.5], [1.0, 0.5]]), 6, (1.0, 1.0))
     assert path.shape == (6, 2)
