@@ -60,6 +60,9 @@ class SwarmSum:
     Raises ValueError for shapes that do not match the basis or a non-positive dt / memory.
     """
 
+    snapshot_exclude: ClassVar[tuple[str, ...]] = ("_slots", "_credited_weights")
+    """Caches (made again, to the same values, as they are needed), not state."""
+
     def __init__(
         self, basis: CosineBasis, dt: float, memory: float | None, lookahead: int = 32
     ) -> None:
@@ -80,6 +83,8 @@ class SwarmSum:
         self._ring_weight = np.zeros(lookahead)
         self._tick = 0  # the tick the sum stands at
         self._parts: dict[str, SumPart] = {}
+        self._slots: dict[tuple[int, int], NDArray[np.int64]] = {}
+        """(first slot, count) -> the ring slots `ahead` sums, at most lookahead ** 2."""
         self._steps: dict[int, NDArray[np.int64]] = {}
         """P -> the ticks 1, ..., P - 1 after a part's own, as `np.arange` gives them."""
         # decay ** (E - j) at j, the factors a drop needs for parts up to E ticks old (the
@@ -244,7 +249,12 @@ class SwarmSum:
     def ahead(self, ticks: int) -> tuple[FloatArray, float]:
         """The peers' predicted increments over the next `ticks` ticks: ((K, K), seconds)."""
         count = min(max(ticks, 0), self.lookahead - 1)
-        slots = (self._tick + 1 + np.arange(count)) % self.lookahead
+        start = (self._tick + 1) % self.lookahead
+        slots = self._slots.get((start, count))
+        if slots is None:
+            # The same indices as `(tick + 1 + np.arange(count)) % lookahead`, made once per
+            # (start, count): three numpy calls a tick fewer, the same gather and sums.
+            slots = self._slots[(start, count)] = (start + np.arange(count)) % self.lookahead
         return self._ring[slots].sum(axis=0), float(self._ring_weight[slots].sum())
 
     def advance(self, tick: int) -> None:

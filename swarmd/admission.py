@@ -114,6 +114,8 @@ class BooksQuery:
 
 Admitted = CkIn | StateIn | EventIn | CommandIn | ZoneIn | ControlIn | BooksQuery
 
+_AGENT_MESSAGES = (CkUpdate, AgentState)
+"""What `CkUpdate | AgentState` matches, made once (not a union per message)."""
 _PUT_KINDS = frozenset({"ck", "state", "event", "cmd", "zone", "relay"})
 _REPLY_KINDS = frozenset({"event", "cmd", "zone"})
 
@@ -142,7 +144,7 @@ def admit(item: Received, context: AdmissionContext, wall_time: float) -> Admitt
     message = _decode(item, kind, context, wall_time)
     if isinstance(message, Rejected):
         return message
-    if isinstance(message, CkUpdate | AgentState):
+    if isinstance(message, _AGENT_MESSAGES):
         if message.agent != parsed.name:
             return Rejected(f"{kind}:agent_mismatch", f"{item.key} carries agent {message.agent!r}")
         return CkIn(message) if isinstance(message, CkUpdate) else StateIn(message)

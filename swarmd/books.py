@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Iterable
 from enum import StrEnum
+from typing import ClassVar
 
 from agents.roles import EventSpec, RegionSpec, Role, Target, compose_target
 from agents.targets import seed_from_id
@@ -181,9 +182,14 @@ def books_digest(events: EventBook, commands: CommandBook, zones: Iterable[Zone]
 class DigestKeeper:
     """`books_digest`, kept up to date item by item (O(1) per change, not O(books))."""
 
+    snapshot_exclude: ClassVar[tuple[str, ...]] = ("_text",)
+
     def __init__(self) -> None:
         self._hashes: dict[tuple[str, str], int] = {}
         self._value = 0
+        self._text = (0, digest_text(0))
+        """(value, its `digest_text`): the text is read per tick and per state received, made
+        once per value (a cache, so a snapshot leaves it out)."""
 
     def put(self, record: Event | OperatorCommand | Zone) -> None:
         if isinstance(record, OperatorCommand):
@@ -196,4 +202,8 @@ class DigestKeeper:
 
     @property
     def text(self) -> str:
-        return digest_text(self._value)
+        value, text = self._text
+        if value != self._value:
+            text = digest_text(self._value)
+            self._text = (self._value, text)
+        return text

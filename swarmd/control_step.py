@@ -403,7 +403,7 @@ class ControlStep:
             # np.where, not np.clip: min/max keep -0.0 and NaN as `clamp` does.
             clamped = np.where(points < 0.0, 0.0, points)
             clamped = np.where(clamped > upper, upper, clamped) / scale
-            path = tuple((x, y) for x, y in clamped.tolist())
+            path = tuple(map(tuple, clamped.tolist()))  # the same pairs of floats
         return VehicleCommand(
             velocity_en=(vx / scale, vy / scale),
             path_en=path,

@@ -187,9 +187,15 @@ def decode_input(topic: str, data: bytes) -> tuple[int, CoreInput]:
     raise ValueError("not a [seq, now, key, alive] record")
 
 
-def encode_batch(records: list[tuple[int, int, bytes]]) -> bytes:
-    """One batch message from (log_time, sequence, record) triples, in the order written."""
-    return msgpack.packb(records, use_bin_type=True)
+def encode_batch(
+    records: list[tuple[int, int, bytes]], packer: msgpack.Packer | None = None
+) -> bytes:
+    """One batch message from (log_time, sequence, record) triples, in the order written;
+    through `packer` when given, as for `encode_received` (the same bytes)."""
+    if packer is None:
+        return msgpack.packb(records, use_bin_type=True)
+    data: bytes = packer.pack(records)
+    return data
 
 
 def decode_batch(data: bytes) -> list[tuple[int, int, bytes]]:

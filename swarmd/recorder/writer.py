@@ -209,7 +209,7 @@ class McapRecorder(RecordEncoder):
         self._append.add(
             self._channels[self._batch_topic],
             records[0][0],
-            encode_batch(records),
+            encode_batch(records, packer),
             records[-1][0],
             records[0][1],
         )
