@@ -25,7 +25,8 @@ from dataclasses import dataclass
 from typing import Any, assert_never
 
 import msgpack
-from pydantic import Field
+from pydantic import ConfigDict, Field, TypeAdapter, with_config
+from typing_extensions import TypedDict
 
 from protocol.models import Event, OperatorCommand, Zone
 from swarmd.core import TickOutput
@@ -54,6 +55,29 @@ class TickOut(Record):
     seq: int
     output: TickOutput
     effects: list[dict[str, Any]] = Field(default_factory=list)
+
+
+@with_config(ConfigDict(ser_json_inf_nan="constants"))
+class _TickInFields(TypedDict):
+    seq: int
+    input: Tick
+
+
+@with_config(ConfigDict(ser_json_inf_nan="constants"))
+class _TickOutFields(TypedDict):
+    seq: int
+    output: TickOutput
+    effects: list[dict[str, Any]]
+
+
+_TICK_IN_JSON = TypeAdapter(_TickInFields)
+_TICK_OUT_JSON = TypeAdapter(_TickOutFields)
+"""`TickIn` and `TickOut` as JSON without the model built first (`model_construct` is
+Python, per tick): the same serializers of the same fields, so the same bytes
+(tests/swarmd/test_recorder_json.py). The config reaches the dataclasses inside (a NaN in
+the vehicle's state or the tick's output is a NaN, as in the models), not a float or an
+`Any` of the TypedDict itself (there a NaN would be a null): so no float field of its own,
+and `_TICK_OUT_JSON` only for a tick with no other effects (the effects are `Any`)."""
 
 
 class EffectsOut(Record):
@@ -129,7 +153,8 @@ def encode_input(seq: int, item: CoreInput) -> bytes:
         case LinkChange(key, alive, now):
             data = msgpack.packb([seq, now, key, alive], use_bin_type=True)
         case Tick():
-            data = TickIn.model_construct(seq=seq, input=item).model_dump_json().encode()
+            # `TickIn.model_construct(seq=seq, input=item).model_dump_json().encode()`
+            data = _TICK_IN_JSON.dump_json({"seq": seq, "input": item})
         case _:
             assert_never(item)
     return data
@@ -254,6 +279,8 @@ def encode_result(
         if output is None:
             raise ValueError(f"tick {seq} has no output to record")
         rest = [effect_json(e) for e in effects if not isinstance(e, Drive | Publish)]
+        if not rest:  # most ticks: the bytes of the model below, without building it
+            return _TICK_OUT_JSON.dump_json({"seq": seq, "output": output, "effects": rest})
         record = TickOut.model_construct(seq=seq, output=output, effects=rest)
     else:
         record = EffectsOut.model_construct(seq=seq, effects=[effect_json(e) for e in effects])
