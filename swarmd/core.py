@@ -369,7 +369,7 @@ class AgentCore(Gossip, ControlStep):
     def _take_ck(self, message: CkUpdate, now: float) -> list[Effect]:
         if message.k != self.settings.k:
             return [Rejected("ck:k_mismatch", f"{message.agent}: k={message.k}")]
-        coefficients = message.as_array()  # the table keeps a copy; the sum keeps none
+        coefficients = message.as_array()  # the table keeps it; the sum keeps none
         reason = self.peers.accept_ck(
             message.agent, message.seq, message.time, message.weight, coefficients, now
         )

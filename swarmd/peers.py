@@ -136,7 +136,8 @@ class PeerTable:
         """Store a peer's c_k; return None if taken, else the reason it was not.
 
         Checks everything before changing anything, so a rejected c_k leaves the table as
-        it was.
+        it was. A taken c_k's `coefficients` (K, K) are kept as they are, not copied: the
+        caller hands over an array nobody writes to afterwards.
         """
         self._clock = max(self._clock, now)
         if agent == self.own_agent:
@@ -162,7 +163,8 @@ class PeerTable:
         peer.seq = seq
         peer.sent_time = sent_time
         peer.weight = weight
-        peer.coefficients = np.array(coefficients, dtype=np.float64)
+        # Kept as given (no copy per c_k): the core's array is fresh from `as_array`.
+        peer.coefficients = np.asarray(coefficients, dtype=np.float64)
         peer.received = now
         return None
 
