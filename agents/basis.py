@@ -15,6 +15,9 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
+# ndarray.all without its Python wrapper (the same ufunc reduce): points are checked per c_k.
+_all = np.logical_and.reduce
+
 
 def check_points(points: object, lengths: tuple[float, float] | None = None) -> FloatArray:
     """Return `points` as a float array of shape (P, 2), or raise ValueError naming the shape."""
@@ -23,7 +26,7 @@ def check_points(points: object, lengths: tuple[float, float] | None = None) -> 
         array = array[None, :]
     if array.ndim != 2 or array.shape[1] != 2:
         raise ValueError(f"points must have shape (P, 2), got {array.shape}")
-    if not np.isfinite(array).all():
+    if not _all(np.isfinite(array), None):
         raise ValueError("points must be finite, got NaN or inf")
     return array
 

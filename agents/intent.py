@@ -8,6 +8,8 @@ integer 0..65535 over its side of the workspace (`protocol.models.CkUpdate.plan`
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from agents.basis import FloatArray
@@ -49,4 +51,13 @@ def quantize_path(points: FloatArray, lengths: tuple[float, float]) -> tuple[int
 def dequantize_path(codes: tuple[int, ...], lengths: tuple[float, float]) -> FloatArray:
     """x0, y0, ... in 0..65535 -> (L, 2) points; within L / 131070 of what was quantized."""
     array = np.asarray(codes, dtype=np.float64).reshape(-1, 2)
-    return np.asarray(array / QUANT_MAX * np.asarray(lengths))
+    points: FloatArray = array / QUANT_MAX * _lengths_array(lengths)
+    return points
+
+
+@functools.lru_cache(maxsize=8)
+def _lengths_array(lengths: tuple[float, float]) -> FloatArray:
+    """`np.asarray(lengths)`, read-only, made once per workspace (a c_k dequantizes its plan)."""
+    array = np.asarray(lengths, dtype=np.float64)
+    array.flags.writeable = False
+    return array

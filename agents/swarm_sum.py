@@ -28,6 +28,10 @@ from agents.basis import CosineBasis, FloatArray
 
 __all__ = ["SwarmSum"]
 
+# The reductions without ndarray.sum's and max's Python wrappers (the same ufunc reduce).
+_add = np.add.reduce
+_max = np.maximum.reduce
+
 _SAFE_PRODUCT = sys.float_info.max / 4
 """Bound on |c| * weight * (K * K) under which neither a part's integral nor any sum of its
 terms can overflow (a factor of 4 of room for the sums' rounding)."""
@@ -107,7 +111,7 @@ class SwarmSum:
     @property
     def finite(self) -> bool:
         """Whether the totals are finite (huge parts may overflow; then rebuild the sum)."""
-        return math.isfinite(self.weight) and math.isfinite(float(self.integral.sum()))
+        return math.isfinite(self.weight) and math.isfinite(float(_add(self.integral, None)))
 
     def clear(self) -> None:
         """Forget every part."""
@@ -255,7 +259,7 @@ class SwarmSum:
             # The same indices as `(tick + 1 + np.arange(count)) % lookahead`, made once per
             # (start, count): three numpy calls a tick fewer, the same gather and sums.
             slots = self._slots[(start, count)] = (start + np.arange(count)) % self.lookahead
-        return self._ring[slots].sum(axis=0), float(self._ring_weight[slots].sum())
+        return _add(self._ring[slots], 0), float(_add(self._ring_weight[slots], None))
 
     def advance(self, tick: int) -> None:
         """Move to `tick`: decay, then credit every peer's predicted segment due then."""
@@ -282,7 +286,7 @@ def _finite_product(c: FloatArray, weight: float) -> FloatArray:
     the loop's thread (notes/h-tick-round8.md). Anything else (a NaN, an infinity, huge
     values) takes the full check.
     """
-    largest = float(np.abs(c).max())  # NaN or inf for a NaN or an infinity anywhere
+    largest = float(_max(np.abs(c), None))  # NaN or inf for a NaN or an infinity anywhere
     if largest * weight <= _SAFE_PRODUCT / c.size:
         return c * weight
     with np.errstate(over="ignore", invalid="ignore"):

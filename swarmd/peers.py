@@ -25,6 +25,8 @@ import numpy as np
 from agents.basis import FloatArray
 from protocol import limits
 
+_max = np.maximum.reduce  # ndarray.max without its Python wrapper (per c_k)
+
 MAX_PEERS = 256
 """Largest number of peers one agent tracks (the protocol's `MAX_PEERS`)."""
 
@@ -145,7 +147,7 @@ class PeerTable:
         if coefficients.shape != (self.k, self.k):
             return "k_mismatch"
         # One pass: a NaN or an infinity makes the largest magnitude NaN or inf.
-        largest = float(np.abs(coefficients).max())
+        largest = float(_max(np.abs(coefficients), None))
         if not (math.isfinite(largest) and largest <= self.coefficient_bound):
             return "coefficients_out_of_bounds"
         if weight > self.max_weight:
