@@ -24,7 +24,7 @@ from swarmd.recorder.inputs import (
     tick_facts,
 )
 from swarmd.recorder.location import TOPIC_LOCATION, location_fix
-from swarmd.recorder.records import Record, Rejection, Timing, phi_record
+from swarmd.recorder.records import Record, Rejection, phi_record, timing_json
 
 log = logging.getLogger("swarmd.recorder")
 
@@ -135,8 +135,8 @@ class RecordEncoder:
                         self.emit(TOPIC_LOCATION, json.dumps(fix).encode(), seq)
                 self._record_s += time.perf_counter() - start
                 if self.wants(TOPIC_TIMING):
-                    timing = Timing(seq=seq, feed_us=feed_s * 1e6, record_us=self._record_s * 1e6)
-                    self.write(TOPIC_TIMING, timing, seq)
+                    timing = timing_json(seq, feed_s * 1e6, self._record_s * 1e6)  # a `Timing`
+                    self.emit(TOPIC_TIMING, timing, seq)
                 # A flush (and a rotation) counts toward the next tick's record_us.
                 self._record_s = 0.0
                 start = time.perf_counter()

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict
+import dataclasses
+
+from pydantic import BaseModel, ConfigDict, TypeAdapter, with_config
 
 from swarmd.core import AgentCore
 
@@ -42,6 +44,25 @@ class Timing(Record):
     """How long the core took over this tick."""
     record_us: float
     """Time spent recording since the previous tick's timing record (flushes included)."""
+
+
+@with_config(ConfigDict(ser_json_inf_nan="constants"))
+@dataclasses.dataclass
+class _TimingFields:
+    seq: int
+    feed_us: float
+    record_us: float
+
+
+_TIMING_JSON = TypeAdapter(_TimingFields)
+
+
+def timing_json(seq: int, feed_us: float, record_us: float) -> bytes:
+    """`Timing(seq=..., ...).model_dump_json().encode()`, without validating and dumping the
+    model once per tick: the same serializers of the same fields (a dataclass's own floats
+    keep the config: a NaN is a NaN), so the same bytes (tests/swarmd/test_recorder_json.py).
+    """
+    return _TIMING_JSON.dump_json(_TimingFields(seq, feed_us, record_us))
 
 
 def phi_record(seq: int, core: AgentCore) -> PhiChange:

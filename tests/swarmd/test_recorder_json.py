@@ -1,5 +1,6 @@
 """The tick records' JSON: written without building their models, byte for byte as the
-models write them (`swarmd.recorder.inputs.encode_input` / `encode_result`)."""
+models write them (`swarmd.recorder.inputs.encode_input` / `encode_result`,
+`swarmd.recorder.records.timing_json`)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from swarmd.core import AgentCore, TickOutput
 from swarmd.effects import Drive, Effect, Publish
 from swarmd.inputs import CoreInput, Tick
 from swarmd.recorder.inputs import TickIn, TickOut, encode_input, encode_result
+from swarmd.recorder.records import Timing, timing_json
 from tools.sim.inprocess import InProcessSwarm
 from tools.sim.scenario import load_scenario
 
@@ -57,3 +59,16 @@ def test_tick_records_are_the_models_bytes(odd: float | None) -> None:
         if all(isinstance(e, Drive | Publish) for e in effects):  # no other effect: no model
             model_out = TickOut.model_construct(seq=seq, output=output, effects=[])
             assert encode_result(seq, tick, effects, output) == model_out.model_dump_json().encode()
+
+
+@pytest.mark.parametrize(
+    "feed_us", [0.0, 12.5, 1e-7, 123456789.123, 1e300, float("nan"), float("inf"), -0.0]
+)
+def test_the_timing_record_is_the_models_bytes(feed_us: float) -> None:
+    for seq in (0, 7, 2**40):
+        model = Timing(seq=seq, feed_us=feed_us, record_us=3.25).model_dump_json().encode()
+        assert timing_json(seq, feed_us, 3.25) == model
+        assert (
+            timing_json(seq, 3.25, feed_us)
+            == Timing(seq=seq, feed_us=3.25, record_us=feed_us).model_dump_json().encode()
+        )
