@@ -25,6 +25,8 @@ import numpy as np
 from agents.basis import FloatArray
 from protocol import limits
 
+_max = np.maximum.reduce  # ndarray.max without its Python wrapper (per c_k)
+
 MAX_PEERS = 256
 """Largest number of peers one agent tracks (the protocol's `MAX_PEERS`)."""
 
@@ -136,7 +138,8 @@ class PeerTable:
         """Store a peer's c_k; return None if taken, else the reason it was not.
 
         Checks everything before changing anything, so a rejected c_k leaves the table as
-        it was.
+        it was. A taken c_k's `coefficients` (K, K) are kept as they are, not copied: the
+        caller hands over an array nobody writes to afterwards.
         """
         self._clock = max(self._clock, now)
         if agent == self.own_agent:
@@ -144,7 +147,7 @@ class PeerTable:
         if coefficients.shape != (self.k, self.k):
             return "k_mismatch"
         # One pass: a NaN or an infinity makes the largest magnitude NaN or inf.
-        largest = float(np.abs(coefficients).max())
+        largest = float(_max(np.abs(coefficients), None))
         if not (math.isfinite(largest) and largest <= self.coefficient_bound):
             return "coefficients_out_of_bounds"
         if weight > self.max_weight:
@@ -162,7 +165,8 @@ class PeerTable:
         peer.seq = seq
         peer.sent_time = sent_time
         peer.weight = weight
-        peer.coefficients = np.array(coefficients, dtype=np.float64)
+        # Kept as given (no copy per c_k): the core's array is fresh from `as_array`.
+        peer.coefficients = np.asarray(coefficients, dtype=np.float64)
         peer.received = now
         return None
 
