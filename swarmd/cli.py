@@ -116,6 +116,11 @@ def run(config: Path, log_level: str = "info") -> None:
     daemon.install_signal_handlers()
     import zenoh
 
+    from swarmd.zenoh_runtime import trim_heap  # after prepare_process, as every import here
+
+    # The imports and the daemon's start are done: what they freed goes back to the kernel.
+    trim_heap()
+
     try:
         code = daemon.run()
     except zenoh.ZError as err:

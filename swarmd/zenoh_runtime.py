@@ -36,6 +36,14 @@ RSS per daemon at 16 daemons, growing with the peers (`swarmctl bench bus --swee
 notes/h-mem-round4.md). The daemon's allocations are small and its threads mostly sleep, so
 two arenas cost no measurable CPU. An operator's own ``MALLOC_ARENA_MAX`` (read by glibc at
 start; the systemd unit sets it too) wins.
+
+`trim_heap` hands the free pages of glibc's heap back to the kernel once the daemon has
+started (`swarmd.cli.run`). A daemon that compiles modules without a ``.pyc`` (under
+``-OO``, a venv that was not compiled under ``-OO``, or ``PYTHONDONTWRITEBYTECODE``) leaves
+about 2 MB of freed compiler memory in its heap between objects that stay, and glibc only
+gives back the free top of its heap by itself: the trim returned 0.2-2.0 MB of RSS per
+daemon of a 4-daemon bench fleet, nothing where every module had its ``.pyc``
+(notes/h-rss-round8.md).
 """
 
 from __future__ import annotations
@@ -89,6 +97,19 @@ def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> int | None:
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int
     return arenas if mallopt(_M_ARENA_MAX, arenas) == 1 else None
+
+
+def trim_heap() -> bool:
+    """Return the free memory of glibc's heap to the kernel (``malloc_trim(0)``: whole free
+    pages anywhere in the heap, not only at its top); whether any was returned. False where
+    malloc is not glibc's."""
+    try:
+        malloc_trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):
+        return False  # musl and others
+    malloc_trim.argtypes = [ctypes.c_size_t]
+    malloc_trim.restype = ctypes.c_int
+    return malloc_trim(0) == 1
 
 
 def prepare(rx_threads: int = DEFAULT_RX_THREADS) -> str:
