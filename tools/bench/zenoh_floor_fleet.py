@@ -25,6 +25,7 @@ from types import TracebackType
 from typing import Any
 
 from tools.errors import UserError
+from tools.sim.bytecode import bytecode_env, warm
 from tools.sim.fleet import free_ports
 
 HOST = "127.0.0.1"
@@ -119,8 +120,10 @@ class Fleet:
 
     @staticmethod
     def _environment() -> dict[str, str]:
-        # The members import the same tree as this process (tools/ and swarmd/).
-        env = dict(os.environ)
+        # The members import the same tree as this process (tools/ and swarmd/), compiled
+        # as the daemons' (`tools.sim.bytecode`).
+        warm()
+        env = dict(os.environ, **bytecode_env())
         root = str(Path(__file__).resolve().parents[2])
         path = env.get("PYTHONPATH")
         env["PYTHONPATH"] = root if not path else f"{root}{os.pathsep}{path}"

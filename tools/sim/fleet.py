@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tools.sim.bytecode import bytecode_env, warm
+
 EPHEMERAL_RANGE_FILE = Path("/proc/sys/net/ipv4/ip_local_port_range")
 LISTEN_PORT_FLOOR = 10000
 """The least port `free_ports` hands out: above the well-known and registered services most
@@ -143,7 +145,8 @@ class DaemonProcess:
     def start(self, extra_env: dict[str, str] | None = None) -> None:
         if self.running:
             raise RuntimeError(f"{self.agent} is already running")
-        env = dict(os.environ, PYTHONUNBUFFERED="1", **(extra_env or {}))
+        warm()  # compiled -OO modules, as a robot's venv has them (`tools.sim.bytecode`)
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **bytecode_env(), **(extra_env or {}))
         with self.log_path.open("ab") as log_file:
             self.process = subprocess.Popen(
                 [
