@@ -3,14 +3,19 @@ rendering, the fleet's configs)."""
 
 from __future__ import annotations
 
+import json
 import tomllib
 from pathlib import Path
 from typing import Any
 
 import pytest
+from typer.testing import CliRunner
 
+from tools.bench.bus import app
 from tools.bench.bus_fleet import BenchFleet
 from tools.bench.bus_sweep import parse_counts, render_sweep, slopes
+from tools.cli import main
+from tools.errors import UserError
 
 HOST = {"loadavg_1m_end": 1.0, "host_cpu_pct": 50.0, "other_cpu_pct": 5.0}
 
@@ -68,3 +73,22 @@ def test_a_fleet_beyond_sixteen_gets_a_receive_worker_per_daemon(
     for daemon in fleet.daemons.values():
         zenoh = tomllib.loads(daemon.config.read_text())["zenoh"]
         assert zenoh.get("rx_threads") == rx_threads
+
+
+def test_a_saved_sweep_renders_alone_and_a_stranger_file_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rows = [row(4, 2.0), row(8, 3.0)]
+    report = {"seconds": 5.0, "rows": rows, "slope_per_daemon": slopes(rows), "bench": "bus-sweep"}
+    saved = tmp_path / "sweep.json"
+    saved.write_text(json.dumps(report))
+    result = CliRunner().invoke(app, ["bus", "--from-json", str(saved)])
+    assert result.exit_code == 0, result.output
+    assert result.stdout.strip() == render_sweep(report).strip()
+    for stranger in ("[1, 2]", '{"bench": "bus"}', '{"event_propagation": 3}', '"text"'):
+        saved.write_text(stranger)
+        with pytest.raises(SystemExit) as ended:
+            main(["bench", "bus", "--from-json", str(saved)])
+        assert ended.value.code == UserError.exit_code, stranger
+        err = capsys.readouterr().err
+        assert "is not a bench bus report" in err and len(err.strip().splitlines()) == 1

@@ -163,15 +163,7 @@ def bus(
         run_sweep_command(sweep, seconds, json_output)
         return
     if from_json is not None:
-        # Render a report saved with --json again (its targets recomputed), no daemons.
-        try:
-            saved = json.loads(from_json.read_text())
-        except (OSError, ValueError) as err:
-            raise UserError(f"cannot read a bench bus report from {from_json}: {err}") from None
-        saved["targets"] = targets(saved)
-        saved["pass"] = all(t["pass"] for t in saved["targets"])
-        saved["notes"] = notes(saved)
-        typer.echo(json.dumps(saved, indent=2) if json_output else render(saved))
+        typer.echo(render_saved(from_json, json_output))
         return
     if not 2 <= daemons <= 64:
         raise UserError(f"--daemons must be in [2, 64], got {daemons}")
@@ -192,6 +184,30 @@ def bus(
         daemons, events, seconds, load, fast_rates, blackhole_events=blackhole_events
     )
     typer.echo(json.dumps(report, indent=2) if json_output else render(report))
+
+
+def render_saved(path: Path, json_output: bool) -> str:
+    """A report saved with --json (the event and load phases, or a sweep), rendered again
+    with its targets recomputed; no daemons run.
+
+    Raises:
+        UserError: the file cannot be read, is not JSON, or is not a bench bus report.
+    """
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise UserError(f"cannot read a bench bus report from {path}: {err}") from None
+    try:
+        if not isinstance(saved, dict):
+            raise TypeError("not a JSON object")
+        if saved.get("bench") == "bus-sweep":
+            return json.dumps(saved, indent=2) if json_output else render_sweep(saved)
+        saved["targets"] = targets(saved)
+        saved["pass"] = all(t["pass"] for t in saved["targets"])
+        saved["notes"] = notes(saved)
+        return json.dumps(saved, indent=2) if json_output else render(saved)
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
+        raise UserError(f"{path} is not a bench bus report ({type(err).__name__}: {err})") from None
 
 
 def run_sweep_command(text: str, seconds: float, json_output: bool) -> None:
