@@ -165,6 +165,18 @@ def _facing_cost(
     return np.asarray(0.5 * (1.0 - np.cos(left)) + 0.1 * taken / limits.horizon)
 
 
+def _escapes(probes: FloatArray) -> list[tuple[float, FloatArray]]:
+    """Per hazard, its signed distance here and its gradient (2,) (east - west, north -
+    south) from its distances at `zone_probes` (5, Z): what `escape_direction` pushes by."""
+    return [
+        (
+            float(probes[0, index]),
+            np.array([probes[1, index] - probes[2, index], probes[3, index] - probes[4, index]]),
+        )
+        for index in range(probes.shape[1])
+    ]
+
+
 def plan_motion(
     agent: str,
     state: FloatArray,
@@ -240,33 +252,25 @@ def plan_motion(
     reach = limits.speed * limits.horizon + max(0.0, float(brake.max()))
     near = [zone for zone in world.zones if box_gap(s[0:2], zone) <= reach + body + soft_room]
     zone_escapes: list[tuple[float, FloatArray]] = []
-    if near:
-        # Each rollout's least clearance (C,), and here and the gradient's probes exactly.
-        here_probes = zone_probes(s[0:2], world.lengths)
-        beyond = body + soft_room
-        per_zone = [least_clearances(cx, cy, z, beyond, here_probes) for z in near]
-        probes = np.stack([at_probes for _, at_probes in per_zone], axis=1)  # (5, Z)
-        for index in range(len(near)):
-            gradient = np.array(
-                [probes[1, index] - probes[2, index], probes[3, index] - probes[4, index]]
-            )
-            zone_escapes.append((float(probes[0, index]), gradient))
-        columns.append(np.stack([least for least, _ in per_zone], axis=1))
-        now_parts.append(probes[0])
     discs = world.discs
     if len(discs):
         discs = discs[disc_gaps(s[0:2], discs) <= reach + body + soft_room]
-    if len(discs):
-        # The keep-out discs near, all at once: (C, D) and (5, D), as the polygons' above.
+    if near or len(discs):
+        # Each rollout's least clearance to each zone and disc near (C,), and here and the
+        # gradient's probes exactly (5,): polygons one at a time, discs all at once.
         here_probes = zone_probes(s[0:2], world.lengths)
-        least, probes = disc_clearances(cx, cy, discs, body + soft_room, here_probes)
-        for index in range(len(discs)):
-            gradient = np.array(
-                [probes[1, index] - probes[2, index], probes[3, index] - probes[4, index]]
-            )
-            zone_escapes.append((float(probes[0, index]), gradient))
-        columns.append(least)
-        now_parts.append(probes[0])
+        beyond = body + soft_room
+        if near:
+            per_zone = [least_clearances(cx, cy, z, beyond, here_probes) for z in near]
+            probes = np.stack([at_probes for _, at_probes in per_zone], axis=1)  # (5, Z)
+            zone_escapes += _escapes(probes)
+            columns.append(np.stack([least for least, _ in per_zone], axis=1))
+            now_parts.append(probes[0])
+        if len(discs):
+            least, probes = disc_clearances(cx, cy, discs, beyond, here_probes)  # (C, D), (5, D)
+            zone_escapes += _escapes(probes)
+            columns.append(least)
+            now_parts.append(probes[0])
     keep_outs = len(near) + len(discs)
     if keep_outs:
         groups.append((1, 1 + keep_outs))

@@ -305,3 +305,36 @@ def test_a_flood_of_dds_gives_the_planner_a_bounded_number_of_keep_outs() -> Non
     assert [tuple(np.round(disc[:2], 6)) for disc in few] == [
         tuple(np.round(e.position, 6)) for e in flood[:5]
     ]
+
+
+def test_a_dd_at_its_fields_bounds_keeps_a_bounded_disc_and_the_core_ticks_on() -> None:
+    from protocol.limits import MAX_VARIANCE, MIN_VARIANCE
+
+    core = AgentCore(settings())
+    core.feed(tick(0.0))
+    for index, (sigma, weight) in enumerate(
+        [((MAX_VARIANCE, MAX_VARIANCE), 1e3), ((MIN_VARIANCE, MIN_VARIANCE), 1e-3)]
+    ):
+        dd = Event(
+            id=f"dd{index}",
+            kind="dd",
+            status="active",
+            position=(1e-300, 1.0),  # on the field's corner
+            sigma=sigma,
+            origin="op1",
+            weight=weight,
+            time=100.0,
+            revision=0,
+        )
+        core.feed(put_event(dd, now=0.05 + index))
+        # The same DD stamped far in the future is refused, and nothing stored changes.
+        late = dd.model_copy(update={"id": f"late{index}", "time": 1e9})
+        (refused,) = core.feed(put_event(late, now=0.06 + index))
+        assert isinstance(refused, Rejected) and refused.reason == "event:time_future"
+    discs = core.planner_discs()
+    assert discs.shape == (2, 3) and np.all(np.isfinite(discs))
+    assert discs[:, 2].min() > 0.0 and discs[:, 2].max() <= 0.25  # a quarter of the field
+    for step in range(1, 20):
+        effects = core.feed(tick(2.0 + 0.1 * step))
+        assert not any(isinstance(e, Rejected) for e in effects), effects
+    assert core.last_output is not None and np.all(np.isfinite(core.last_output.command.control))

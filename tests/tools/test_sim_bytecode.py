@@ -60,3 +60,21 @@ def test_a_fleets_daemon_starts_with_the_cache(
     daemon.start()
     assert daemon.process is not None and daemon.process.wait(60) == 0
     assert daemon.log_path.read_text().split() == [repr(str(tmp_path / "cache")), "''"]
+
+
+def test_a_cache_that_cannot_be_made_leaves_the_daemons_compiling_for_themselves(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    monkeypatch.setenv(bytecode.CACHE_ENV, str(blocker / "cache"))  # under a file: OSError
+    assert not bytecode.warm()
+    daemon = DaemonProcess(
+        "r00",
+        tmp_path / "r00.toml",
+        tmp_path / "r00.log",
+        command_prefix=(sys.executable, "-c", "import json; print(json.dumps(1))"),
+    )
+    daemon.start()  # a fleet still starts: only the cache is lost
+    assert daemon.process is not None and daemon.process.wait(60) == 0
+    assert daemon.log_path.read_text().strip() == "1"
