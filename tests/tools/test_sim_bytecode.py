@@ -78,3 +78,17 @@ def test_a_cache_that_cannot_be_made_leaves_the_daemons_compiling_for_themselves
     daemon.start()  # a fleet still starts: only the cache is lost
     assert daemon.process is not None and daemon.process.wait(60) == 0
     assert daemon.log_path.read_text().strip() == "1"
+
+
+def test_a_callers_own_cache_prefix_wins(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(bytecode.CACHE_ENV, str(tmp_path / "cache"))
+    probe = "import os; print(os.environ['PYTHONPYCACHEPREFIX'])"
+    daemon = DaemonProcess(
+        "r00",
+        tmp_path / "r00.toml",
+        tmp_path / "r00.log",
+        command_prefix=(sys.executable, "-c", probe),
+    )
+    daemon.start(extra_env={"PYTHONPYCACHEPREFIX": str(tmp_path / "mine")})
+    assert daemon.process is not None and daemon.process.wait(60) == 0
+    assert daemon.log_path.read_text().strip() == str(tmp_path / "mine")

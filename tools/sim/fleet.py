@@ -146,7 +146,8 @@ class DaemonProcess:
         if self.running:
             raise RuntimeError(f"{self.agent} is already running")
         warm()  # compiled -OO modules, as a robot's venv has them (`tools.sim.bytecode`)
-        env = dict(os.environ, PYTHONUNBUFFERED="1", **bytecode_env(), **(extra_env or {}))
+        # Later entries win: a caller's own PYTHONPYCACHEPREFIX overrides the fleet's cache.
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **bytecode_env(), **(extra_env or {})}
         with self.log_path.open("ab") as log_file:
             self.process = subprocess.Popen(
                 [
